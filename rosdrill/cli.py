@@ -1,0 +1,166 @@
+"""The ``rosdrill`` command line.
+
+Bad input gets one line on stderr naming the field and what is allowed, exit status 2,
+no traceback, and nothing written.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import sys
+import time
+from collections.abc import Callable, Sequence
+from pathlib import Path
+from typing import Any, NoReturn
+
+from rosdrill.errors import InputError
+
+__all__ = ["main"]
+
+
+class _Parser(argparse.ArgumentParser):
+    def error(self, message: str) -> NoReturn:  # one line, exit 2
+        self.exit(2, f"{self.prog}: error: {message} (see {self.prog} --help)\n")
+
+
+def _fail(exc: InputError) -> int:
+    print(f"rosdrill: error: {exc}", file=sys.stderr)
+    return 2
+
+
+def _check_out_dir(out: Path) -> None:
+    try:
+        out.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        raise InputError("--out", f"a directory that can be created ({exc.strerror})", str(out)) from None
+    if not out.is_dir() or not os.access(out, os.W_OK):
+        raise InputError("--out", "a writable directory", str(out))
+
+
+def _seed(text: str) -> int:
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"--seed must be an integer >= 0 (got {text!r})") from None
+    if value < 0:
+        raise argparse.ArgumentTypeError(f"--seed must be an integer >= 0 (got {text!r})")
+    return value
+
+
+def cmd_simulate(args: argparse.Namespace) -> int:
+    from rosdrill.config import ExperimentConfig, load_config
+    from rosdrill.experiment import Experiment
+    from rosdrill.rerun_log import RerunSink, parse_mode
+
+    config = load_config(args.config) if args.config else ExperimentConfig()
+    out = Path(args.out)
+    if args.name in ("", ".", "..") or "/" in args.name:
+        raise InputError("--name", "a plain file name without '/'", args.name)
+    rerun_mode = args.rerun if args.rerun is not None else f"save:{out / (args.name + '.rrd')}"
+    if rerun_mode != "none":
+        parse_mode(rerun_mode)
+    experiment = Experiment(config, seed=args.seed)
+    _check_out_dir(out)
+    sink = None
+    if rerun_mode != "none":
+        sink = RerunSink(
+            rerun_mode,
+            fallback_path=out / (args.name + ".rrd"),
+            resolution_rad=experiment.encoder.resolution_rad,
+            notify=lambda msg: print(msg, file=sys.stderr),
+        )
+    wall0 = time.perf_counter()
+    try:
+        record = experiment.run(sink=sink)
+    except BaseException:
+        if sink is not None:
+            sink.abort()
+        raise
+    wall = time.perf_counter() - wall0
+    try:
+        paths = record.save(out / args.name)
+    except InputError:
+        if sink is not None:
+            sink.abort()
+        raise
+    if sink is not None:
+        sink.close()
+    summary = experiment.summary(record)
+    summary["wall_time_s"] = wall
+    summary["simulated_s"] = float(record.time_s[-1] + record.sample_period_s)
+    print(
+        f"rosdrill simulate: {summary['simulated_s']:.3f} s simulated in {wall:.2f} s wall "
+        f"(controller {config.controller}, seed {experiment.seed})"
+    )
+    print(
+        f"  offset angle a   = {summary['offset_angle_deg']:.5f} deg "
+        f"({summary['offset_angle_over_resolution']:.3f} resolution)"
+    )
+    print(
+        f"  A_enc            = {summary['a_enc_counts']} counts "
+        f"(reading {summary['counts_range'][0]:+d} .. {summary['counts_range'][1]:+d}), last {summary['cycles']} cycles"
+    )
+    print(f"  stroke A12       = {summary['a12_deg']:.4f} deg (desired {summary['desired_a12_deg']:.4f})")
+    print(f"  bias A12-b       = {summary['bias_deg']:+.4f} deg (ideal (Δ-2a)/2 = {summary['ideal_bias_deg']:+.4f})")
+    print(f"  command peak     = {summary['command_peak_V']:.2f} V")
+    warnings = record.metadata.get("mujoco_warnings") or {}
+    if warnings:
+        print(f"  MuJoCo warnings: {warnings}")
+    print("  wrote " + ", ".join(str(p) for p in paths))
+    if sink is not None and sink.kind == "save":
+        print(f"  recording {sink.path} (open with: rerun {sink.path})")
+    if args.summary_json:
+        from rosdrill.record import write_files_atomically
+
+        write_files_atomically({Path(args.summary_json): json.dumps(summary, indent=2) + "\n"})
+    if sink is not None and sink.kind == "serve":
+        print("  serving the recording; press Ctrl-C to stop", flush=True)
+        try:
+            while True:
+                time.sleep(1.0)
+        except KeyboardInterrupt:
+            pass
+    return 0
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = _Parser(prog="rosdrill", description="Physics-simulated testbed for the Ros-Drill micro-injector.")
+    sub = parser.add_subparsers(dest="command", parser_class=_Parser, required=True)
+
+    sim = sub.add_parser("simulate", help="run one closed-loop experiment and write the run file")
+    sim.add_argument("--config", metavar="FILE.toml", help="experiment configuration (default: the Ros-Drill case)")
+    sim.add_argument("--out", default="runs", metavar="DIR", help="output directory (default: runs)")
+    sim.add_argument("--name", default="run", help="base name of the run file (default: run)")
+    sim.add_argument(
+        "--rerun",
+        metavar="MODE",
+        help="save:PATH | spawn | serve[:PORT] | none (default: save:DIR/NAME.rrd)",
+    )
+    sim.add_argument("--seed", type=_seed, help="seed of the offset-angle draw (overrides [run] seed)")
+    sim.add_argument("--summary-json", metavar="PATH", help="also write the summary as JSON")
+    sim.set_defaults(func=cmd_simulate)
+
+    for register in _EXTRA_COMMANDS:
+        register(sub)
+    return parser
+
+
+_EXTRA_COMMANDS: list[Callable[[Any], None]] = []
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    try:
+        return int(args.func(args))
+    except InputError as exc:
+        return _fail(exc)
+    except KeyboardInterrupt:
+        print("rosdrill: interrupted", file=sys.stderr)
+        return 130
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,307 @@
+"""One record for a run, and the run file it saves to and loads from.
+
+Axis convention: time is axis 0 of every channel, one row per sample, uniform sampling.
+
+The run file (format ``rosdrill-run/1``) is the one format for simulated and measured
+runs:
+
+``NAME.csv``
+    Header row, then one row per sample. Columns ``time_s``, ``command_V``,
+    ``encoder_counts``; where known ``angle_ref_rad`` (a high-resolution bench
+    sensor), ``reference_rad`` (set-point), ``angle_true_rad`` (simulation only).
+    ``command_V`` is held from its row to the next; the others are values at the
+    row's time.
+``NAME.json``
+    ``{"format": "rosdrill-run/1", "counts_per_rev": int,
+    "torque_per_volt_Nm_per_V": float, "description": str}``; a simulated run adds
+    ``"offset_angle_rad"`` and ``"model"`` (parameter -> value, SI). Optional:
+    ``"metadata"`` (seed, versions, controller, ...), ``"edges_file"``.
+``NAME.edges.csv`` (optional)
+    Capture-timer edge events: ``time_s, counts_after, direction``.
+"""
+
+from __future__ import annotations
+
+import io
+import json
+import math
+import os
+import tempfile
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+from numpy.typing import NDArray
+
+from rosdrill.encoder import EdgeEvents
+from rosdrill.errors import InputError
+
+__all__ = ["FORMAT", "RunRecord", "load_run", "write_files_atomically"]
+
+FORMAT = "rosdrill-run/1"
+_UMASK = os.umask(0)
+os.umask(_UMASK)
+REQUIRED_COLUMNS = ("time_s", "command_V", "encoder_counts")
+OPTIONAL_COLUMNS = ("angle_ref_rad", "reference_rad", "angle_true_rad")
+REQUIRED_SIDECAR = {
+    "format": str,
+    "counts_per_rev": int,
+    "torque_per_volt_Nm_per_V": float,
+    "description": str,
+}
+
+
+@dataclass
+class RunRecord:
+    """A run: channels on a uniform time grid (axis 0 is time) plus metadata.
+
+    Attributes
+    ----------
+    time_s, command_V : (N,) float arrays.
+    encoder_counts : (N,) int array, counts latched at each sample.
+    angle_true_rad, reference_rad, angle_ref_rad : (N,) float arrays or None.
+    edges : capture-timer edge events, or None where not recorded.
+    counts_per_rev, torque_per_volt_Nm_per_V, description : sidecar fields.
+    offset_angle_rad : the encoder offset a (simulation), or None.
+    model : plant parameters (SI), or None.
+    metadata : seed, versions, controller, loop settings, ...
+    """
+
+    time_s: NDArray[np.float64]
+    command_V: NDArray[np.float64]
+    encoder_counts: NDArray[np.int64]
+    counts_per_rev: int
+    torque_per_volt_Nm_per_V: float
+    description: str = ""
+    angle_true_rad: NDArray[np.float64] | None = None
+    reference_rad: NDArray[np.float64] | None = None
+    angle_ref_rad: NDArray[np.float64] | None = None
+    edges: EdgeEvents | None = None
+    offset_angle_rad: float | None = None
+    model: dict[str, Any] | None = None
+    metadata: dict[str, Any] = field(default_factory=dict)
+
+    @property
+    def resolution_rad(self) -> float:
+        return 2.0 * math.pi / self.counts_per_rev
+
+    @property
+    def reading_rad(self) -> NDArray[np.float64]:
+        """Encoder reading delta * counts."""
+        return self.resolution_rad * self.encoder_counts.astype(np.float64)
+
+    @property
+    def sample_period_s(self) -> float:
+        return float((self.time_s[-1] - self.time_s[0]) / (len(self.time_s) - 1))
+
+    def channels(self) -> dict[str, NDArray[Any]]:
+        out: dict[str, NDArray[Any]] = {
+            "time_s": self.time_s,
+            "command_V": self.command_V,
+            "encoder_counts": self.encoder_counts,
+        }
+        for name in OPTIONAL_COLUMNS:
+            value = getattr(self, name)
+            if value is not None:
+                out[name] = value
+        return out
+
+    def sidecar(self, edges_file: str | None = None) -> dict[str, Any]:
+        side: dict[str, Any] = {
+            "format": FORMAT,
+            "counts_per_rev": int(self.counts_per_rev),
+            "torque_per_volt_Nm_per_V": float(self.torque_per_volt_Nm_per_V),
+            "description": self.description,
+        }
+        if self.offset_angle_rad is not None:
+            side["offset_angle_rad"] = float(self.offset_angle_rad)
+        if self.model is not None:
+            side["model"] = self.model
+        if self.metadata:
+            side["metadata"] = self.metadata
+        if edges_file is not None:
+            side["edges_file"] = edges_file
+        return side
+
+    def save(self, stem: str | Path) -> list[Path]:
+        """Write NAME.csv, NAME.json (and NAME.edges.csv) atomically; return the paths."""
+        stem = Path(stem)
+        if stem.suffix in (".csv", ".json"):
+            stem = stem.with_suffix("")
+        csv_path = stem.with_name(stem.name + ".csv")
+        json_path = stem.with_name(stem.name + ".json")
+        files: dict[Path, str] = {csv_path: _csv_text(self.channels())}
+        edges_name = None
+        if self.edges is not None:
+            edges_path = stem.with_name(stem.name + ".edges.csv")
+            edges_name = edges_path.name
+            files[edges_path] = _csv_text(
+                {
+                    "time_s": self.edges.time_s,
+                    "counts_after": self.edges.counts_after,
+                    "direction": self.edges.direction,
+                }
+            )
+        files[json_path] = json.dumps(self.sidecar(edges_name), indent=2, sort_keys=False) + "\n"
+        write_files_atomically(files)
+        return list(files)
+
+
+def _csv_text(columns: dict[str, NDArray[Any]]) -> str:
+    names = list(columns)
+    arrays = [np.asarray(columns[n]) for n in names]
+    fmts = ["%d" if np.issubdtype(a.dtype, np.integer) else "%.17g" for a in arrays]
+    buf = io.StringIO()
+    buf.write(",".join(names) + "\n")
+    if arrays and len(arrays[0]):
+        table = np.empty((len(arrays[0]), len(arrays)), dtype=object)
+        for j, a in enumerate(arrays):
+            table[:, j] = a
+        np.savetxt(buf, table, fmt=fmts, delimiter=",")
+    return buf.getvalue()
+
+
+def write_files_atomically(files: dict[Path, str]) -> None:
+    """Write every file to a temporary sibling first, then rename them all.
+
+    Nothing is replaced unless every file was written in full; an existing file is
+    only ever replaced whole.
+    """
+    temps: list[tuple[Path, Path]] = []
+    try:
+        for path, text in files.items():
+            path.parent.mkdir(parents=True, exist_ok=True)
+            fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
+            with os.fdopen(fd, "w", encoding="utf-8", newline="\n") as fh:
+                fh.write(text)
+            os.chmod(tmp, 0o666 & ~_UMASK)
+            temps.append((Path(tmp), path))
+        for tmp, path in temps:
+            os.replace(tmp, path)
+    except OSError as exc:
+        for tmp, _ in temps:
+            tmp.unlink(missing_ok=True)
+        target = next(iter(files)).parent if files else Path(".")
+        raise InputError("--out", f"a writable directory ({exc.strerror})", str(target)) from None
+
+
+def _read_csv(path: Path) -> tuple[list[str], NDArray[np.float64]]:
+    try:
+        with path.open(encoding="utf-8") as fh:
+            header = fh.readline().strip()
+            names = [h.strip() for h in header.split(",")]
+            try:
+                data = np.loadtxt(fh, delimiter=",", ndmin=2, dtype=np.float64)
+            except ValueError as exc:
+                raise InputError(f"{path.name}", f"numeric CSV rows ({exc})") from None
+    except OSError as exc:
+        raise InputError("run", f"a readable run file ({exc.strerror})", str(path)) from None
+    if data.size and data.shape[1] != len(names):
+        raise InputError(f"{path.name}", f"{len(names)} values per row as in the header")
+    return names, data
+
+
+def load_run(path: str | Path, *, check_steps: bool = True) -> RunRecord:
+    """Load a run file (NAME.csv with NAME.json beside it) and validate it.
+
+    Raises `InputError` naming the problem for a missing column or sidecar field,
+    non-uniform time, NaN, counts that jump by more than one step between samples
+    (``check_steps``), or a sidecar that disagrees with the data.
+    """
+    path = Path(path)
+    if path.suffix == ".json":
+        path = path.with_suffix(".csv")
+    elif path.suffix != ".csv":
+        path = path.with_name(path.name + ".csv")
+    json_path = path.with_suffix(".json")
+    if not path.is_file():
+        raise InputError("run", "an existing NAME.csv run file", str(path))
+    if not json_path.is_file():
+        raise InputError("run", f"a sidecar {json_path.name} beside the CSV", str(json_path))
+    try:
+        side = json.loads(json_path.read_text(encoding="utf-8"))
+    except (OSError, json.JSONDecodeError) as exc:
+        raise InputError(json_path.name, f"valid JSON ({exc})") from None
+    for key, kind in REQUIRED_SIDECAR.items():
+        if key not in side:
+            raise InputError(f"{json_path.name}: {key}", f"present ({kind.__name__})")
+        ok = isinstance(side[key], kind) or (kind is float and isinstance(side[key], int))
+        if not ok or isinstance(side[key], bool):
+            raise InputError(f"{json_path.name}: {key}", f"a {kind.__name__}", side[key])
+    if side["format"] != FORMAT:
+        raise InputError(f"{json_path.name}: format", repr(FORMAT), side["format"])
+    if side["counts_per_rev"] <= 0:
+        raise InputError(f"{json_path.name}: counts_per_rev", "a positive integer", side["counts_per_rev"])
+
+    names, data = _read_csv(path)
+    for col in REQUIRED_COLUMNS:
+        if col not in names:
+            raise InputError(f"{path.name}: column {col}", "present in the header")
+    unknown = [n for n in names if n not in REQUIRED_COLUMNS + OPTIONAL_COLUMNS]
+    if unknown:
+        allowed = ", ".join(REQUIRED_COLUMNS + OPTIONAL_COLUMNS)
+        raise InputError(f"{path.name}: column {unknown[0]}", f"one of {allowed}")
+    if data.shape[0] < 2:
+        raise InputError(f"{path.name}", "at least 2 samples", data.shape[0])
+    cols = {n: data[:, i] for i, n in enumerate(names)}
+    for n, v in cols.items():
+        bad = ~np.isfinite(v)
+        if bad.any():
+            raise InputError(f"{path.name}: column {n}", "finite numbers (no NaN)", f"NaN/inf at row {int(np.argmax(bad)) + 1}")
+    t = cols["time_s"]
+    dt = np.diff(t)
+    period = (t[-1] - t[0]) / (len(t) - 1)
+    if not period > 0 or np.max(np.abs(dt - period)) > 1e-6 * period + 1e-12:
+        raise InputError(f"{path.name}: column time_s", "uniformly sampled and increasing")
+    counts_f = cols["encoder_counts"]
+    if np.any(counts_f != np.round(counts_f)):
+        raise InputError(f"{path.name}: column encoder_counts", "integers")
+    counts = counts_f.astype(np.int64)
+    if check_steps and len(counts) > 1:
+        jumps = np.abs(np.diff(counts))
+        if np.any(jumps > 1):
+            row = int(np.argmax(jumps > 1)) + 2
+            raise InputError(
+                f"{path.name}: column encoder_counts",
+                "changing by at most one count between samples",
+                f"a jump of {int(jumps.max())} at row {row}",
+            )
+    offset = side.get("offset_angle_rad")
+    delta = 2 * math.pi / side["counts_per_rev"]
+    if offset is not None and not (0 < offset < delta):
+        raise InputError(f"{json_path.name}: offset_angle_rad", f"in (0, {delta:.6g})", offset)
+    if offset is not None and "angle_true_rad" in cols:
+        expected = np.floor((cols["angle_true_rad"] + offset) / delta)
+        mismatch = float(np.mean(expected != counts))
+        if mismatch > 0.01:
+            raise InputError(
+                f"{json_path.name}",
+                "consistent with the CSV (counts_per_rev and offset_angle_rad reproduce encoder_counts from angle_true_rad)",
+                f"{100 * mismatch:.1f} % of samples disagree",
+            )
+    edges = None
+    if "edges_file" in side:
+        e_names, e_data = _read_csv(path.with_name(side["edges_file"]))
+        if e_names != ["time_s", "counts_after", "direction"]:
+            raise InputError(side["edges_file"], "columns time_s,counts_after,direction")
+        edges = EdgeEvents(
+            e_data[:, 0].copy() if e_data.size else np.zeros(0),
+            e_data[:, 1].astype(np.int64) if e_data.size else np.zeros(0, dtype=np.int64),
+            e_data[:, 2].astype(np.int64) if e_data.size else np.zeros(0, dtype=np.int64),
+        )
+    return RunRecord(
+        time_s=t.copy(),
+        command_V=cols["command_V"].copy(),
+        encoder_counts=counts,
+        counts_per_rev=int(side["counts_per_rev"]),
+        torque_per_volt_Nm_per_V=float(side["torque_per_volt_Nm_per_V"]),
+        description=str(side["description"]),
+        angle_true_rad=cols.get("angle_true_rad"),
+        reference_rad=cols.get("reference_rad"),
+        angle_ref_rad=cols.get("angle_ref_rad"),
+        edges=edges,
+        offset_angle_rad=offset,
+        model=side.get("model"),
+        metadata=side.get("metadata", {}),
+    )
