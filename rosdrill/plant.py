@@ -19,7 +19,19 @@ from rosdrill.errors import InputError
 
 __all__ = ["DEFAULT_MODEL_PATH", "MujocoPlant", "PlantParameters"]
 
-DEFAULT_MODEL_PATH = Path(__file__).resolve().parent.parent / "assets" / "rosdrill" / "rosdrill.xml"
+
+
+def _asset(relative: str) -> Path:
+    """A file of assets/: from the checkout, else from the installed package data."""
+    checkout = Path(__file__).resolve().parent.parent / "assets" / relative
+    if checkout.is_file():
+        return checkout
+    from importlib.resources import files
+
+    return Path(str(files("rosdrill_assets").joinpath(relative)))
+
+
+DEFAULT_MODEL_PATH = _asset("rosdrill/rosdrill.xml")
 _INTEGRATORS = {int(v): k.removeprefix("mjINT_") for k, v in mujoco.mjtIntegrator.__members__.items()}
 
 

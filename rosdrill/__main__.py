@@ -1,0 +1,5 @@
+import sys
+
+from rosdrill.cli import main
+
+sys.exit(main())

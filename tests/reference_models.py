@@ -1,0 +1,114 @@
+"""Exact references the MuJoCo plant is checked against (independent of MuJoCo)."""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable
+
+import numpy as np
+from scipy.integrate import solve_ivp
+from scipy.linalg import expm
+from scipy.optimize import brentq
+
+
+def coulomb_stick_peak(
+    torque: Callable[[float], float],
+    inertia: float,
+    viscous: float,
+    coulomb: float,
+    t_end: float,
+    n_dense: int = 4000,
+) -> tuple[float, np.ndarray, np.ndarray]:
+    """Rotor with exact Coulomb friction and true stick, from rest at 0.
+
+    J w' = tau(t) - b w - Fc sign(w) while slipping; while w = 0 it sticks as long as
+    |tau(t)| <= Fc. Slip phases are integrated with DOP853 at rtol 1e-12 and end on the
+    event w = 0; stick phases end where |tau| first exceeds Fc (brentq to 1e-15 s).
+    Returns the peak |theta| and a dense (t, theta) trace.
+    """
+    t, theta = 0.0, 0.0
+    ts: list[np.ndarray] = [np.array([0.0])]
+    ths: list[np.ndarray] = [np.array([0.0])]
+    sticking = True
+    sign = 0.0
+    while t < t_end:
+        if sticking:
+            grid = np.linspace(t, t_end, 200_001)
+            over = np.nonzero(np.abs([torque(x) for x in grid]) > coulomb)[0]
+            if len(over) == 0:
+                break
+            i = over[0]
+            t = t if i == 0 else brentq(lambda x: abs(torque(x)) - coulomb, grid[i - 1], grid[i], xtol=1e-15)
+            t += 1e-14
+            sign = math.copysign(1.0, torque(t))
+            sticking = False
+        else:
+            s = sign
+
+            def rhs(x: float, y: np.ndarray, s: float = s) -> list[float]:
+                return [y[1], (torque(x) - viscous * y[1] - coulomb * s) / inertia]
+
+            def stop(x: float, y: np.ndarray) -> float:
+                return y[1]
+
+            stop.terminal = True  # type: ignore[attr-defined]
+            stop.direction = -s  # type: ignore[attr-defined]
+            sol = solve_ivp(rhs, (t, t_end), [theta, 0.0], method="DOP853", rtol=1e-12, atol=1e-16,
+                            events=stop, dense_output=True)
+            tt = np.linspace(t, sol.t[-1], n_dense)
+            ts.append(tt)
+            ths.append(sol.sol(tt)[0])
+            theta, t = float(sol.y[0, -1]), float(sol.t[-1])
+            if sol.status == 1:
+                if abs(torque(t)) <= coulomb:
+                    sticking = True
+                else:
+                    sign = math.copysign(1.0, torque(t))
+    t_all = np.concatenate(ts)
+    th_all = np.concatenate(ths)
+    return float(np.max(np.abs(th_all))), t_all, th_all
+
+
+def zoh_rotor_response(
+    commands_V: np.ndarray,
+    period_s: float,
+    inertia: float,
+    viscous: float,
+    torque_per_volt: float,
+) -> tuple[np.ndarray, np.ndarray]:
+    """Exact angle and speed at the sample instants of J th'' + b th' = kt u, u held.
+
+    Exact discretisation x_{k+1} = Phi x_k + Gamma u_k with [Phi Gamma] from the
+    matrix exponential of the augmented system; from rest.
+    """
+    a = np.array([[0.0, 1.0, 0.0], [0.0, -viscous / inertia, torque_per_volt / inertia], [0.0, 0.0, 0.0]])
+    e = expm(a * period_s)
+    phi, gamma = e[:2, :2], e[:2, 2]
+    x = np.zeros(2)
+    th = np.empty(len(commands_V) + 1)
+    om = np.empty(len(commands_V) + 1)
+    th[0], om[0] = 0.0, 0.0
+    for k, u in enumerate(commands_V):
+        x = phi @ x + gamma * u
+        th[k + 1], om[k + 1] = x
+    return th, om
+
+
+def zoh_rotor_angle_at(
+    t: float, x0: np.ndarray, t0: float, u: float, inertia: float, viscous: float, torque_per_volt: float
+) -> float:
+    """Exact angle at t inside a hold interval starting at t0 from state x0."""
+    c = viscous / inertia
+    g = torque_per_volt * u / inertia
+    tau = t - t0
+    w0 = x0[1]
+    # w(t) = g/c + (w0 - g/c) e^{-c tau};  th = th0 + g/c tau + (w0 - g/c)(1 - e^{-c tau})/c
+    return float(x0[0] + g / c * tau + (w0 - g / c) * (-math.expm1(-c * tau)) / c)
+
+
+def fit_sinusoid(t: np.ndarray, y: np.ndarray, omega: float) -> tuple[float, float]:
+    """Amplitude and phase (rad) of y ~ A sin(omega t + phi) + polynomial drift (deg 2)."""
+    tc = t - t.mean()
+    basis = np.column_stack([np.sin(omega * t), np.cos(omega * t), np.ones_like(t), tc, tc**2])
+    coef, *_ = np.linalg.lstsq(basis, y, rcond=None)
+    return float(math.hypot(coef[0], coef[1])), float(math.atan2(coef[1], coef[0]))

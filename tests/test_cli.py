@@ -1,0 +1,90 @@
+"""The rosdrill CLI: the default experiment, and its answers to bad input."""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+ROOT = Path(__file__).resolve().parent.parent
+
+
+def rosdrill(*args: str, cwd: Path) -> subprocess.CompletedProcess[str]:
+    return subprocess.run([sys.executable, "-m", "rosdrill", *args], cwd=cwd, capture_output=True, text=True, timeout=300)
+
+
+def test_simulate_with_no_arguments_runs_the_ros_drill_case(tmp_path: Path) -> None:
+    res = rosdrill("simulate", "--summary-json", "summary.json", cwd=tmp_path)
+    assert res.returncode == 0, res.stderr
+    assert "A_enc" in res.stdout and "stroke A12" in res.stdout and "offset angle" in res.stdout
+    names = sorted(p.name for p in (tmp_path / "runs").iterdir())
+    assert names == ["run.csv", "run.edges.csv", "run.json", "run.rrd"]
+    summary = json.loads((tmp_path / "summary.json").read_text())
+    assert summary["a_enc_counts"] == 4
+    assert summary["counts_range"] == [-2, 2]
+    assert 0.27 < summary["a12_deg"] < 0.45  # (3 Delta, 5 Delta), eq. (6)
+    side = json.loads((tmp_path / "runs" / "run.json").read_text())
+    assert side["metadata"]["config"]["reference"] == {"amplitude_deg": 0.2, "frequency_hz": 500.0}
+
+
+BAD_CONFIGS = {
+    "unknown key": ("[loop]\nrate = 3\n", "loop.rate"),
+    "unknown section": ("[plnt]\nx = 1\n", "plnt"),
+    "non-positive resolution": ("[encoder]\ncounts_per_rev = 0\n", "encoder.counts_per_rev"),
+    "negative resolution": ("[encoder]\ncounts_per_rev = -4000\n", "encoder.counts_per_rev"),
+    "non-positive rate": ("[loop]\ncontrol_rate_hz = 0.0\n", "loop.control_rate_hz"),
+    "offset at resolution": ("[encoder]\noffset_angle_deg = 0.09\n", "encoder.offset_angle_deg"),
+    "offset negative": ("[encoder]\noffset_angle_deg = -0.01\n", "encoder.offset_angle_deg"),
+    "period not a multiple": ("[loop]\ncontrol_rate_hz = 30000.0\n", "loop.control_rate_hz"),
+    "model does not compile": ('[plant]\nmodel = "broken.xml"\n', "plant.model"),
+    "model missing": ('[plant]\nmodel = "nowhere.xml"\n', "plant.model"),
+    "unknown controller": ('[controller]\nname = "lqg"\n', "controller.name"),
+    "bad controller param": ("[controller.params]\nkp = 1.0\n", "controller.params.kp"),
+    "not toml": ("[loop\n", "--config"),
+}
+
+
+@pytest.mark.parametrize("case", sorted(BAD_CONFIGS))
+def test_bad_config_gets_one_line_exit_2_and_no_output(tmp_path: Path, case: str) -> None:
+    text, field = BAD_CONFIGS[case]
+    (tmp_path / "broken.xml").write_text("<mujoco><worldbody><body><joint type='hinge'/></body></wrldbody></mujoco>")
+    (tmp_path / "bad.toml").write_text(text)
+    res = rosdrill("simulate", "--config", "bad.toml", "--out", "out", cwd=tmp_path)
+    assert res.returncode == 2, (res.stdout, res.stderr)
+    lines = res.stderr.strip().splitlines()
+    assert len(lines) == 1, res.stderr
+    assert field in lines[0] and "Traceback" not in res.stderr
+    assert not (tmp_path / "out").exists() or not any((tmp_path / "out").iterdir())
+
+
+@pytest.mark.parametrize("out", ["file.txt/sub", "/proc/rosdrill-out"])
+def test_unwritable_output_path_is_refused(tmp_path: Path, out: str) -> None:
+    (tmp_path / "file.txt").write_text("x")
+    res = rosdrill("simulate", "--out", out, "--rerun", "none", cwd=tmp_path)
+    assert res.returncode == 2
+    assert "--out" in res.stderr and len(res.stderr.strip().splitlines()) == 1
+    assert "Traceback" not in res.stderr
+
+
+def test_bad_flags_get_one_line_and_exit_2(tmp_path: Path) -> None:
+    for args in (["simulate", "--seed", "-1"], ["simulate", "--rerun", "show"], ["simulate", "--bogus"]):
+        res = rosdrill(*args, cwd=tmp_path)
+        assert res.returncode == 2, args
+        assert len(res.stderr.strip().splitlines()) == 1, res.stderr
+        assert "Traceback" not in res.stderr
+
+
+def test_failed_run_loses_nothing_already_written(tmp_path: Path) -> None:
+    out = tmp_path / "out"
+    out.mkdir()
+    (tmp_path / "ok.toml").write_text("[loop]\nduration_s = 0.01\n")
+    assert rosdrill("simulate", "--config", "ok.toml", "--out", "out", cwd=tmp_path).returncode == 0
+    before = {p.name: hashlib.sha256(p.read_bytes()).hexdigest() for p in out.iterdir()}
+    (tmp_path / "bad.toml").write_text("[loop]\nduration_s = 0.01\ncontrol_rate_hz = 30000.0\n")
+    assert rosdrill("simulate", "--config", "bad.toml", "--out", "out", cwd=tmp_path).returncode == 2
+    after = {p.name: hashlib.sha256(p.read_bytes()).hexdigest() for p in out.iterdir()}
+    assert after == before

@@ -1,0 +1,156 @@
+"""Run file round trip and validation, the rerun recording, plug-in controllers."""
+
+from __future__ import annotations
+
+import json
+import math
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from controllers import available, make_controller
+from rosdrill.config import ExperimentConfig
+from rosdrill.errors import InputError
+from rosdrill.experiment import Experiment
+from rosdrill.record import load_run
+from rosdrill.rerun_log import RerunSink
+
+
+@pytest.fixture(scope="module")
+def short_run():  # type: ignore[no-untyped-def]
+    return Experiment(ExperimentConfig(duration_s=0.02), seed=3).run()
+
+
+def test_run_file_round_trips_exactly(tmp_path: Path, short_run) -> None:  # type: ignore[no-untyped-def]
+    paths = short_run.save(tmp_path / "r")
+    assert sorted(p.name for p in paths) == ["r.csv", "r.edges.csv", "r.json"]
+    back = load_run(tmp_path / "r.csv")
+    for name, value in short_run.channels().items():
+        np.testing.assert_array_equal(getattr(back, name), value, err_msg=name)
+    assert back.edges is not None and short_run.edges is not None
+    np.testing.assert_array_equal(back.edges.time_s, short_run.edges.time_s)
+    side = json.loads((tmp_path / "r.json").read_text())
+    assert side["format"] == "rosdrill-run/1"
+    assert side["counts_per_rev"] == 4000
+    assert side["offset_angle_rad"] == short_run.offset_angle_rad
+    for key in ("inertia_kg_m2", "viscous_Nm_s_per_rad", "coulomb_Nm"):
+        assert key in side["model"]
+    assert side["metadata"]["seed"] == 3 and "mujoco" in side["metadata"]["versions"]
+    header = (tmp_path / "r.csv").read_text().splitlines()[0].split(",")
+    assert header[:3] == ["time_s", "command_V", "encoder_counts"]
+
+
+def _write(tmp_path: Path, csv: str, side: dict) -> Path:  # type: ignore[type-arg]
+    (tmp_path / "x.csv").write_text(csv)
+    (tmp_path / "x.json").write_text(json.dumps(side))
+    return tmp_path / "x.csv"
+
+
+SIDE = {"format": "rosdrill-run/1", "counts_per_rev": 4000, "torque_per_volt_Nm_per_V": 0.01, "description": "t"}
+
+
+@pytest.mark.parametrize(
+    ("csv", "side", "match"),
+    [
+        ("time_s,command_V\n0,0\n1,0\n", SIDE, "column encoder_counts"),
+        ("time_s,command_V,encoder_counts\n0,0,0\n1,0,0\n3,0,0\n", SIDE, "uniformly sampled"),
+        ("time_s,command_V,encoder_counts\n0,nan,0\n1,0,0\n", SIDE, "NaN"),
+        ("time_s,command_V,encoder_counts\n0,0,0\n1,0,2\n", SIDE, "at most one count"),
+        ("time_s,command_V,encoder_counts\n0,0,0\n1,0,1\n", {**SIDE, "counts_per_rev": 0}, "counts_per_rev"),
+        ("time_s,command_V,encoder_counts\n0,0,0\n1,0,1\n", {k: v for k, v in SIDE.items() if k != "format"}, "format"),
+        ("time_s,command_V,encoder_counts,angle_true_rad\n0,0,0,0\n1,0,1,0\n2,0,1,0\n",
+         {**SIDE, "offset_angle_rad": 1e-4}, "disagree"),
+    ],
+)
+def test_bad_run_files_are_refused_with_the_problem_named(tmp_path: Path, csv: str, side: dict, match: str) -> None:  # type: ignore[type-arg]
+    with pytest.raises(InputError, match=match):
+        load_run(_write(tmp_path, csv, side))
+
+
+def test_a_foreign_run_file_loads(tmp_path: Path) -> None:
+    """A bench's file: required columns only, another rate, integer-valued counts."""
+    t = np.arange(100) / 5000.0
+    counts = np.round(2 * np.sin(2 * math.pi * 500 * t)).astype(int)
+    rows = "\n".join(f"{a:.6f},{0.1:.3f},{c}" for a, c in zip(t, counts, strict=True))
+    rec = load_run(_write(tmp_path, "time_s,command_V,encoder_counts\n" + rows + "\n", SIDE))
+    assert rec.sample_period_s == pytest.approx(2e-4)
+    assert rec.angle_true_rad is None and rec.edges is None
+    np.testing.assert_array_equal(rec.encoder_counts, counts)
+
+
+def test_recording_reads_back_with_the_logged_values(tmp_path: Path) -> None:
+    from rerun.chunk import RrdReader
+
+    path = tmp_path / "rec.rrd"
+    sink = RerunSink(f"save:{path}", notify=lambda m: None)
+    rec = Experiment(ExperimentConfig(duration_s=0.03), seed=5).run(sink=sink)
+    assert not path.exists()  # written under a temporary name until closed
+    sink.close()
+    got: dict[str, list[np.ndarray]] = {}
+    steps: dict[str, list[np.ndarray]] = {}
+    for chunk in RrdReader(path).stream():
+        batch = chunk.to_record_batch()
+        if "Scalars:scalars" not in batch.schema.names:
+            continue
+        values = np.concatenate([np.asarray(v, dtype=float) for v in batch.column("Scalars:scalars").to_pylist()])
+        got.setdefault(chunk.entity_path, []).append(values)
+        if "step" in batch.schema.names:
+            steps.setdefault(chunk.entity_path, []).append(np.asarray(batch.column("step").to_pylist()))
+    deg = 180 / math.pi
+    expected = {
+        "/plant/angle": rec.angle_true_rad * deg,
+        "/encoder/angle": rec.reading_rad * deg,
+        "/reference/angle": rec.reference_rad * deg,
+        "/controller/command": rec.command_V,
+    }
+    for entity, values in expected.items():
+        np.testing.assert_array_equal(np.concatenate(got[entity]), values, err_msg=entity)
+        np.testing.assert_array_equal(np.concatenate(steps[entity]), np.arange(len(values)))
+    assert rec.edges is not None
+    np.testing.assert_allclose(np.concatenate(got["/encoder/edges"]), rec.edges.counts_after * 0.09, rtol=1e-12)
+
+
+def test_spawn_without_display_saves_instead_without_stalling(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    monkeypatch.delenv("DISPLAY", raising=False)
+    monkeypatch.delenv("WAYLAND_DISPLAY", raising=False)
+    monkeypatch.setattr(sys, "platform", "linux")
+    messages: list[str] = []
+    t0 = time.perf_counter()
+    sink = RerunSink("spawn", fallback_path=tmp_path / "f.rrd", notify=messages.append)
+    assert time.perf_counter() - t0 < 2.0
+    assert sink.kind == "save" and "no display" in messages[0]
+    sink.close()
+    assert (tmp_path / "f.rrd").stat().st_size > 0
+
+
+@pytest.mark.parametrize("mode", ["save:", "serve:0", "serve:x", "view", ""])
+def test_bad_rerun_mode_is_refused(mode: str) -> None:
+    with pytest.raises(InputError, match="--rerun"):
+        RerunSink(mode)
+
+
+def test_a_controller_from_outside_the_project_plugs_in(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    """An installed distribution declaring the entry point is found by name."""
+    pkg = tmp_path / "site"
+    (pkg / "outside_law").mkdir(parents=True)
+    (pkg / "outside_law" / "__init__.py").write_text(
+        "class Bang:\n"
+        "    def __init__(self, level_V=1.0):\n        self.level_V = level_V\n"
+        "    def reset(self, context):\n        pass\n"
+        "    def step(self, time_s, measured_angle_rad, reference_rad, edges):\n"
+        "        return self.level_V if reference_rad > measured_angle_rad else -self.level_V\n"
+    )
+    dist = pkg / "outside_law-0.1.dist-info"
+    dist.mkdir()
+    (dist / "METADATA").write_text("Metadata-Version: 2.1\nName: outside-law\nVersion: 0.1\n")
+    (dist / "entry_points.txt").write_text("[rosdrill.controllers]\nbang = outside_law:Bang\n")
+    monkeypatch.syspath_prepend(str(pkg))
+    assert "bang" in available()
+    cfg = ExperimentConfig(duration_s=0.01, controller="bang", controller_params={"level_V": 2.0})
+    rec = Experiment(cfg, seed=0).run()
+    assert set(np.unique(rec.command_V)) <= {-2.0, 2.0}
+    with pytest.raises(InputError, match="controller.params.gain"):
+        make_controller("bang", gain=1.0)

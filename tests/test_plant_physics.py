@@ -1,0 +1,164 @@
+"""The MJCF drill against exact references: dry friction, and accuracy at 500 Hz."""
+
+from __future__ import annotations
+
+import math
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from rosdrill.plant import DEFAULT_MODEL_PATH, MujocoPlant
+from tests.reference_models import coulomb_stick_peak, fit_sinusoid, zoh_rotor_response
+
+
+def _variant(tmp_path: Path, replacements: dict[str, str]) -> Path:
+    text = DEFAULT_MODEL_PATH.read_text()
+    for old, new in replacements.items():
+        assert old in text, old
+        text = text.replace(old, new)
+    path = tmp_path / "variant.xml"
+    path.write_text(text)
+    return path
+
+
+MUJOCO_DEFAULT_FRICTION = {
+    'solreffriction="2e-5 1" solimpfriction="0.9999 0.9999 0.001 0.5 2"': "",
+}
+EULER_1E4 = {'timestep="1e-5" integrator="RK4"': 'timestep="1e-4" integrator="Euler"'}
+
+
+def creep_speed(plant: MujocoPlant, duration_s: float = 0.2) -> float:
+    """Mean speed over the second half of a run under half the friction torque."""
+    p = plant.parameters
+    plant.reset()
+    plant.set_command(0.5 * p.coulomb_Nm / p.torque_per_volt_Nm_per_V)
+    n = round(duration_s / p.timestep_s)
+    for _ in range(n // 2):
+        plant.step()
+    theta_mid, t_mid = plant.angle_rad, plant.time_s
+    for _ in range(n - n // 2):
+        plant.step()
+    return abs(plant.angle_rad - theta_mid) / (plant.time_s - t_mid)
+
+
+def test_dry_friction_holds_under_half_the_friction_torque() -> None:
+    plant = MujocoPlant()
+    assert creep_speed(plant) < 1e-6
+    assert abs(plant.velocity_rad_s) < 1e-6
+
+
+def test_mujoco_default_friction_creeps(tmp_path: Path) -> None:
+    """The check discriminates: MuJoCo's default solref/solimp fail it by far."""
+    plant = MujocoPlant(_variant(tmp_path, MUJOCO_DEFAULT_FRICTION))
+    assert creep_speed(plant) > 1e-4
+
+
+def stick_slip_peak(plant: MujocoPlant, frequency_hz: float, t_end_s: float) -> tuple[float, float]:
+    p = plant.parameters
+    amp = 2.0 * p.coulomb_Nm
+    omega = 2 * math.pi * frequency_hz
+    h = p.timestep_s
+    plant.reset()
+    peak = 0.0
+    for _ in range(round(t_end_s / h)):
+        # Torque held over each physics step at its mid-point value.
+        plant.set_command(amp * math.sin(omega * (plant.time_s + h / 2)) / p.torque_per_volt_Nm_per_V)
+        plant.step()
+        peak = max(peak, abs(plant.angle_rad))
+    ref, _, _ = coulomb_stick_peak(
+        lambda t: amp * math.sin(omega * t), p.inertia_kg_m2, p.viscous_Nm_s_per_rad, p.coulomb_Nm, t_end_s
+    )
+    return peak, ref
+
+
+def test_stick_slip_peak_matches_exact_coulomb_with_stick() -> None:
+    peak, ref = stick_slip_peak(MujocoPlant(), 50.0, 0.1)
+    assert abs(peak - ref) / ref < 0.02, (peak, ref)
+
+
+def test_mujoco_default_friction_stick_slip_is_wrong(tmp_path: Path) -> None:
+    """Regression guard for the model choice: the defaults are far off (>20 %)."""
+    peak, ref = stick_slip_peak(MujocoPlant(_variant(tmp_path, MUJOCO_DEFAULT_FRICTION)), 50.0, 0.1)
+    assert abs(peak - ref) / ref > 0.2, (peak, ref)
+
+
+def forced_response_error(plant: MujocoPlant, control_rate_hz: float = 20_000.0) -> tuple[float, float]:
+    """Amplitude (relative) and phase (deg) error of the 500 Hz steady state, friction off.
+
+    The command is a 500 Hz sinusoid held over each control period, as the loop holds
+    it; the reference is the exact solution of J th'' + b th' = kt u for that input.
+    """
+    plant.set_parameters(coulomb_Nm=0.0)
+    p = plant.parameters
+    n_sub = round(1.0 / (control_rate_hz * p.timestep_s))
+    period = n_sub * p.timestep_s
+    omega = 2 * math.pi * 500.0
+    n = round(0.12 / period)
+    t = np.arange(n) * period
+    u = 4.0 * np.sin(omega * t)
+    plant.reset()
+    theta = np.empty(n + 1)
+    theta[0] = plant.angle_rad
+    for k in range(n):
+        plant.set_command(u[k])
+        for _ in range(n_sub):
+            plant.step()
+        theta[k + 1] = plant.angle_rad
+    exact, _ = zoh_rotor_response(u, period, p.inertia_kg_m2, p.viscous_Nm_s_per_rad, p.torque_per_volt_Nm_per_V)
+    tt = np.arange(n + 1) * period
+    window = tt > tt[-1] - 10 / 500.0
+    amp_mj, ph_mj = fit_sinusoid(tt[window], theta[window], omega)
+    amp_ex, ph_ex = fit_sinusoid(tt[window], exact[window], omega)
+    dphi = math.degrees(math.remainder(ph_mj - ph_ex, 2 * math.pi))
+    return (amp_mj - amp_ex) / amp_ex, dphi
+
+
+def test_forced_response_at_500_hz_matches_exact_solution() -> None:
+    rel_amp, dphi_deg = forced_response_error(MujocoPlant())
+    assert abs(rel_amp) < 0.005, rel_amp
+    assert abs(dphi_deg) < 0.5, dphi_deg
+    # In fact RK4 at 1e-5 s is far better than the requirement:
+    assert abs(rel_amp) < 1e-5 and abs(dphi_deg) < 1e-3
+
+
+@pytest.mark.parametrize(
+    ("replacements", "rate_hz", "min_phase_error_deg"),
+    [
+        (EULER_1E4, 10_000.0, 5.0),  # semi-implicit Euler lags by omega h / 2 = 9 deg
+        ({'integrator="RK4"': 'integrator="Euler"'}, 20_000.0, 0.5),  # 0.9 deg at 1e-5 s
+    ],
+)
+def test_euler_fails_the_accuracy_check(
+    tmp_path: Path, replacements: dict[str, str], rate_hz: float, min_phase_error_deg: float
+) -> None:
+    """The check discriminates: Euler's phase lag omega h / 2 breaks the 0.5 deg bound."""
+    _, dphi_deg = forced_response_error(MujocoPlant(_variant(tmp_path, replacements)), control_rate_hz=rate_hz)
+    assert abs(dphi_deg) > min_phase_error_deg, dphi_deg
+
+
+def test_default_command_and_friction_share_are_plausible() -> None:
+    """0.2 deg at 500 Hz needs a command well inside +-10 V; friction is a minor share."""
+    p = MujocoPlant().parameters
+    omega = 2 * math.pi * 500.0
+    amp = math.radians(0.2)
+    torque_needed = amp * math.hypot(p.inertia_kg_m2 * omega**2, p.viscous_Nm_s_per_rad * omega)
+    command = torque_needed / p.torque_per_volt_Nm_per_V
+    assert command < 0.5 * p.command_limit_V, command
+    share = p.coulomb_Nm / torque_needed
+    assert 0.01 < share < 0.1, share
+
+
+@pytest.mark.parametrize("seed", [0, 1])
+def test_no_mujoco_warnings_under_pseudo_random_control(seed: int) -> None:
+    """Menagerie-style: step under random commands over the whole range, no warnings."""
+    plant = MujocoPlant()
+    rng = np.random.default_rng(seed)
+    limit = plant.parameters.command_limit_V
+    plant.reset()
+    for _ in range(400):
+        plant.set_command(float(rng.uniform(-1.2 * limit, 1.2 * limit)))  # also out of range
+        for _ in range(5):
+            plant.step()
+    assert plant.warnings() == {}
+    assert math.isfinite(plant.angle_rad)
