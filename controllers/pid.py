@@ -78,9 +78,7 @@ class PID:
 
     def reset(self, context: LoopContext) -> None:
         self._ts = context.control_period_s
-        self._limit = (
-            self.command_limit_V if self.command_limit_V is not None else context.command_limit_V
-        )
+        self._limit = self.command_limit_V if self.command_limit_V is not None else context.command_limit_V
         self._integral = 0.0
         self._derivative = 0.0
         self._previous = None
@@ -94,15 +92,12 @@ class PID:
         self._previous = signal
         tf_plus_ts = self.derivative_filter_s + self._ts
         self._derivative = (
-            self.derivative_filter_s * self._derivative
-            + self.kd_V_s_per_rad * (signal - previous)
+            self.derivative_filter_s * self._derivative + self.kd_V_s_per_rad * (signal - previous)
         ) / tf_plus_ts
         proportional = self.kp_V_per_rad * error
         candidate = self._integral + self.ki_V_per_rad_s * self._ts * error
         unsaturated = proportional + candidate + self._derivative
-        winding_out = (unsaturated > self._limit and error > 0) or (
-            unsaturated < -self._limit and error < 0
-        )
+        winding_out = (unsaturated > self._limit and error > 0) or (unsaturated < -self._limit and error < 0)
         if not winding_out:
             self._integral = candidate
         command = proportional + self._integral + self._derivative

@@ -103,7 +103,9 @@ def cmd_simulate(args: argparse.Namespace) -> int:
         f"(reading {summary['counts_range'][0]:+d} .. {summary['counts_range'][1]:+d}), last {summary['cycles']} cycles"
     )
     print(f"  stroke A12       = {summary['a12_deg']:.4f} deg (desired {summary['desired_a12_deg']:.4f})")
-    print(f"  bias A12-b       = {summary['bias_deg']:+.4f} deg (ideal (Δ-2a)/2 = {summary['ideal_bias_deg']:+.4f})")
+    print(
+        f"  bias A12-b       = {summary['bias_deg']:+.4f} deg (ideal (Δ-2a)/2 = {summary['ideal_bias_deg']:+.4f})"
+    )
     print(f"  command peak     = {summary['command_peak_V']:.2f} V")
     warnings = record.metadata.get("mujoco_warnings") or {}
     if warnings:
@@ -126,11 +128,15 @@ def cmd_simulate(args: argparse.Namespace) -> int:
 
 
 def build_parser() -> argparse.ArgumentParser:
-    parser = _Parser(prog="rosdrill", description="Physics-simulated testbed for the Ros-Drill micro-injector.")
+    parser = _Parser(
+        prog="rosdrill", description="Physics-simulated testbed for the Ros-Drill micro-injector."
+    )
     sub = parser.add_subparsers(dest="command", parser_class=_Parser, required=True)
 
     sim = sub.add_parser("simulate", help="run one closed-loop experiment and write the run file")
-    sim.add_argument("--config", metavar="FILE.toml", help="experiment configuration (default: the Ros-Drill case)")
+    sim.add_argument(
+        "--config", metavar="FILE.toml", help="experiment configuration (default: the Ros-Drill case)"
+    )
     sim.add_argument("--out", default="runs", metavar="DIR", help="output directory (default: runs)")
     sim.add_argument("--name", default="run", help="base name of the run file (default: run)")
     sim.add_argument(

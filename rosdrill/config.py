@@ -107,7 +107,9 @@ def parse_config(raw: dict[str, Any], base_dir: Path | None = None) -> Experimen
             raise InputError(section, "a table ([section])")
         for key in table:
             if key not in _SECTIONS[section]:
-                raise InputError(f"{section}.{key}", f"a known key of [{section}]: {', '.join(sorted(_SECTIONS[section]))}")
+                raise InputError(
+                    f"{section}.{key}", f"a known key of [{section}]: {', '.join(sorted(_SECTIONS[section]))}"
+                )
     run = raw.get("run", {})
     if "seed" in run:
         if isinstance(run["seed"], bool) or not isinstance(run["seed"], int) or run["seed"] < 0:
@@ -154,7 +156,11 @@ def parse_config(raw: dict[str, Any], base_dir: Path | None = None) -> Experimen
     for key in OVERRIDABLE:
         if key in plant:
             cfg.plant_overrides[key] = _number(
-                "plant", key, plant[key], nonneg=True, positive=key in ("inertia_kg_m2", "torque_per_volt_Nm_per_V")
+                "plant",
+                key,
+                plant[key],
+                nonneg=True,
+                positive=key in ("inertia_kg_m2", "torque_per_volt_Nm_per_V"),
             )
     ctl = raw.get("controller", {})
     if "name" in ctl:

@@ -41,12 +41,8 @@ class EdgeEvents:
     """
 
     time_s: NDArray[np.float64] = field(default_factory=lambda: np.zeros(0))
-    counts_after: NDArray[np.int64] = field(
-        default_factory=lambda: np.zeros(0, dtype=np.int64)
-    )
-    direction: NDArray[np.int64] = field(
-        default_factory=lambda: np.zeros(0, dtype=np.int64)
-    )
+    counts_after: NDArray[np.int64] = field(default_factory=lambda: np.zeros(0, dtype=np.int64))
+    direction: NDArray[np.int64] = field(default_factory=lambda: np.zeros(0, dtype=np.int64))
 
     def __len__(self) -> int:
         return int(self.time_s.shape[0])
@@ -62,9 +58,7 @@ class EdgeEvents:
         )
 
 
-def _hermite(
-    s: float, theta0: float, theta1: float, m0: float, m1: float
-) -> tuple[float, float]:
+def _hermite(s: float, theta0: float, theta1: float, m0: float, m1: float) -> tuple[float, float]:
     """Cubic Hermite value and derivative (per unit s) on s in [0, 1]."""
     s2 = s * s
     s3 = s2 * s
@@ -182,9 +176,7 @@ class Encoder:
 
     def __init__(self, counts_per_rev: int, offset_angle_rad: float) -> None:
         if not isinstance(counts_per_rev, (int, np.integer)) or counts_per_rev <= 0:
-            raise InputError(
-                "encoder.counts_per_rev", "a positive integer", counts_per_rev
-            )
+            raise InputError("encoder.counts_per_rev", "a positive integer", counts_per_rev)
         self.counts_per_rev = int(counts_per_rev)
         self.resolution_rad = 2.0 * math.pi / self.counts_per_rev
         if not (0.0 < offset_angle_rad < self.resolution_rad):
@@ -196,9 +188,7 @@ class Encoder:
         self.offset_angle_rad = float(offset_angle_rad)
 
     @classmethod
-    def with_random_offset(
-        cls, counts_per_rev: int, rng: np.random.Generator
-    ) -> Encoder:
+    def with_random_offset(cls, counts_per_rev: int, rng: np.random.Generator) -> Encoder:
         """Offset angle drawn uniformly in (0, delta) from the given generator."""
         delta = 2.0 * math.pi / counts_per_rev
         a = 0.0
@@ -214,8 +204,7 @@ class Encoder:
     def counts(self, angle_rad: NDArray[np.float64] | float) -> NDArray[np.int64]:
         """Counts floor((theta + a) / delta), elementwise."""
         return np.floor(
-            (np.asarray(angle_rad, dtype=np.float64) + self.offset_angle_rad)
-            / self.resolution_rad
+            (np.asarray(angle_rad, dtype=np.float64) + self.offset_angle_rad) / self.resolution_rad
         ).astype(np.int64)
 
     def count(self, angle_rad: float) -> int:
@@ -224,7 +213,7 @@ class Encoder:
 
     def reading(self, angle_rad: NDArray[np.float64] | float) -> NDArray[np.float64]:
         """Reading delta * floor((theta + a) / delta) in rad."""
-        return self.resolution_rad * self.counts(angle_rad)
+        return (self.resolution_rad * self.counts(angle_rad)).astype(np.float64)
 
     def edge_angle(self, k: int) -> float:
         """Angle of edge k, k delta - a (between counts k - 1 and k)."""

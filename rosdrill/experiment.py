@@ -105,7 +105,9 @@ class Experiment:
         return {
             "offset_angle_deg": rad_to_deg(self.encoder.offset_angle_rad),
             "offset_angle_over_resolution": self.encoder.offset_angle_rad / self.encoder.resolution_rad,
-            "ideal_bias_deg": rad_to_deg((self.encoder.resolution_rad - 2 * self.encoder.offset_angle_rad) / 2),
+            "ideal_bias_deg": rad_to_deg(
+                (self.encoder.resolution_rad - 2 * self.encoder.offset_angle_rad) / 2
+            ),
             "a_enc_counts": ss.a_enc_counts,
             "counts_range": [ss.counts_min, ss.counts_max],
             "a12_deg": rad_to_deg(ss.a12_rad),
@@ -114,4 +116,3 @@ class Experiment:
             "cycles": ss.cycles,
             "command_peak_V": float(np.max(np.abs(record.command_V))),
         }
-

@@ -55,8 +55,12 @@ def versions() -> dict[str, str]:
     import numpy
     import scipy
 
-    out = {"python": platform.python_version(), "mujoco": mujoco.__version__,
-           "numpy": numpy.__version__, "scipy": scipy.__version__}
+    out = {
+        "python": platform.python_version(),
+        "mujoco": mujoco.__version__,
+        "numpy": numpy.__version__,
+        "scipy": scipy.__version__,
+    }
     try:
         from importlib.metadata import version
 
@@ -123,7 +127,7 @@ def run_closed_loop(
             reference_frequency_hz=reference.frequency_hz,
         )
     )
-    time_s = np.arange(n) * period_s
+    time_s = np.arange(n, dtype=np.float64) * period_s
     angle = np.empty(n)
     counts = np.empty(n, dtype=np.int64)
     ref = np.empty(n)

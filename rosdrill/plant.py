@@ -20,7 +20,6 @@ from rosdrill.errors import InputError
 __all__ = ["DEFAULT_MODEL_PATH", "MujocoPlant", "PlantParameters"]
 
 
-
 def _asset(relative: str) -> Path:
     """A file of assets/: from the checkout, else from the installed package data."""
     checkout = Path(__file__).resolve().parent.parent / "assets" / relative
@@ -86,7 +85,9 @@ class MujocoPlant:
         self.model = _load_model(self.model_path)
         m = self.model
         if m.njnt != 1 or m.nv != 1:
-            raise InputError("plant.model", "a model with exactly one hinge or slide joint", f"{m.njnt} joints")
+            raise InputError(
+                "plant.model", "a model with exactly one hinge or slide joint", f"{m.njnt} joints"
+            )
         if m.nu != 1:
             raise InputError("plant.model", "a model with exactly one motor actuator", f"{m.nu} actuators")
         if int(m.jnt_type[0]) not in (int(mujoco.mjtJoint.mjJNT_HINGE), int(mujoco.mjtJoint.mjJNT_SLIDE)):

@@ -172,13 +172,13 @@ def write_files_atomically(files: dict[Path, str]) -> None:
     try:
         for path, text in files.items():
             path.parent.mkdir(parents=True, exist_ok=True)
-            fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
+            fd, tmp_name = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
             with os.fdopen(fd, "w", encoding="utf-8", newline="\n") as fh:
                 fh.write(text)
-            os.chmod(tmp, 0o666 & ~_UMASK)
-            temps.append((Path(tmp), path))
-        for tmp, path in temps:
-            os.replace(tmp, path)
+            os.chmod(tmp_name, 0o666 & ~_UMASK)
+            temps.append((Path(tmp_name), path))
+        for tmp, target_path in temps:
+            os.replace(tmp, target_path)
     except OSError as exc:
         for tmp, _ in temps:
             tmp.unlink(missing_ok=True)
@@ -248,7 +248,11 @@ def load_run(path: str | Path, *, check_steps: bool = True) -> RunRecord:
     for n, v in cols.items():
         bad = ~np.isfinite(v)
         if bad.any():
-            raise InputError(f"{path.name}: column {n}", "finite numbers (no NaN)", f"NaN/inf at row {int(np.argmax(bad)) + 1}")
+            raise InputError(
+                f"{path.name}: column {n}",
+                "finite numbers (no NaN)",
+                f"NaN/inf at row {int(np.argmax(bad)) + 1}",
+            )
     t = cols["time_s"]
     dt = np.diff(t)
     period = (t[-1] - t[0]) / (len(t) - 1)

@@ -84,7 +84,9 @@ class RerunSink:
         self.path: Path | None = None
         self._tmp: Path | None = None
         if kind == "spawn" and not has_display():
-            notify(f"rerun: no display found (DISPLAY/WAYLAND_DISPLAY unset); saving to {fallback_path} instead")
+            notify(
+                f"rerun: no display found (DISPLAY/WAYLAND_DISPLAY unset); saving to {fallback_path} instead"
+            )
             kind, arg = "save", str(fallback_path)
         if kind == "spawn" and shutil.which("rerun") is None:
             notify(f"rerun: no 'rerun' viewer executable on PATH; saving to {fallback_path} instead")
@@ -98,7 +100,9 @@ class RerunSink:
                 try:
                     parent.mkdir(parents=True, exist_ok=True)
                 except OSError as exc:
-                    raise InputError("--rerun", f"save:PATH with a writable directory ({exc.strerror})", str(self.path)) from None
+                    raise InputError(
+                        "--rerun", f"save:PATH with a writable directory ({exc.strerror})", str(self.path)
+                    ) from None
             if not os.access(parent, os.W_OK):
                 raise InputError("--rerun", "save:PATH with a writable directory", str(self.path))
             # Written beside the target and renamed on close: no partial .rrd is left.
@@ -123,7 +127,11 @@ class RerunSink:
         }
         for path, (name, color) in styles.items():
             rec.log(path, rr.SeriesLines(names=name, colors=[color]), static=True)
-        rec.log("encoder/edges", rr.SeriesPoints(names="edge (deg)", markers="circle", marker_sizes=2.0), static=True)
+        rec.log(
+            "encoder/edges",
+            rr.SeriesPoints(names="edge (deg)", markers="circle", marker_sizes=2.0),
+            static=True,
+        )
         try:
             import rerun.blueprint as rrb
 
@@ -162,7 +170,9 @@ class RerunSink:
             rr.send_columns(
                 "encoder/edges",
                 indexes=edge_idx,
-                columns=rr.Scalars.columns(scalars=edges.counts_after.astype(np.float64) * self.resolution_deg),
+                columns=rr.Scalars.columns(
+                    scalars=edges.counts_after.astype(np.float64) * self.resolution_deg
+                ),
                 recording=self.rec,
             )
 

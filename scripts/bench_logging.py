@@ -45,8 +45,12 @@ def main() -> None:
         t0 = time.perf_counter()
         for k in range(n):
             stream.set_time("step", sequence=k)
-            for path, v in (("plant/angle", rec.angle_true_rad[k]), ("encoder/angle", rec.reading_rad[k]),
-                            ("reference/angle", rec.reference_rad[k]), ("controller/command", rec.command_V[k])):
+            for path, v in (
+                ("plant/angle", rec.angle_true_rad[k]),
+                ("encoder/angle", rec.reading_rad[k]),
+                ("reference/angle", rec.reference_rad[k]),
+                ("controller/command", rec.command_V[k]),
+            ):
                 stream.log(path, rr.Scalars(float(v)))
         stream.flush()
         per_step_s = (time.perf_counter() - t0) / n * len(rec.time_s)
@@ -56,9 +60,14 @@ def main() -> None:
     print(f"control steps: {steps} ({args.duration_s} s simulated), median of {args.repeats}")
     print(f"simulation alone:            {sim:.3f} s  ({sim / steps * 1e6:.1f} us per control step)")
     print(f"block logging (send_columns): {log_cost:.3f} s  -> logging / simulation = {log_cost / sim:.3f}")
-    print(f"per-step rr.log (estimated): {per_step_s:.3f} s  -> logging / simulation = {per_step_s / sim:.2f}")
-    print(f"block logging is {per_step_s / max(log_cost, 1e-9):.0f}x cheaper than per-step rr.log"
-          if log_cost > 0 else "block logging cost below timer resolution")
+    print(
+        f"per-step rr.log (estimated): {per_step_s:.3f} s  -> logging / simulation = {per_step_s / sim:.2f}"
+    )
+    print(
+        f"block logging is {per_step_s / max(log_cost, 1e-9):.0f}x cheaper than per-step rr.log"
+        if log_cost > 0
+        else "block logging cost below timer resolution"
+    )
 
 
 if __name__ == "__main__":

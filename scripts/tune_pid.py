@@ -20,8 +20,17 @@ from rosdrill.loop import SinusoidReference, run_closed_loop
 from rosdrill.plant import MujocoPlant
 
 
-def loop_gain(w: np.ndarray, kp: float, ki: float, kd: float, tf: float, ts: float,
-              inertia: float, viscous: float, kt: float) -> np.ndarray:
+def loop_gain(
+    w: np.ndarray,
+    kp: float,
+    ki: float,
+    kd: float,
+    tf: float,
+    ts: float,
+    inertia: float,
+    viscous: float,
+    kt: float,
+) -> np.ndarray:
     s = 1j * w
     sd = (1 - np.exp(-s * ts)) / ts  # backward difference
     c = kp + ki / sd + kd * sd / (1 + tf * sd)
@@ -40,22 +49,50 @@ def main() -> None:
     par = MujocoPlant().parameters
     ts = 1 / a.rate_hz
     w = np.logspace(1, 5.3, 40_000)
-    lw = loop_gain(w, a.kp, a.ki, a.kd, a.tf, ts, par.inertia_kg_m2, par.viscous_Nm_s_per_rad,
-                   par.torque_per_volt_Nm_per_V)
+    lw = loop_gain(
+        w,
+        a.kp,
+        a.ki,
+        a.kd,
+        a.tf,
+        ts,
+        par.inertia_kg_m2,
+        par.viscous_Nm_s_per_rad,
+        par.torque_per_volt_Nm_per_V,
+    )
     i = int(np.argmin(np.abs(np.abs(lw) - 1)))
-    l500 = loop_gain(np.array([2 * math.pi * 500]), a.kp, a.ki, a.kd, a.tf, ts, par.inertia_kg_m2,
-                     par.viscous_Nm_s_per_rad, par.torque_per_volt_Nm_per_V)[0]
+    l500 = loop_gain(
+        np.array([2 * math.pi * 500]),
+        a.kp,
+        a.ki,
+        a.kd,
+        a.tf,
+        ts,
+        par.inertia_kg_m2,
+        par.viscous_Nm_s_per_rad,
+        par.torque_per_volt_Nm_per_V,
+    )[0]
     t500 = l500 / (1 + l500)
-    print(f"crossover {w[i] / 2 / math.pi:.0f} Hz, phase margin {180 + math.degrees(np.angle(lw[i])):.1f} deg")
+    print(
+        f"crossover {w[i] / 2 / math.pi:.0f} Hz, phase margin {180 + math.degrees(np.angle(lw[i])):.1f} deg"
+    )
     print(f"closed loop at 500 Hz: gain {abs(t500):.3f}, phase {math.degrees(np.angle(t500)):.1f} deg")
     delta = 2 * math.pi / 4000
     for frac in (0.1, 0.3, 0.5, 0.7, 0.9):
-        rec = run_closed_loop(MujocoPlant(), Encoder(4000, frac * delta), PID(a.kp, a.ki, a.kd, a.tf),
-                              SinusoidReference(math.radians(0.2), 500.0), control_rate_hz=a.rate_hz, duration_s=0.2)
+        rec = run_closed_loop(
+            MujocoPlant(),
+            Encoder(4000, frac * delta),
+            PID(a.kp, a.ki, a.kd, a.tf),
+            SinusoidReference(math.radians(0.2), 500.0),
+            control_rate_hz=a.rate_hz,
+            duration_s=0.2,
+        )
         ss = steady_state(rec, 500.0)
-        print(f"a = {frac:.1f} delta: reading {ss.counts_min:+d}..{ss.counts_max:+d}, A12 = {math.degrees(ss.a12_rad):.4f} deg, "
-              f"bias {math.degrees(ss.bias_rad):+.4f} deg (ideal {math.degrees((delta - 2 * frac * delta) / 2):+.4f}), "
-              f"peak command {np.abs(rec.command_V).max():.2f} V")
+        print(
+            f"a = {frac:.1f} delta: reading {ss.counts_min:+d}..{ss.counts_max:+d}, A12 = {math.degrees(ss.a12_rad):.4f} deg, "
+            f"bias {math.degrees(ss.bias_rad):+.4f} deg (ideal {math.degrees((delta - 2 * frac * delta) / 2):+.4f}), "
+            f"peak command {np.abs(rec.command_V).max():.2f} V"
+        )
 
 
 if __name__ == "__main__":

@@ -53,8 +53,16 @@ def coulomb_stick_peak(
 
             stop.terminal = True  # type: ignore[attr-defined]
             stop.direction = -s  # type: ignore[attr-defined]
-            sol = solve_ivp(rhs, (t, t_end), [theta, 0.0], method="DOP853", rtol=1e-12, atol=1e-16,
-                            events=stop, dense_output=True)
+            sol = solve_ivp(
+                rhs,
+                (t, t_end),
+                [theta, 0.0],
+                method="DOP853",
+                rtol=1e-12,
+                atol=1e-16,
+                events=stop,
+                dense_output=True,
+            )
             tt = np.linspace(t, sol.t[-1], n_dense)
             ts.append(tt)
             ths.append(sol.sol(tt)[0])

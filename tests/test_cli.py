@@ -14,7 +14,9 @@ ROOT = Path(__file__).resolve().parent.parent
 
 
 def rosdrill(*args: str, cwd: Path) -> subprocess.CompletedProcess[str]:
-    return subprocess.run([sys.executable, "-m", "rosdrill", *args], cwd=cwd, capture_output=True, text=True, timeout=300)
+    return subprocess.run(
+        [sys.executable, "-m", "rosdrill", *args], cwd=cwd, capture_output=True, text=True, timeout=300
+    )
 
 
 def test_simulate_with_no_arguments_runs_the_ros_drill_case(tmp_path: Path) -> None:
@@ -51,7 +53,9 @@ BAD_CONFIGS = {
 @pytest.mark.parametrize("case", sorted(BAD_CONFIGS))
 def test_bad_config_gets_one_line_exit_2_and_no_output(tmp_path: Path, case: str) -> None:
     text, field = BAD_CONFIGS[case]
-    (tmp_path / "broken.xml").write_text("<mujoco><worldbody><body><joint type='hinge'/></body></wrldbody></mujoco>")
+    (tmp_path / "broken.xml").write_text(
+        "<mujoco><worldbody><body><joint type='hinge'/></body></wrldbody></mujoco>"
+    )
     (tmp_path / "bad.toml").write_text(text)
     res = rosdrill("simulate", "--config", "bad.toml", "--out", "out", cwd=tmp_path)
     assert res.returncode == 2, (res.stdout, res.stderr)

@@ -53,7 +53,9 @@ def test_quantizer_is_the_half_resolution_offset() -> None:
     dtheta=st.floats(min_value=0.0, max_value=0.1),
 )
 @settings(max_examples=400, deadline=None)
-def test_reading_is_monotone_and_within_a_minus_delta_and_a(a_frac: float, theta: float, dtheta: float) -> None:
+def test_reading_is_monotone_and_within_a_minus_delta_and_a(
+    a_frac: float, theta: float, dtheta: float
+) -> None:
     enc = Encoder(CPR, a_frac * DELTA)
     a = enc.offset_angle_rad
     r0 = float(enc.reading(theta))
@@ -65,7 +67,9 @@ def test_reading_is_monotone_and_within_a_minus_delta_and_a(a_frac: float, theta
 
 
 def test_random_offset_is_uniform_in_open_interval_and_seeded() -> None:
-    draws = np.array([Encoder.with_random_offset(CPR, np.random.default_rng(s)).offset_angle_rad for s in range(2000)])
+    draws = np.array(
+        [Encoder.with_random_offset(CPR, np.random.default_rng(s)).offset_angle_rad for s in range(2000)]
+    )
     assert np.all((draws > 0) & (draws < DELTA))
     # Uniform: mean Delta/2 within 4 standard errors (Delta/sqrt(12 n)).
     assert abs(draws.mean() - DELTA / 2) < 4 * DELTA / math.sqrt(12 * len(draws))
@@ -117,8 +121,12 @@ def test_edge_times_of_a_sinusoid_within_1_us(a_frac: float) -> None:
     for i in range(round(t_end / h)):
         t0, t1 = i * h, (i + 1) * h
         ev = enc.edges_in_step(
-            t0, t1, amp * math.sin(omega * t0), amp * math.sin(omega * t1),
-            amp * omega * math.cos(omega * t0), amp * omega * math.cos(omega * t1),
+            t0,
+            t1,
+            amp * math.sin(omega * t0),
+            amp * math.sin(omega * t1),
+            amp * omega * math.cos(omega * t0),
+            amp * omega * math.cos(omega * t1),
         )
         times += list(ev.time_s)
         after += list(ev.counts_after)

@@ -49,7 +49,12 @@ def _write(tmp_path: Path, csv: str, side: dict) -> Path:  # type: ignore[type-a
     return tmp_path / "x.csv"
 
 
-SIDE = {"format": "rosdrill-run/1", "counts_per_rev": 4000, "torque_per_volt_Nm_per_V": 0.01, "description": "t"}
+SIDE = {
+    "format": "rosdrill-run/1",
+    "counts_per_rev": 4000,
+    "torque_per_volt_Nm_per_V": 0.01,
+    "description": "t",
+}
 
 
 @pytest.mark.parametrize(
@@ -60,12 +65,21 @@ SIDE = {"format": "rosdrill-run/1", "counts_per_rev": 4000, "torque_per_volt_Nm_
         ("time_s,command_V,encoder_counts\n0,nan,0\n1,0,0\n", SIDE, "NaN"),
         ("time_s,command_V,encoder_counts\n0,0,0\n1,0,2\n", SIDE, "at most one count"),
         ("time_s,command_V,encoder_counts\n0,0,0\n1,0,1\n", {**SIDE, "counts_per_rev": 0}, "counts_per_rev"),
-        ("time_s,command_V,encoder_counts\n0,0,0\n1,0,1\n", {k: v for k, v in SIDE.items() if k != "format"}, "format"),
-        ("time_s,command_V,encoder_counts,angle_true_rad\n0,0,0,0\n1,0,1,0\n2,0,1,0\n",
-         {**SIDE, "offset_angle_rad": 1e-4}, "disagree"),
+        (
+            "time_s,command_V,encoder_counts\n0,0,0\n1,0,1\n",
+            {k: v for k, v in SIDE.items() if k != "format"},
+            "format",
+        ),
+        (
+            "time_s,command_V,encoder_counts,angle_true_rad\n0,0,0,0\n1,0,1,0\n2,0,1,0\n",
+            {**SIDE, "offset_angle_rad": 1e-4},
+            "disagree",
+        ),
     ],
 )
-def test_bad_run_files_are_refused_with_the_problem_named(tmp_path: Path, csv: str, side: dict, match: str) -> None:  # type: ignore[type-arg]
+def test_bad_run_files_are_refused_with_the_problem_named(
+    tmp_path: Path, csv: str, side: dict, match: str
+) -> None:  # type: ignore[type-arg]
     with pytest.raises(InputError, match=match):
         load_run(_write(tmp_path, csv, side))
 
@@ -95,7 +109,9 @@ def test_recording_reads_back_with_the_logged_values(tmp_path: Path) -> None:
         batch = chunk.to_record_batch()
         if "Scalars:scalars" not in batch.schema.names:
             continue
-        values = np.concatenate([np.asarray(v, dtype=float) for v in batch.column("Scalars:scalars").to_pylist()])
+        values = np.concatenate(
+            [np.asarray(v, dtype=float) for v in batch.column("Scalars:scalars").to_pylist()]
+        )
         got.setdefault(chunk.entity_path, []).append(values)
         if "step" in batch.schema.names:
             steps.setdefault(chunk.entity_path, []).append(np.asarray(batch.column("step").to_pylist()))
@@ -110,10 +126,14 @@ def test_recording_reads_back_with_the_logged_values(tmp_path: Path) -> None:
         np.testing.assert_array_equal(np.concatenate(got[entity]), values, err_msg=entity)
         np.testing.assert_array_equal(np.concatenate(steps[entity]), np.arange(len(values)))
     assert rec.edges is not None
-    np.testing.assert_allclose(np.concatenate(got["/encoder/edges"]), rec.edges.counts_after * 0.09, rtol=1e-12)
+    np.testing.assert_allclose(
+        np.concatenate(got["/encoder/edges"]), rec.edges.counts_after * 0.09, rtol=1e-12
+    )
 
 
-def test_spawn_without_display_saves_instead_without_stalling(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+def test_spawn_without_display_saves_instead_without_stalling(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
     monkeypatch.delenv("DISPLAY", raising=False)
     monkeypatch.delenv("WAYLAND_DISPLAY", raising=False)
     monkeypatch.setattr(sys, "platform", "linux")
@@ -132,7 +152,9 @@ def test_bad_rerun_mode_is_refused(mode: str) -> None:
         RerunSink(mode)
 
 
-def test_a_controller_from_outside_the_project_plugs_in(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+def test_a_controller_from_outside_the_project_plugs_in(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
     """An installed distribution declaring the entry point is found by name."""
     pkg = tmp_path / "site"
     (pkg / "outside_law").mkdir(parents=True)

@@ -32,7 +32,9 @@ class OpenLoop:
     def reset(self, context: LoopContext) -> None:
         self.edges_seen = []
 
-    def step(self, time_s: float, measured_angle_rad: float, reference_rad: float, edges: EdgeEvents) -> float:
+    def step(
+        self, time_s: float, measured_angle_rad: float, reference_rad: float, edges: EdgeEvents
+    ) -> float:
         self.edges_seen.append(edges)
         return self.amplitude_V * math.sin(self.omega * time_s)
 
@@ -57,7 +59,9 @@ def test_loop_edges_match_exact_crossings_of_the_held_input_response() -> None:
     rec = run_closed_loop(plant, enc, ctl, SinusoidReference(0.0, 500.0), duration_s=0.03)
     period = rec.sample_period_s
     u = rec.command_V
-    th, om = zoh_rotor_response(u, period, p.inertia_kg_m2, p.viscous_Nm_s_per_rad, p.torque_per_volt_Nm_per_V)
+    th, om = zoh_rotor_response(
+        u, period, p.inertia_kg_m2, p.viscous_Nm_s_per_rad, p.torque_per_volt_Nm_per_V
+    )
     # Sampled angles agree with the exact solution.
     np.testing.assert_allclose(rec.angle_true_rad, th[:-1], atol=1e-12)
     # Exact crossing times: root of the exact in-interval solution.
@@ -69,8 +73,18 @@ def test_loop_edges_match_exact_crossings_of_the_held_input_response() -> None:
             level = kk * DELTA - enc.offset_angle_rad
 
             def f(t: float, k: int = k, level: float = level) -> float:
-                return zoh_rotor_angle_at(t, np.array([th[k], om[k]]), k * period, u[k], p.inertia_kg_m2,
-                                          p.viscous_Nm_s_per_rad, p.torque_per_volt_Nm_per_V) - level
+                return (
+                    zoh_rotor_angle_at(
+                        t,
+                        np.array([th[k], om[k]]),
+                        k * period,
+                        u[k],
+                        p.inertia_kg_m2,
+                        p.viscous_Nm_s_per_rad,
+                        p.torque_per_volt_Nm_per_V,
+                    )
+                    - level
+                )
 
             exact_times.append(brentq(f, k * period, (k + 1) * period, xtol=1e-15))
     assert rec.edges is not None
@@ -96,7 +110,13 @@ def test_same_seed_gives_the_same_run_to_the_last_bit() -> None:
 
 def test_pid_law_matches_hand_computation() -> None:
     ts = 1e-3
-    pid = PID(kp_V_per_rad=2.0, ki_V_per_rad_s=10.0, kd_V_s_per_rad=0.5, derivative_filter_s=4e-3, command_limit_V=100.0)
+    pid = PID(
+        kp_V_per_rad=2.0,
+        ki_V_per_rad_s=10.0,
+        kd_V_s_per_rad=0.5,
+        derivative_filter_s=4e-3,
+        command_limit_V=100.0,
+    )
     pid.reset(LoopContext(ts, DELTA, 10.0, 0.0, 1.0))
     errors = [0.1, 0.3, -0.2, 0.05]
     integ, deriv, prev, out = 0.0, 0.0, errors[0], []

@@ -105,7 +105,9 @@ def forced_response_error(plant: MujocoPlant, control_rate_hz: float = 20_000.0)
         for _ in range(n_sub):
             plant.step()
         theta[k + 1] = plant.angle_rad
-    exact, _ = zoh_rotor_response(u, period, p.inertia_kg_m2, p.viscous_Nm_s_per_rad, p.torque_per_volt_Nm_per_V)
+    exact, _ = zoh_rotor_response(
+        u, period, p.inertia_kg_m2, p.viscous_Nm_s_per_rad, p.torque_per_volt_Nm_per_V
+    )
     tt = np.arange(n + 1) * period
     window = tt > tt[-1] - 10 / 500.0
     amp_mj, ph_mj = fit_sinusoid(tt[window], theta[window], omega)
@@ -133,7 +135,9 @@ def test_euler_fails_the_accuracy_check(
     tmp_path: Path, replacements: dict[str, str], rate_hz: float, min_phase_error_deg: float
 ) -> None:
     """The check discriminates: Euler's phase lag omega h / 2 breaks the 0.5 deg bound."""
-    _, dphi_deg = forced_response_error(MujocoPlant(_variant(tmp_path, replacements)), control_rate_hz=rate_hz)
+    _, dphi_deg = forced_response_error(
+        MujocoPlant(_variant(tmp_path, replacements)), control_rate_hz=rate_hz
+    )
     assert abs(dphi_deg) > min_phase_error_deg, dphi_deg
 
 
