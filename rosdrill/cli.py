@@ -100,11 +100,16 @@ def cmd_simulate(args: argparse.Namespace) -> int:
     )
     print(
         f"  A_enc            = {summary['a_enc_counts']} counts "
-        f"(reading {summary['counts_range'][0]:+d} .. {summary['counts_range'][1]:+d}), last {summary['cycles']} cycles"
+        f"(reading {summary['counts_range'][0]:+d} .. {summary['counts_range'][1]:+d}), last {summary['cycles']} cycles, "
+        f"symmetric in {100 * summary['symmetric_fraction']:.0f} %"
     )
-    print(f"  stroke A12       = {summary['a12_deg']:.4f} deg (desired {summary['desired_a12_deg']:.4f})")
     print(
-        f"  bias A12-b       = {summary['bias_deg']:+.4f} deg (ideal (Δ-2a)/2 = {summary['ideal_bias_deg']:+.4f})"
+        f"  stroke A12       = {summary['a12_deg']:.4f} deg, mean per cycle (desired {summary['desired_a12_deg']:.4f})"
+    )
+    lo, hi = summary["bias_range_deg"]
+    print(
+        f"  bias A12-b       = {summary['bias_deg']:+.4f} deg, mean per cycle, range {lo:+.4f} .. {hi:+.4f} "
+        f"(ideal (Δ-2a)/2 = {summary['ideal_bias_deg']:+.4f})"
     )
     print(f"  command peak     = {summary['command_peak_V']:.2f} V")
     warnings = record.metadata.get("mujoco_warnings") or {}
@@ -127,6 +132,79 @@ def cmd_simulate(args: argparse.Namespace) -> int:
     return 0
 
 
+def _fmt(value: Any, unit: str) -> str:
+    if value is None:
+        return "-"
+    if isinstance(value, bool):
+        return "yes" if value else "no"
+    if unit == "deg":
+        return f"{float(value) * 180.0 / 3.141592653589793:+.5f}"
+    if unit == "us":
+        return f"{float(value) * 1e6:.2f}"
+    if unit == "frac":
+        return f"{float(value):.2f}"
+    return f"{value:g}" if isinstance(value, float) else str(value)
+
+
+def cmd_descriptors(args: argparse.Namespace) -> int:
+    from rosdrill.descriptors import PER_CYCLE_KEYS, describe
+    from rosdrill.record import load_run, write_files_atomically
+
+    record = load_run(args.run)
+    result = describe(record, args.frequency_hz)
+    data = result.as_dict()
+    data["run"] = str(args.run)
+    columns = [
+        ("cycle", "index", ""),
+        ("A_enc", "a_enc_counts", ""),
+        ("sym", "symmetric", ""),
+        ("w1 us", "w1_s", "us"),
+        ("w2 us", "w2_s", "us"),
+        ("A12 rec deg", "a12_reconstructed_rad", "deg"),
+        ("E_b rec deg", "bias_error_rad", "deg"),
+        ("A12 true deg", "a12_true_rad", "deg"),
+        ("bias true deg", "bias_true_rad", "deg"),
+    ]
+    print(
+        f"{args.run}: {len(result.cycles)} cycles at {result.frequency_hz:.4f} Hz ({result.frequency_source}), "
+        f"dwell times from {result.dwell_source}, settled from cycle {result.settled_from_cycle}"
+    )
+    print("  ".join(f"{name:>13}" for name, _, _ in columns))
+    rows = data["cycles"]
+    shown = rows if len(rows) <= 12 else rows[:5] + [None] + rows[-6:]
+    for row in shown:
+        if row is None:
+            print("  ".join(f"{'...':>13}" for _ in columns))
+            continue
+        print("  ".join(f"{_fmt(row.get(key), unit):>13}" for _, key, unit in columns))
+    mean = data["mean"]
+    print("mean (settled):")
+    units = {"w1_s": "us", "w2_s": "us", "symmetric": "frac"}
+    for key in PER_CYCLE_KEYS:
+        unit = units.get(key, "deg" if key.endswith("_rad") else "")
+        label = key.replace("_rad", "_deg").replace("_s", "_us") if unit in ("deg", "us") else key
+        if key == "symmetric":
+            label = "symmetric (fraction)"
+        print(f"  {label:<26} {_fmt(mean.get(key), unit)}")
+    if args.json:
+        write_files_atomically({Path(args.json): json.dumps(data, indent=2) + "\n"})
+        print(f"wrote {args.json}")
+    return 0
+
+
+def _positive_float(name: str) -> Callable[[str], float]:
+    def parse(text: str) -> float:
+        try:
+            value = float(text)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"{name} must be a number > 0 (got {text!r})") from None
+        if not value > 0 or value != value or value == float("inf"):
+            raise argparse.ArgumentTypeError(f"{name} must be a number > 0 (got {text!r})")
+        return value
+
+    return parse
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = _Parser(
         prog="rosdrill", description="Physics-simulated testbed for the Ros-Drill micro-injector."
@@ -147,6 +225,18 @@ def build_parser() -> argparse.ArgumentParser:
     sim.add_argument("--seed", type=_seed, help="seed of the offset-angle draw (overrides [run] seed)")
     sim.add_argument("--summary-json", metavar="PATH", help="also write the summary as JSON")
     sim.set_defaults(func=cmd_simulate)
+
+    desc = sub.add_parser(
+        "descriptors", help="per-cycle descriptors of a run file (stroke, bias, dwell times)"
+    )
+    desc.add_argument("run", metavar="RUN.csv", help="run file (NAME.csv with NAME.json beside it)")
+    desc.add_argument(
+        "--frequency-hz",
+        type=_positive_float("--frequency-hz"),
+        help="oscillation frequency (default: estimated)",
+    )
+    desc.add_argument("--json", metavar="OUT", help="write per-cycle values and their means as JSON")
+    desc.set_defaults(func=cmd_descriptors)
 
     for register in _EXTRA_COMMANDS:
         register(sub)

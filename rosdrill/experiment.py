@@ -10,6 +10,7 @@ import numpy as np
 
 from controllers import make_controller
 from rosdrill.config import ExperimentConfig
+from rosdrill.descriptors import describe
 from rosdrill.encoder import Encoder
 from rosdrill.loop import BlockSink, SinusoidReference, control_substeps, run_closed_loop
 from rosdrill.plant import MujocoPlant
@@ -21,42 +22,43 @@ __all__ = ["Experiment", "SteadyState", "steady_state"]
 
 @dataclass(frozen=True)
 class SteadyState:
-    """Motion over the last whole cycles of a run (Zhang & Gao eq. (2))."""
+    """Motion over the last whole cycles of a run, per-cycle means (Zhang & Gao eq. (2))."""
 
     cycles: int
     a_enc_counts: int
     counts_max: int
     counts_min: int
-    a12_rad: float  # A12 = A1 + A2, true peak-to-peak stroke
-    bias_rad: float  # A12-b = (A1 - A2) / 2
-
-    def as_dict(self) -> dict[str, Any]:
-        return {
-            "cycles": self.cycles,
-            "a_enc_counts": self.a_enc_counts,
-            "counts_max": self.counts_max,
-            "counts_min": self.counts_min,
-            "a12_rad": self.a12_rad,
-            "bias_rad": self.bias_rad,
-        }
+    symmetric_fraction: float
+    a12_rad: float  # mean over cycles of A12 = A1 + A2, true peak-to-peak stroke
+    bias_rad: float  # mean over cycles of A12-b = (A1 - A2) / 2
+    bias_min_rad: float
+    bias_max_rad: float
 
 
 def steady_state(record: RunRecord, frequency_hz: float, cycles: int = 20) -> SteadyState:
-    """Stroke and bias over the last ``cycles`` whole cycles (at most half the run)."""
-    period = 1.0 / frequency_hz
-    dt = record.sample_period_s
-    n_cycle = period / dt
-    total_cycles = int(len(record.time_s) / n_cycle)
-    use = max(1, min(cycles, total_cycles // 2))
-    start = len(record.time_s) - int(round(use * n_cycle))
-    counts = record.encoder_counts[start:]
-    out_max, out_min = int(counts.max()), int(counts.min())
-    if record.angle_true_rad is not None:
-        th = record.angle_true_rad[start:]
-        a1, a2 = float(th.max()), float(-th.min())
-    else:
-        a1 = a2 = math.nan
-    return SteadyState(use, out_max - out_min, out_max, out_min, a1 + a2, (a1 - a2) / 2.0)
+    """Per-cycle descriptors over the last ``cycles`` whole cycles (at most half the run).
+
+    ``counts_max``/``counts_min`` are the extremes over those cycles; a12 and bias are
+    per-cycle means, with the range of the per-cycle bias.
+    """
+    result = describe(record, frequency_hz)
+    use = result.cycles[-max(1, min(cycles, len(result.cycles) // 2)) :]
+    cmax = max(c.values["counts_max"] for c in use)
+    cmin = min(c.values["counts_min"] for c in use)
+    a12 = [c.values.get("a12_true_rad") for c in use]
+    bias = [c.values.get("bias_true_rad") for c in use]
+    known = a12[0] is not None
+    return SteadyState(
+        cycles=len(use),
+        a_enc_counts=cmax - cmin,
+        counts_max=cmax,
+        counts_min=cmin,
+        symmetric_fraction=float(np.mean([c.values["symmetric"] for c in use])),
+        a12_rad=float(np.mean(a12)) if known else math.nan,
+        bias_rad=float(np.mean(bias)) if known else math.nan,
+        bias_min_rad=float(np.min(bias)) if known else math.nan,
+        bias_max_rad=float(np.max(bias)) if known else math.nan,
+    )
 
 
 class Experiment:
@@ -110,8 +112,10 @@ class Experiment:
             ),
             "a_enc_counts": ss.a_enc_counts,
             "counts_range": [ss.counts_min, ss.counts_max],
+            "symmetric_fraction": ss.symmetric_fraction,
             "a12_deg": rad_to_deg(ss.a12_rad),
             "bias_deg": rad_to_deg(ss.bias_rad),
+            "bias_range_deg": [rad_to_deg(ss.bias_min_rad), rad_to_deg(ss.bias_max_rad)],
             "desired_a12_deg": 2 * self.config.amplitude_deg,
             "cycles": ss.cycles,
             "command_peak_V": float(np.max(np.abs(record.command_V))),
