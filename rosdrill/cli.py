@@ -192,6 +192,26 @@ def cmd_descriptors(args: argparse.Namespace) -> int:
     return 0
 
 
+def cmd_reproduce(args: argparse.Namespace) -> int:
+    from rosdrill.reproduce import paper_table, reproduce_all
+
+    out = Path(args.out)
+    _check_out_dir(out)
+    t0 = time.perf_counter()
+    results = reproduce_all(out, quick=args.quick)
+    wall = time.perf_counter() - t0
+    rows = paper_table(results)
+    w0 = max(len(r[0]) for r in rows)
+    w1 = max(len(r[1]) for r in rows)
+    print(f"{'claim':<{w0}}  {'paper':<{w1}}  reproduced")
+    for label, paper, ours in rows:
+        print(f"{label:<{w0}}  {paper:<{w1}}  {ours}")
+    print(
+        f"wrote {out / 'reproduce.json'} and the figures in {out} ({wall:.1f} s{', quick' if args.quick else ''})"
+    )
+    return 0
+
+
 def _positive_float(name: str) -> Callable[[str], float]:
     def parse(text: str) -> float:
         try:
@@ -237,6 +257,13 @@ def build_parser() -> argparse.ArgumentParser:
     )
     desc.add_argument("--json", metavar="OUT", help="write per-cycle values and their means as JSON")
     desc.set_defaults(func=cmd_descriptors)
+
+    rep = sub.add_parser("reproduce", help="reproduce every claim of the paper by simulation, with figures")
+    rep.add_argument(
+        "--out", default="reproduce", metavar="DIR", help="output directory (default: reproduce)"
+    )
+    rep.add_argument("--quick", action="store_true", help="fewer draws and shorter runs (what the tests use)")
+    rep.set_defaults(func=cmd_reproduce)
 
     for register in _EXTRA_COMMANDS:
         register(sub)

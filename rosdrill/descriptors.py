@@ -20,7 +20,9 @@ Per cycle:
   the three samples around each;
 - where the offset angle is known: ideal_bias_rad, epsilon_rad, in_prop1_interval,
   bias_error_true_rad, and c0_eq20_rad (eq. (20)) beside c0_measured_rad (the mean
-  reading over the cycle).
+  reading over the cycle: the exact integral of the reading between edge timestamps
+  where the run has them; the sample mean, resolution delta / samples-per-cycle,
+  otherwise).
 """
 
 from __future__ import annotations
@@ -179,6 +181,25 @@ def _dwells_from_edges(
     return float(w1), float(w2)
 
 
+def _mean_counts_from_edges(
+    edges: EdgeEvents, t0: float, t1: float, t_sample: float, count_at_sample: int
+) -> float:
+    """Exact time-average of the piecewise-constant count over [t0, t1), from edge times.
+
+    The count at t0 is the sampled count at t_sample (>= t0) undone by the edges in
+    between.
+    """
+    before = (edges.time_s >= t0) & (edges.time_s < t_sample)
+    count = count_at_sample - int(np.sum(edges.direction[before]))
+    sel = (edges.time_s >= t0) & (edges.time_s < t1)
+    area, t_prev = 0.0, t0
+    for t_e, after in zip(edges.time_s[sel], edges.counts_after[sel], strict=True):
+        area += count * (t_e - t_prev)
+        count, t_prev = int(after), float(t_e)
+    area += count * (t1 - t_prev)
+    return area / (t1 - t0)
+
+
 def describe(
     record: RunRecord,
     frequency_hz: float | None = None,
@@ -253,6 +274,8 @@ def describe(
             "bias_error_rad": eb_rec,
             "c0_measured_rad": float(delta * c.mean()),
         }
+        if edges is not None:
+            v["c0_measured_rad"] = delta * _mean_counts_from_edges(edges, c_t0, c_t1, float(t[i0]), int(c[0]))
         if true_angle is not None:
             th = true_angle[sl]
             tt = t[sl]

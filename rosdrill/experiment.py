@@ -45,9 +45,9 @@ def steady_state(record: RunRecord, frequency_hz: float, cycles: int = 20) -> St
     use = result.cycles[-max(1, min(cycles, len(result.cycles) // 2)) :]
     cmax = max(c.values["counts_max"] for c in use)
     cmin = min(c.values["counts_min"] for c in use)
-    a12 = [c.values.get("a12_true_rad") for c in use]
-    bias = [c.values.get("bias_true_rad") for c in use]
-    known = a12[0] is not None
+    known = use[0].values.get("a12_true_rad") is not None
+    a12 = np.array([c.values.get("a12_true_rad") for c in use], dtype=float) if known else np.zeros(0)
+    bias = np.array([c.values.get("bias_true_rad") for c in use], dtype=float) if known else np.zeros(0)
     return SteadyState(
         cycles=len(use),
         a_enc_counts=cmax - cmin,
