@@ -24,9 +24,11 @@ ENTRY_POINT_GROUP = "rosdrill.controllers"
 
 
 def _builtin() -> dict[str, Any]:
+    from controllers.adaptive import AdaptiveSteps
+    from controllers.dwell import DwellAmplitude
     from controllers.pid import PID
 
-    return {"pid": PID}
+    return {"pid": PID, "adaptive-steps": AdaptiveSteps, "dwell-amplitude": DwellAmplitude}
 
 
 def available() -> dict[str, Any]:

@@ -14,9 +14,13 @@ eta_bot = (c_min + 1) delta - a):
 Adding gives A12 = 2 (m - 1) delta / (cos omega w1 + cos omega w2) with
 m = c_max - c_min the reading's peak-to-peak in counts; for m = 2n this is the
 generalised eq. (4) (the paper prints n = 2: 6 delta). Subtracting gives
-c - (eta_top + eta_bot)/2 = A12 (cos omega w2 - cos omega w1) / 4, which for a
-symmetric reading (c_max = -c_min = n) is E_b, since (eta_top + eta_bot)/2 is then
-the ideal bias (delta - 2a)/2.
+c - (eta_top + eta_bot)/2 = A12 (cos omega w2 - cos omega w1) / 4, and since
+(eta_top + eta_bot)/2 = (delta - 2a)/2 + (c_max + c_min) delta / 2,
+
+    E_b = c - (delta - 2a)/2 = A12 (cos omega w2 - cos omega w1) / 4 + (c_max + c_min) delta / 2
+
+which for a symmetric reading (c_max = -c_min) is the form in the paper's README. The
+offset angle a cancels: E_b is observable from the reading and its timing alone.
 """
 
 from __future__ import annotations
@@ -101,17 +105,23 @@ def reconstruct_a12(
 
 
 def reconstruct_bias_error(
-    w1_s: ArrayLike, w2_s: ArrayLike, frequency_hz: float, a12_rad: ArrayLike
+    w1_s: ArrayLike,
+    w2_s: ArrayLike,
+    frequency_hz: float,
+    a12_rad: ArrayLike,
+    counts_sum: ArrayLike = 0,
+    resolution_rad: float = 0.0,
 ) -> FloatArray:
-    """E_b = A12 (cos omega w2 - cos omega w1) / 4 (from the same dwell times; not in the paper)."""
+    """E_b = A12 (cos omega w2 - cos omega w1) / 4 + (c_max + c_min) delta / 2.
+
+    From the same dwell times (not in the paper). ``counts_sum`` is c_max + c_min; it is
+    0 for a symmetric reading, where the second term vanishes.
+    """
     omega = 2.0 * math.pi * frequency_hz
-    return (
-        np.asarray(a12_rad, dtype=np.float64)
-        * (
-            np.cos(omega * np.asarray(w2_s, dtype=np.float64))
-            - np.cos(omega * np.asarray(w1_s, dtype=np.float64))
-        )
-        / 4.0
+    cos2 = np.cos(omega * np.asarray(w2_s, dtype=np.float64))
+    cos1 = np.cos(omega * np.asarray(w1_s, dtype=np.float64))
+    return np.asarray(a12_rad, dtype=np.float64) * (cos2 - cos1) / 4.0 + (
+        np.asarray(counts_sum, dtype=np.float64) * resolution_rad / 2.0
     )
 
 

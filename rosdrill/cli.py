@@ -212,6 +212,71 @@ def cmd_reproduce(args: argparse.Namespace) -> int:
     return 0
 
 
+def _positive_int(name: str) -> Callable[[str], int]:
+    def parse(text: str) -> int:
+        try:
+            value = int(text)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"{name} must be an integer >= 1 (got {text!r})") from None
+        if value < 1:
+            raise argparse.ArgumentTypeError(f"{name} must be an integer >= 1 (got {text!r})")
+        return value
+
+    return parse
+
+
+def cmd_montecarlo(args: argparse.Namespace) -> int:
+    from rosdrill.montecarlo import MonteCarloSettings, run_montecarlo
+    from rosdrill.record import write_files_atomically
+
+    params: dict[str, Any] = {}
+    for item in args.param or []:
+        if "=" not in item:
+            raise InputError("--param", "NAME=VALUE", item)
+        key, text = item.split("=", 1)
+        try:
+            params[key] = json.loads(text)
+        except json.JSONDecodeError:
+            params[key] = text
+    settings = MonteCarloSettings(args.controller, tuple(sorted(params.items())), duration_s=args.duration_s)
+    if args.json:
+        parent = Path(args.json).resolve().parent
+        if not parent.is_dir() or not os.access(parent, os.W_OK):
+            raise InputError("--json", "a path in a writable directory", args.json)
+
+    def progress(done: int, total: int) -> None:
+        if done == total or done % max(1, total // 20) == 0:
+            print(f"\r  {done}/{total} trials", end="" if done < total else "\n", file=sys.stderr, flush=True)
+
+    result = run_montecarlo(settings, args.trials, args.seed, workers=args.workers, progress=progress)
+    delta_deg = 360.0 / settings.counts_per_rev
+    print(
+        f"rosdrill montecarlo: controller {args.controller}, {result['trials']} trials, seed {args.seed}, "
+        f"offset a ~ U(0, Δ), plant ±{100 * settings.spread:.0f} %, {settings.duration_s} s each"
+    )
+    print(
+        f"  stroke error |A12 - 2A_d|/(2A_d): p50 {100 * result['stroke_error_p50']:.2f} %, "
+        f"p95 {100 * result['stroke_error_p95']:.2f} %, max {100 * result['stroke_error_max']:.2f} %"
+    )
+    print(
+        f"  bias error |E_b| p95: {result['bias_p95_rad'] * 180 / 3.141592653589793:.4f} deg "
+        f"({result['bias_p95_over_resolution']:.3f} Δ, Δ = {delta_deg:g} deg); "
+        f"|A12-b| p95 {result['bias_abs_p95_rad'] * 180 / 3.141592653589793:.4f} deg"
+    )
+    print(
+        f"  symmetric {2 * settings.n_steps}-step reading in all judged cycles: {100 * result['symmetric_fraction']:.1f} % of runs"
+    )
+    print(
+        f"  settling time (5-cycle mean within ±{100 * settings.settle_band:.0f} % of the final stroke): median {1e3 * result['settling_time_s']:.1f} ms, "
+        f"p95 {1e3 * result['settling_time_p95_s']:.1f} ms, unsettled {100 * result['unsettled_fraction']:.1f} %"
+    )
+    print(f"  wall time {result['wall_time_s']:.1f} s on {result['workers']} processes")
+    if args.json:
+        write_files_atomically({Path(args.json): json.dumps(result, indent=2) + "\n"})
+        print(f"  wrote {args.json}")
+    return 0
+
+
 def _positive_float(name: str) -> Callable[[str], float]:
     def parse(text: str) -> float:
         try:
@@ -264,6 +329,22 @@ def build_parser() -> argparse.ArgumentParser:
     )
     rep.add_argument("--quick", action="store_true", help="fewer draws and shorter runs (what the tests use)")
     rep.set_defaults(func=cmd_reproduce)
+
+    mc = sub.add_parser("montecarlo", help="Monte Carlo of a controller over offset angle and plant spread")
+    mc.add_argument("--controller", default="pid", help="controller name (default: pid)")
+    mc.add_argument(
+        "--trials", type=_positive_int("--trials"), default=200, help="number of closed loops (default: 200)"
+    )
+    mc.add_argument("--seed", type=_seed, default=0, help="seed (default: 0)")
+    mc.add_argument("--json", metavar="OUT", help="write the summary and every run as JSON")
+    mc.add_argument("--workers", type=_positive_int("--workers"), help="processes (default: all cores)")
+    mc.add_argument(
+        "--duration-s", type=_positive_float("--duration-s"), default=0.24, help="simulated time per run"
+    )
+    mc.add_argument(
+        "--param", action="append", metavar="NAME=VALUE", help="controller parameter (repeatable)"
+    )
+    mc.set_defaults(func=cmd_montecarlo)
 
     for register in _EXTRA_COMMANDS:
         register(sub)

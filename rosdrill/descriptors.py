@@ -258,7 +258,11 @@ def describe(
         else:
             w1, w2 = w1s, w2s
         a12_rec = float(analysis.reconstruct_a12(w1, w2, freq, m, delta)) if m >= 2 else math.nan
-        eb_rec = float(analysis.reconstruct_bias_error(w1, w2, freq, a12_rec)) if m >= 2 else math.nan
+        eb_rec = (
+            float(analysis.reconstruct_bias_error(w1, w2, freq, a12_rec, c_max + c_min, delta))
+            if m >= 2
+            else math.nan
+        )
         v: dict[str, Any] = {
             "counts_max": c_max,
             "counts_min": c_min,

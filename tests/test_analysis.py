@@ -66,7 +66,11 @@ def test_reconstruction_holds_for_an_asymmetric_reading() -> None:
     bias = 0.9 * DELTA  # far off the ideal bias: reading +3 / -2
     top, bot, w1, w2, _ = dense_dwell(a12, bias, a)
     assert top != -bot
-    assert float(analysis.reconstruct_a12(w1, w2, F, top - bot, DELTA)) == pytest.approx(a12, rel=1e-5)
+    rec = float(analysis.reconstruct_a12(w1, w2, F, top - bot, DELTA))
+    assert rec == pytest.approx(a12, rel=1e-5)
+    # E_b with the (c_max + c_min) delta / 2 term: the bias error of an asymmetric reading.
+    eb = float(analysis.reconstruct_bias_error(w1, w2, F, rec, top + bot, DELTA))
+    assert eb == pytest.approx(bias - float(analysis.ideal_bias(DELTA, a)), abs=1e-5 * a12)
 
 
 @pytest.mark.parametrize("n", [1, 2, 3])

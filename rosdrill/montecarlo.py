@@ -1,0 +1,176 @@
+"""Monte Carlo of a controller on the Ros-Drill case over offset angle and plant spread.
+
+Each trial: offset angle a ~ U(0, Delta); inertia, viscous damping, Coulomb friction
+and torque per volt each scaled by an independent U(1 - spread, 1 + spread); the
+closed loop from rest for ``duration_s``; outcome judged on the true angle over the
+last ``judge_cycles`` cycles. Trial i draws from ``default_rng([seed, i])``, so a
+trial's outcome does not depend on how many trials run or in which process.
+"""
+
+from __future__ import annotations
+
+import math
+import os
+import time
+from concurrent.futures import ProcessPoolExecutor
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+
+from controllers import make_controller
+from rosdrill.descriptors import describe
+from rosdrill.encoder import Encoder
+from rosdrill.errors import InputError
+from rosdrill.loop import SinusoidReference, run_closed_loop
+from rosdrill.plant import MujocoPlant
+
+__all__ = ["MonteCarloSettings", "run_montecarlo", "run_trial", "summarise"]
+
+
+@dataclass(frozen=True)
+class MonteCarloSettings:
+    controller: str
+    controller_params: tuple[tuple[str, Any], ...] = ()
+    amplitude_deg: float = 0.2
+    frequency_hz: float = 500.0
+    counts_per_rev: int = 4000
+    spread: float = 0.2
+    duration_s: float = 0.24
+    judge_cycles: int = 20
+    settle_band: float = 0.02
+    n_steps: int = 2
+
+
+def run_trial(settings: MonteCarloSettings, seed: int, index: int) -> dict[str, Any]:
+    """One closed loop; returns its parameters and outcome."""
+    rng = np.random.default_rng([seed, index])
+    delta = 2 * math.pi / settings.counts_per_rev
+    encoder = Encoder.with_random_offset(settings.counts_per_rev, rng)
+    nominal = MujocoPlant().parameters
+    factors = rng.uniform(1 - settings.spread, 1 + settings.spread, 4)
+    overrides = {
+        "inertia_kg_m2": nominal.inertia_kg_m2 * factors[0],
+        "viscous_Nm_s_per_rad": nominal.viscous_Nm_s_per_rad * factors[1],
+        "coulomb_Nm": nominal.coulomb_Nm * factors[2],
+        "torque_per_volt_Nm_per_V": nominal.torque_per_volt_Nm_per_V * factors[3],
+    }
+    plant = MujocoPlant(overrides=overrides)
+    controller = make_controller(settings.controller, **dict(settings.controller_params))
+    amp = math.radians(settings.amplitude_deg)
+    t0 = time.perf_counter()
+    rec = run_closed_loop(
+        plant,
+        encoder,
+        controller,
+        SinusoidReference(amp, settings.frequency_hz),
+        duration_s=settings.duration_s,
+    )
+    wall = time.perf_counter() - t0
+    d = describe(rec, settings.frequency_hz)
+    cycles = d.cycles
+    judged = cycles[-settings.judge_cycles :]
+    a12 = np.array([c.values["a12_true_rad"] for c in judged])
+    bias = np.array([c.values["bias_true_rad"] for c in judged])
+    eb = np.array([c.values["bias_error_true_rad"] for c in judged])
+    target = 2 * settings.n_steps
+    symmetric = all(c.values["symmetric"] and c.values["a_enc_counts"] == target for c in judged)
+    desired = 2 * amp
+    final = float(a12.mean())
+    # Settled: from the first cycle after which the 5-cycle moving mean of A12 stays
+    # within +-settle_band of the final stroke (per-cycle A12 ripples by a few percent).
+    all_a12 = np.array([c.values["a12_true_rad"] for c in cycles])
+    moving = np.convolve(all_a12, np.ones(5) / 5, mode="valid")  # moving[k]: cycles k..k+4
+    outside = np.nonzero(np.abs(moving - final) > settings.settle_band * final)[0]
+    if len(outside) == 0:
+        settling = cycles[0].t_start_s
+    elif outside[-1] + 1 < len(moving):
+        settling = cycles[outside[-1] + 1 + 4].t_start_s
+    else:
+        settling = math.nan  # never settled within the band
+    return {
+        "trial": index,
+        "offset_angle_rad": encoder.offset_angle_rad,
+        "offset_over_resolution": encoder.offset_angle_rad / delta,
+        **{f"{k}_factor": float(f) for k, f in zip(overrides, factors, strict=True)},
+        "a12_rad": final,
+        "stroke_error": abs(final - desired) / desired,
+        "stroke_error_signed": (final - desired) / desired,
+        "bias_rad": float(bias.mean()),
+        "bias_error_rad": float(eb.mean()),
+        "bias_error_ripple_rad": float(np.max(np.abs(eb - eb.mean()))),
+        "symmetric": bool(symmetric),
+        "settling_time_s": float(settling),
+        "command_peak_V": float(np.max(np.abs(rec.command_V))),
+        "mujoco_warnings": rec.metadata["mujoco_warnings"],
+        "wall_time_s": wall,
+    }
+
+
+def _trial_star(args: tuple[MonteCarloSettings, int, int]) -> dict[str, Any]:
+    return run_trial(*args)
+
+
+def summarise(runs: list[dict[str, Any]], resolution_rad: float) -> dict[str, Any]:
+    err = np.array([r["stroke_error"] for r in runs])
+    eb = np.abs([r["bias_error_rad"] for r in runs])
+    bias = np.abs([r["bias_rad"] for r in runs])
+    settle = np.array([r["settling_time_s"] for r in runs])
+    return {
+        "trials": len(runs),
+        "stroke_error_p50": float(np.percentile(err, 50)),
+        "stroke_error_p95": float(np.percentile(err, 95)),
+        "stroke_error_max": float(err.max()),
+        "stroke_error_min": float(err.min()),
+        # |E_b| = |A12-b - (Delta - 2a)/2|: the bias the encoder can observe and a
+        # controller can regulate. The absolute |A12-b| is reported beside it.
+        "bias_p95_rad": float(np.percentile(eb, 95)),
+        "bias_p95_over_resolution": float(np.percentile(eb, 95) / resolution_rad),
+        "bias_abs_p95_rad": float(np.percentile(bias, 95)),
+        "symmetric_fraction": float(np.mean([r["symmetric"] for r in runs])),
+        "settling_time_s": float(np.nanmedian(settle)) if np.isfinite(settle).any() else math.nan,
+        "settling_time_p95_s": float(np.nanpercentile(settle, 95)) if np.isfinite(settle).any() else math.nan,
+        "unsettled_fraction": float(np.mean(~np.isfinite(settle))),
+        "command_peak_max_V": float(max(r["command_peak_V"] for r in runs)),
+        "runs_with_mujoco_warnings": int(sum(bool(r["mujoco_warnings"]) for r in runs)),
+    }
+
+
+def run_montecarlo(
+    settings: MonteCarloSettings, trials: int, seed: int, workers: int | None = None, progress: Any = None
+) -> dict[str, Any]:
+    """Run ``trials`` trials on ``workers`` processes (default: all cores)."""
+    if trials < 1:
+        raise InputError("--trials", "an integer >= 1", trials)
+    make_controller(settings.controller, **dict(settings.controller_params))  # fail early on bad names
+    workers = workers or os.cpu_count() or 1
+    t0 = time.perf_counter()
+    jobs = [(settings, seed, i) for i in range(trials)]
+    runs: list[dict[str, Any]] = []
+    if workers == 1:
+        for job in jobs:
+            runs.append(_trial_star(job))
+            if progress:
+                progress(len(runs), trials)
+    else:
+        with ProcessPoolExecutor(max_workers=workers) as pool:
+            for r in pool.map(_trial_star, jobs, chunksize=max(1, trials // (8 * workers))):
+                runs.append(r)
+                if progress:
+                    progress(len(runs), trials)
+    wall = time.perf_counter() - t0
+    out = summarise(runs, 2 * math.pi / settings.counts_per_rev)
+    out.update(
+        {
+            "controller": settings.controller,
+            "controller_params": dict(settings.controller_params),
+            "seed": seed,
+            "workers": workers,
+            "wall_time_s": wall,
+            "duration_s": settings.duration_s,
+            "judge_cycles": settings.judge_cycles,
+            "spread": settings.spread,
+            "runs": runs,
+        }
+    )
+    return out
