@@ -277,6 +277,48 @@ def cmd_montecarlo(args: argparse.Namespace) -> int:
     return 0
 
 
+def cmd_bench(args: argparse.Namespace) -> int:
+    from rosdrill.bench import run_bench
+    from rosdrill.record import write_files_atomically
+
+    r = run_bench(n=args.n, threads=args.threads, quick=args.quick)
+    print(
+        f"rosdrill bench: rotor-steps (1e-5 s each) per second, N = {r['n']} batched on {r['threads']} threads, "
+        f"{r['machine']['cpu_count']} cores"
+    )
+    print(f"  scalar closed loop (N = 1)        {r['scalar_steps_per_s']:12.3e}")
+    print(f"  batched closed loop (N = {r['n']})   {r['batched_steps_per_s']:12.3e}")
+    print(f"  physics limit (bare mj_step)      {r['physics_limit_steps_per_s']:12.3e}")
+    print(f"  scipy solve_ivp closed loop       {r['scipy_steps_per_s']:12.3e}")
+    print(f"  batched / scalar  = {r['batched_over_scalar']:7.1f}   (target >= 10)")
+    print(f"  batched / limit   = {r['batched_over_limit']:7.2f}   (target >= 0.5)")
+    print(f"  batched / scipy   = {r['batched_over_scipy']:7.0f}   (target >= 100)")
+    if args.json:
+        write_files_atomically({Path(args.json): json.dumps(r, indent=2) + "\n"})
+        print(f"  wrote {args.json}")
+    return 0
+
+
+def cmd_sweep(args: argparse.Namespace) -> int:
+    from rosdrill.sweep import load_sweep, run_sweep
+
+    spec = load_sweep(args.sweep)
+    out = Path(args.out)
+    _check_out_dir(out)
+    t0 = time.perf_counter()
+    summary = run_sweep(
+        spec, out, scheduler=args.scheduler, workers=args.workers, progress=not args.no_progress
+    )
+    wall = time.perf_counter() - t0
+    print(
+        f"rosdrill sweep: {summary['runs']} runs in {summary['tasks']} tasks "
+        f"({summary['tasks_run_now']} run now, the rest found done) in {wall:.1f} s"
+        + (f" on {args.scheduler}" if args.scheduler else "")
+    )
+    print(f"  wrote {summary['results']}")
+    return 0
+
+
 def _positive_float(name: str) -> Callable[[str], float]:
     def parse(text: str) -> float:
         try:
@@ -345,6 +387,25 @@ def build_parser() -> argparse.ArgumentParser:
         "--param", action="append", metavar="NAME=VALUE", help="controller parameter (repeatable)"
     )
     mc.set_defaults(func=cmd_montecarlo)
+
+    be = sub.add_parser("bench", help="closed-loop throughput: scalar, batched, physics limit, scipy")
+    be.add_argument("--json", metavar="OUT", help="write the figures as JSON")
+    be.add_argument("--n", type=_positive_int("--n"), default=1000, help="batched drills (default: 1000)")
+    be.add_argument(
+        "--threads", type=_positive_int("--threads"), help="threads for the batch (default: cores)"
+    )
+    be.add_argument("--quick", action="store_true", help="shorter runs")
+    be.set_defaults(func=cmd_bench)
+
+    sw = sub.add_parser("sweep", help="grid or random sweep of run parameters to Parquet (resumable, Dask)")
+    sw.add_argument("sweep", metavar="SWEEP.toml", help="the sweep file")
+    sw.add_argument("--out", default="sweep", metavar="DIR", help="output directory (default: sweep)")
+    sw.add_argument(
+        "--scheduler", metavar="ADDRESS", help="a running Dask scheduler, e.g. tcp://127.0.0.1:8786"
+    )
+    sw.add_argument("--workers", type=_positive_int("--workers"), help="local processes (default: all cores)")
+    sw.add_argument("--no-progress", action="store_true", help="no progress bar")
+    sw.set_defaults(func=cmd_sweep)
 
     for register in _EXTRA_COMMANDS:
         register(sub)

@@ -122,6 +122,10 @@ def summarise(runs: list[dict[str, Any]], resolution_rad: float) -> dict[str, An
         "stroke_error_p95": float(np.percentile(err, 95)),
         "stroke_error_max": float(err.max()),
         "stroke_error_min": float(err.min()),
+        # Among runs whose reading is the symmetric 2n steps (the paper's band applies to these).
+        "stroke_error_max_symmetric": float(
+            max((r["stroke_error"] for r in runs if r["symmetric"]), default=math.nan)
+        ),
         # |E_b| = |A12-b - (Delta - 2a)/2|: the bias the encoder can observe and a
         # controller can regulate. The absolute |A12-b| is reported beside it.
         "bias_p95_rad": float(np.percentile(eb, 95)),

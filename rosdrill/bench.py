@@ -1,0 +1,116 @@
+"""Throughput of the closed loop, measured side by side in one run.
+
+Unit: rotor-steps per second, one rotor-step being one drill advanced by one physics
+timestep (1e-5 s of simulated time) with the loop around it. Same model and timestep
+throughout:
+
+- scalar: `rosdrill.loop.run_closed_loop`, N = 1, PID, encoder with edge capture;
+- batched: `rosdrill.batch.run_batched_loop`, N drills, vectorised PID and encoder;
+- physics limit: bare mj_step on the same batched models (same threads), no encoder,
+  no controller, no recording;
+- scipy: what a user would otherwise write, `scipy.integrate.solve_ivp` (RK45) over
+  each control interval of the same closed loop (same inertia, damping, Coulomb
+  friction as F_c tanh(omega / 1e-3 rad/s), encoder sampled at the control rate, PID).
+"""
+
+from __future__ import annotations
+
+import math
+import os
+import platform
+import time
+from typing import Any
+
+import numpy as np
+
+from controllers.base import LoopContext
+from controllers.pid import PID
+from rosdrill.batch import BatchEncoder, BatchPID, BatchPlant, run_batched_loop
+from rosdrill.encoder import EdgeEvents, Encoder
+from rosdrill.loop import SinusoidReference, run_closed_loop
+from rosdrill.plant import MujocoPlant
+
+__all__ = ["run_bench"]
+
+REF = SinusoidReference(math.radians(0.2), 500.0)
+DELTA = 2 * math.pi / 4000
+
+
+def _scalar(duration_s: float) -> float:
+    plant = MujocoPlant()
+    enc = Encoder(4000, 0.3 * DELTA)
+    t0 = time.perf_counter()
+    run_closed_loop(plant, enc, PID(), REF, duration_s=duration_s)
+    wall = time.perf_counter() - t0
+    return duration_s / plant.parameters.timestep_s / wall
+
+
+def _batched(n: int, duration_s: float, threads: int | None) -> tuple[float, float, int]:
+    plant = BatchPlant(n, threads=threads)
+    offsets = np.random.default_rng(0).uniform(0.01, 0.99, n) * DELTA
+    h = plant.nominal.timestep_s
+    t0 = time.perf_counter()
+    run_batched_loop(plant, BatchEncoder(4000, offsets), BatchPID(), REF, duration_s=duration_s)
+    loop = n * duration_s / h / (time.perf_counter() - t0)
+    plant.reset()
+    for d in plant.datas:
+        d.ctrl[:] = 3.0
+    steps = round(duration_s / h)
+    t0 = time.perf_counter()
+    plant.step_bare(steps)
+    limit = n * steps / (time.perf_counter() - t0)
+    threads_used = len(plant.models)
+    plant.close()
+    return loop, limit, threads_used
+
+
+def _scipy(duration_s: float) -> float:
+    from scipy.integrate import solve_ivp
+
+    p = MujocoPlant().parameters
+    j, b, fc, kt = p.inertia_kg_m2, p.viscous_Nm_s_per_rad, p.coulomb_Nm, p.torque_per_volt_Nm_per_V
+    enc = Encoder(4000, 0.3 * DELTA)
+    pid = PID()
+    period = 5e-5
+    pid.reset(LoopContext(period, DELTA, 10.0, REF.amplitude_rad, REF.frequency_hz))
+    x = np.zeros(2)
+    n = round(duration_s / period)
+    t0 = time.perf_counter()
+    for k in range(n):
+        t = k * period
+        u = min(max(pid.step(t, enc.resolution_rad * enc.count(x[0]), REF(t), EdgeEvents()), -10.0), 10.0)
+
+        def rhs(_t: float, y: np.ndarray, u: float = u) -> list[float]:
+            return [y[1], (kt * u - b * y[1] - fc * math.tanh(y[1] / 1e-3)) / j]
+
+        sol = solve_ivp(rhs, (t, t + period), x, method="RK45", rtol=1e-8, atol=1e-12)
+        x = sol.y[:, -1]
+    wall = time.perf_counter() - t0
+    return duration_s / p.timestep_s / wall
+
+
+def run_bench(n: int = 1000, threads: int | None = None, quick: bool = False) -> dict[str, Any]:
+    scalar_s = 0.01 if quick else 0.05
+    batched_s = 0.001 if quick else 0.004
+    scipy_s = 0.002 if quick else 0.01
+    _scalar(0.002)  # warm-up (imports, caches)
+    scalar = _scalar(scalar_s)
+    batched, limit, threads_used = _batched(n, batched_s, threads)
+    scipy_rate = _scipy(scipy_s)
+    return {
+        "scalar_steps_per_s": scalar,
+        "batched_steps_per_s": batched,
+        "physics_limit_steps_per_s": limit,
+        "scipy_steps_per_s": scipy_rate,
+        "batched_over_scalar": batched / scalar,
+        "batched_over_limit": batched / limit,
+        "batched_over_scipy": batched / scipy_rate,
+        "n": n,
+        "threads": threads_used,
+        "simulated_s": {"scalar": scalar_s, "batched": batched_s, "scipy": scipy_s},
+        "machine": {
+            "cpu_count": os.cpu_count(),
+            "platform": platform.platform(),
+            "processor": platform.processor(),
+        },
+    }

@@ -1,0 +1,436 @@
+"""Parameter sweeps: a grid or random design of runs, batched, resumable, on Dask.
+
+The sweep file (TOML)::
+
+    [sweep]
+    design = "random"          # or "grid"
+    runs = 10000               # random design: number of runs
+    seed = 0
+    duration_s = 0.2
+    judge_cycles = 20          # outcome over the last cycles
+    batch_size = 500           # drills per task (one batched MuJoCo model)
+
+    [fixed]                    # parameters every run shares (defaults: the Ros-Drill case)
+    amplitude_deg = 0.2
+    frequency_hz = 500.0
+    controller = "pid"
+
+    [vary]                     # random: {uniform = [lo, hi]}, {loguniform = [lo, hi]}, {choice = [...]}
+    offset_over_resolution = {uniform = [0.0, 1.0]}
+    # grid: a list of values, or {linspace = [lo, hi, n]}; the design is the product
+
+Parameters: ``offset_over_resolution`` (a / Delta, in (0, 1)), ``amplitude_deg``,
+``frequency_hz``, ``counts_per_rev``, ``controller``, plant parameters
+(``inertia_kg_m2``, ``viscous_Nm_s_per_rad``, ``coulomb_Nm``,
+``torque_per_volt_Nm_per_V``, or ``*_factor`` times the nominal value) and controller
+parameters as ``param.NAME`` (e.g. ``param.kp_V_per_rad``).
+
+Output in DIR: ``design.parquet`` (every run's parameters, with its ``run_id``),
+``parts/part-NNNNN.parquet`` (one per finished task, written to a temporary name and
+renamed), ``results.parquet`` (all rows, sorted by run_id) and ``sweep.json`` (the
+sweep file's hash and settings). Restarted on the same DIR with the same sweep file,
+it runs only the tasks without a part: nothing already written is redone or lost.
+Runs that share reference, encoder resolution and controller are batched together
+(`rosdrill.batch`); the PID is vectorised, other controllers run through a
+`ScalarBank`.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import itertools
+import json
+import math
+import os
+import tomllib
+from collections.abc import Callable
+from concurrent.futures import ProcessPoolExecutor, as_completed
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from rosdrill.errors import InputError
+
+__all__ = ["SweepSpec", "load_sweep", "run_sweep", "run_task"]
+
+PLANT_KEYS = ("inertia_kg_m2", "viscous_Nm_s_per_rad", "coulomb_Nm", "torque_per_volt_Nm_per_V")
+RUN_KEYS = {"offset_over_resolution", "amplitude_deg", "frequency_hz", "counts_per_rev", "controller"}
+RUN_KEYS |= set(PLANT_KEYS) | {f"{k}_factor" for k in PLANT_KEYS}
+GROUP_KEYS = ("amplitude_deg", "frequency_hz", "counts_per_rev", "controller")
+DEFAULTS: dict[str, Any] = {
+    "amplitude_deg": 0.2,
+    "frequency_hz": 500.0,
+    "counts_per_rev": 4000,
+    "controller": "pid",
+}
+
+
+@dataclass
+class SweepSpec:
+    design: str
+    runs: int
+    seed: int
+    duration_s: float
+    judge_cycles: int
+    batch_size: int
+    fixed: dict[str, Any]
+    vary: dict[str, Any]
+    source_hash: str
+
+    def settings(self) -> dict[str, Any]:
+        return {
+            "design": self.design,
+            "runs": self.runs,
+            "seed": self.seed,
+            "duration_s": self.duration_s,
+            "judge_cycles": self.judge_cycles,
+            "batch_size": self.batch_size,
+            "fixed": self.fixed,
+            "vary": self.vary,
+            "source_hash": self.source_hash,
+        }
+
+
+def _check_key(section: str, key: str) -> None:
+    if key in RUN_KEYS or key.startswith("param."):
+        return
+    raise InputError(f"{section}.{key}", f"a run parameter: {', '.join(sorted(RUN_KEYS))} or param.NAME")
+
+
+def load_sweep(path: str | Path) -> SweepSpec:
+    path = Path(path)
+    try:
+        text = path.read_bytes()
+        raw = tomllib.loads(text.decode("utf-8"))
+    except OSError as exc:
+        raise InputError("SWEEP.toml", f"a readable file ({exc.strerror})", str(path)) from None
+    except (tomllib.TOMLDecodeError, UnicodeDecodeError) as exc:
+        raise InputError("SWEEP.toml", f"valid TOML ({exc})", str(path)) from None
+    for section in raw:
+        if section not in ("sweep", "fixed", "vary"):
+            raise InputError(section, "one of the sections [sweep], [fixed], [vary]")
+    sw = raw.get("sweep", {})
+    allowed = {"design", "runs", "seed", "duration_s", "judge_cycles", "batch_size"}
+    for key in sw:
+        if key not in allowed:
+            raise InputError(f"sweep.{key}", f"one of {', '.join(sorted(allowed))}")
+    design = sw.get("design", "grid")
+    if design not in ("grid", "random"):
+        raise InputError("sweep.design", '"grid" or "random"', design)
+    ints = {
+        "runs": sw.get("runs", 0),
+        "seed": sw.get("seed", 0),
+        "judge_cycles": sw.get("judge_cycles", 20),
+        "batch_size": sw.get("batch_size", 500),
+    }
+    for key, value in ints.items():
+        if (
+            isinstance(value, bool)
+            or not isinstance(value, int)
+            or value < (0 if key in ("seed", "runs") else 1)
+        ):
+            raise InputError(
+                f"sweep.{key}",
+                "a non-negative integer" if key in ("seed", "runs") else "an integer >= 1",
+                value,
+            )
+    if design == "random" and ints["runs"] < 1:
+        raise InputError("sweep.runs", "an integer >= 1 for a random design", ints["runs"])
+    duration = sw.get("duration_s", 0.2)
+    if isinstance(duration, bool) or not isinstance(duration, (int, float)) or not duration > 0:
+        raise InputError("sweep.duration_s", "> 0", duration)
+    fixed = dict(raw.get("fixed", {}))
+    vary = dict(raw.get("vary", {}))
+    for key in fixed:
+        _check_key("fixed", key)
+    for key, spec in vary.items():
+        _check_key("vary", key)
+        if design == "grid":
+            if not (isinstance(spec, list) and spec) and not (
+                isinstance(spec, dict) and set(spec) == {"linspace"}
+            ):
+                raise InputError(
+                    f"vary.{key}", "a non-empty list of values or {linspace = [lo, hi, n]} for a grid"
+                )
+        elif not (
+            isinstance(spec, dict)
+            and len(spec) == 1
+            and next(iter(spec)) in ("uniform", "loguniform", "choice")
+        ):
+            raise InputError(
+                f"vary.{key}", "{uniform = [lo, hi]}, {loguniform = [lo, hi]} or {choice = [...]}"
+            )
+    return SweepSpec(
+        design,
+        ints["runs"],
+        ints["seed"],
+        float(duration),
+        ints["judge_cycles"],
+        ints["batch_size"],
+        fixed,
+        vary,
+        hashlib.sha256(text).hexdigest(),
+    )
+
+
+def _values(key: str, spec: Any) -> list[Any]:
+    if isinstance(spec, dict):
+        lo, hi, num = spec["linspace"]
+        return list(np.linspace(float(lo), float(hi), int(num)))
+    return list(spec)
+
+
+def expand_design(spec: SweepSpec) -> list[dict[str, Any]]:
+    """Every run's parameters, in run_id order."""
+    base = {**DEFAULTS, **spec.fixed}
+    rows: list[dict[str, Any]] = []
+    if spec.design == "grid":
+        keys = list(spec.vary)
+        grids = [_values(k, spec.vary[k]) for k in keys]
+        for combo in itertools.product(*grids) if keys else [()]:
+            rows.append({**base, **dict(zip(keys, combo, strict=True))})
+    else:
+        rng = np.random.default_rng(spec.seed)
+        draws: dict[str, list[Any]] = {}
+        for key, sp in spec.vary.items():
+            kind, arg = next(iter(sp.items()))
+            if kind == "uniform":
+                draws[key] = list(rng.uniform(float(arg[0]), float(arg[1]), spec.runs))
+            elif kind == "loguniform":
+                draws[key] = list(np.exp(rng.uniform(math.log(arg[0]), math.log(arg[1]), spec.runs)))
+            else:
+                draws[key] = [arg[i] for i in rng.integers(0, len(arg), spec.runs)]
+        for i in range(spec.runs):
+            rows.append({**base, **{k: v[i] for k, v in draws.items()}})
+    for i, row in enumerate(rows):
+        row["run_id"] = i
+        if "offset_over_resolution" not in row:
+            # Offsets drawn per run from its own seeded generator when not a swept parameter.
+            row["offset_over_resolution"] = float(np.random.default_rng([spec.seed, i]).uniform(0.0, 1.0))
+        f = row["offset_over_resolution"]
+        if not 0.0 < float(f) < 1.0:
+            raise InputError("offset_over_resolution", "in (0, 1) for every run", f)
+    return rows
+
+
+def make_tasks(rows: list[dict[str, Any]], batch_size: int) -> list[list[dict[str, Any]]]:
+    """Group runs that can share one batched loop, then cut groups into tasks."""
+    groups: dict[tuple[Any, ...], list[dict[str, Any]]] = {}
+    for row in rows:
+        groups.setdefault(tuple(row[k] for k in GROUP_KEYS), []).append(row)
+    tasks = []
+    for key in sorted(groups, key=lambda k: tuple(str(x) for x in k)):
+        g = groups[key]
+        tasks += [g[i : i + batch_size] for i in range(0, len(g), batch_size)]
+    return tasks
+
+
+def run_task(
+    rows: list[dict[str, Any]], duration_s: float, judge_cycles: int, threads: int = 1
+) -> list[dict[str, Any]]:
+    """Simulate one task (runs sharing reference and controller) and describe each run."""
+    from controllers import make_controller
+    from rosdrill.batch import BatchEncoder, BatchPID, BatchPlant, ScalarBank, run_batched_loop
+    from rosdrill.descriptors import describe
+    from rosdrill.loop import SinusoidReference
+    from rosdrill.plant import MujocoPlant
+
+    first = rows[0]
+    n = len(rows)
+    cpr = int(first["counts_per_rev"])
+    delta = 2 * math.pi / cpr
+    nominal = MujocoPlant().parameters
+    overrides: dict[str, np.ndarray] = {}
+    for key in PLANT_KEYS:
+        vals = np.full(n, getattr(nominal, key))
+        for i, r in enumerate(rows):
+            if key in r:
+                vals[i] = float(r[key])
+            elif f"{key}_factor" in r:
+                vals[i] = vals[i] * float(r[f"{key}_factor"])
+        overrides[key] = vals
+    plant = BatchPlant(n, overrides=overrides, threads=threads)
+    offsets = np.array([float(r["offset_over_resolution"]) * delta for r in rows])
+    params = sorted({k for r in rows for k in r if k.startswith("param.")})
+    name = str(first["controller"])
+    if name == "pid":
+        kw: dict[str, Any] = {k[6:]: np.array([float(r.get(k, np.nan)) for r in rows]) for k in params}
+        defaults = {
+            "kp_V_per_rad": 300.0,
+            "ki_V_per_rad_s": 3.0e4,
+            "kd_V_s_per_rad": 0.25,
+            "derivative_filter_s": 5.0e-5,
+        }
+        for k, v in kw.items():
+            if k not in defaults:
+                raise InputError(f"vary.param.{k}", f"a pid parameter: {', '.join(defaults)}")
+            kw[k] = np.where(np.isnan(v), defaults[k], v)
+        controller: Any = BatchPID(**kw)
+    else:
+        controller = ScalarBank(
+            [make_controller(name, **{k[6:]: r[k] for k in params if k in r}) for r in rows]
+        )
+    amp = math.radians(float(first["amplitude_deg"]))
+    freq = float(first["frequency_hz"])
+    res = run_batched_loop(
+        plant, BatchEncoder(cpr, offsets), controller, SinusoidReference(amp, freq), duration_s=duration_s
+    )
+    plant.close()
+    out = []
+    samples_per_cycle = res.metadata["control_rate_hz"] / freq
+    keep = int(min(len(res.time_s), round((judge_cycles + 1.5) * samples_per_cycle)))
+    for i, r in enumerate(rows):
+        rec = res.record(i)
+        sl = slice(len(rec.time_s) - keep, None)
+        rec.time_s, rec.command_V, rec.encoder_counts = (
+            rec.time_s[sl],
+            rec.command_V[sl],
+            rec.encoder_counts[sl],
+        )
+        rec.angle_true_rad = rec.angle_true_rad[sl]
+        rec.reference_rad = rec.reference_rad[sl]
+        d = describe(rec, freq)
+        judged = d.cycles[-judge_cycles:]
+        a12 = np.array([c.values["a12_true_rad"] for c in judged])
+        eb = np.array([c.values["bias_error_true_rad"] for c in judged])
+        a12_hat = np.array([c.values["a12_reconstructed_rad"] or np.nan for c in judged], dtype=float)
+        symmetric = [c.values["symmetric"] for c in judged]
+        cmax = max(c.values["counts_max"] for c in judged)
+        cmin = min(c.values["counts_min"] for c in judged)
+        row = {k: v for k, v in r.items()}
+        row.update(
+            {
+                "offset_angle_rad": float(offsets[i]),
+                **{f"{k}_used": float(overrides[k][i]) for k in PLANT_KEYS},
+                "a12_true_rad": float(a12.mean()),
+                "stroke_error": float(abs(a12.mean() - 2 * amp) / (2 * amp)) if amp > 0 else math.nan,
+                "bias_true_rad": float(np.mean([c.values["bias_true_rad"] for c in judged])),
+                "bias_error_rad": float(eb.mean()),
+                "a12_reconstructed_rad": float(np.nanmean(a12_hat))
+                if np.isfinite(a12_hat).any()
+                else math.nan,
+                "counts_max": int(cmax),
+                "counts_min": int(cmin),
+                "a_enc_counts": int(cmax - cmin),
+                "symmetric_fraction": float(np.mean(symmetric)),
+                "command_peak_V": float(np.max(np.abs(res.command_V[:, i]))),
+            }
+        )
+        out.append(row)
+    return out
+
+
+def _task_entry(args: tuple[list[dict[str, Any]], float, int]) -> list[dict[str, Any]]:
+    return run_task(*args)
+
+
+def _write_parquet(rows: Any, path: Path) -> None:
+    """Rows (list of dicts or a DataFrame) to Parquet, via a temporary name and a rename."""
+    import pandas as pd
+
+    frame = rows if isinstance(rows, pd.DataFrame) else pd.DataFrame(rows)
+    tmp = path.with_name(f".{path.name}.partial")
+    frame.to_parquet(tmp, index=False)
+    os.replace(tmp, path)
+
+
+def run_sweep(
+    spec: SweepSpec,
+    out_dir: Path,
+    *,
+    scheduler: str | None = None,
+    workers: int | None = None,
+    progress: bool = True,
+    on_task_done: Callable[[int], None] | None = None,
+) -> dict[str, Any]:
+    """Run the missing tasks of the sweep into out_dir; return a summary."""
+    import pandas as pd
+
+    out_dir.mkdir(parents=True, exist_ok=True)
+    parts = out_dir / "parts"
+    parts.mkdir(exist_ok=True)
+    manifest = out_dir / "sweep.json"
+    if manifest.exists():
+        old = json.loads(manifest.read_text())
+        if old.get("source_hash") != spec.source_hash:
+            raise InputError(
+                "--out",
+                "an empty directory or one holding this same sweep (its sweep.json differs)",
+                str(out_dir),
+            )
+    rows = expand_design(spec)
+    tasks = make_tasks(rows, spec.batch_size)
+    from rosdrill.record import write_files_atomically
+
+    write_files_atomically(
+        {
+            manifest: json.dumps(
+                {**spec.settings(), "tasks": len(tasks), "runs_total": len(rows)}, indent=2, default=str
+            )
+            + "\n"
+        }
+    )
+    design_path = out_dir / "design.parquet"
+    if not design_path.exists():
+        _write_parquet(rows, design_path)
+    todo = [i for i in range(len(tasks)) if not (parts / f"part-{i:05d}.parquet").exists()]
+    bar: Any = None
+    if progress:
+        from tqdm import tqdm
+
+        bar = tqdm(
+            total=len(rows),
+            initial=sum(len(tasks[i]) for i in range(len(tasks)) if i not in set(todo)),
+            unit="run",
+            desc="sweep",
+            dynamic_ncols=True,
+        )
+
+    def done(i: int, result: list[dict[str, Any]]) -> None:
+        _write_parquet(result, parts / f"part-{i:05d}.parquet")
+        if bar is not None:
+            bar.update(len(result))
+        if on_task_done is not None:
+            on_task_done(i)
+
+    args = [(tasks[i], spec.duration_s, spec.judge_cycles) for i in todo]
+    if scheduler:
+        from distributed import Client
+
+        try:
+            client = Client(scheduler, timeout="10s")
+        except OSError as exc:
+            raise InputError(
+                "--scheduler", f"the address of a running Dask scheduler ({exc})", scheduler
+            ) from None
+        try:
+            futures = {client.submit(_task_entry, a, pure=False): i for i, a in zip(todo, args, strict=True)}
+            from distributed import as_completed as dask_completed
+
+            for fut in dask_completed(futures):
+                done(futures[fut], fut.result())
+        finally:
+            client.close()
+    elif todo:
+        nproc = workers or os.cpu_count() or 1
+        if nproc == 1 or len(todo) == 1:
+            for i, a in zip(todo, args, strict=True):
+                done(i, _task_entry(a))
+        else:
+            with ProcessPoolExecutor(max_workers=min(nproc, len(todo))) as pool:
+                futs = {pool.submit(_task_entry, a): i for i, a in zip(todo, args, strict=True)}
+                for f in as_completed(futs):
+                    done(futs[f], f.result())
+    if bar is not None:
+        bar.close()
+    frames = [pd.read_parquet(parts / f"part-{i:05d}.parquet") for i in range(len(tasks))]
+    table = pd.concat(frames, ignore_index=True).sort_values("run_id").reset_index(drop=True)
+    _write_parquet(table, out_dir / "results.parquet")
+    return {
+        "runs": len(table),
+        "tasks": len(tasks),
+        "tasks_run_now": len(todo),
+        "results": str(out_dir / "results.parquet"),
+    }

@@ -1,0 +1,165 @@
+"""Sweeps: batched rows equal scalar runs, resumption loses nothing, Dask equals local."""
+
+from __future__ import annotations
+
+import json
+import math
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+import pytest
+
+from controllers.pid import PID
+from rosdrill.descriptors import describe
+from rosdrill.encoder import Encoder
+from rosdrill.errors import InputError
+from rosdrill.loop import SinusoidReference, run_closed_loop
+from rosdrill.plant import MujocoPlant
+from rosdrill.sweep import load_sweep, run_sweep
+
+SWEEP = """
+[sweep]
+design = "grid"
+duration_s = 0.03
+judge_cycles = 5
+batch_size = 2
+[fixed]
+frequency_hz = 500.0
+[vary]
+offset_over_resolution = [0.2, 0.6, 0.9]
+amplitude_deg = [0.18, 0.22]
+coulomb_Nm_factor = [1.0]
+"""
+
+
+def write(tmp: Path, text: str = SWEEP) -> Path:
+    p = tmp / "s.toml"
+    p.write_text(text)
+    return p
+
+
+def test_sweep_rows_match_independent_scalar_runs(tmp_path: Path) -> None:
+    spec = load_sweep(write(tmp_path))
+    summary = run_sweep(spec, tmp_path / "out", workers=1, progress=False)
+    table = pd.read_parquet(summary["results"])
+    assert len(table) == 6 and list(table["run_id"]) == list(range(6))
+    assert (tmp_path / "out" / "design.parquet").exists()
+    row = table[(table.offset_over_resolution == 0.6) & (table.amplitude_deg == 0.22)].iloc[0]
+    delta = 2 * math.pi / 4000
+    rec = run_closed_loop(
+        MujocoPlant(),
+        Encoder(4000, 0.6 * delta),
+        PID(),
+        SinusoidReference(math.radians(0.22), 500.0),
+        duration_s=0.03,
+    )
+    cycles = describe(rec, 500.0).cycles[-5:]
+    a12 = np.mean([c.values["a12_true_rad"] for c in cycles])
+    assert row.a12_true_rad == pytest.approx(a12, rel=1e-9)
+
+
+def test_killed_sweep_resumes_with_only_the_missing_runs(tmp_path: Path) -> None:
+    spec = load_sweep(write(tmp_path))
+    out = tmp_path / "out"
+
+    class Killed(Exception):
+        pass
+
+    def kill_after_first(i: int) -> None:
+        raise Killed
+
+    with pytest.raises(Killed):
+        run_sweep(spec, out, workers=1, progress=False, on_task_done=kill_after_first)
+    done_parts = sorted(p.name for p in (out / "parts").glob("part-*.parquet"))
+    assert len(done_parts) == 1
+    first = pd.read_parquet(out / "parts" / done_parts[0])
+    summary = run_sweep(spec, out, workers=1, progress=False)
+    assert summary["tasks"] == 4 and summary["tasks_run_now"] == 3  # 2 amplitude groups of 3, batches of 2
+    # The part written before the kill is kept as it was, and the whole equals a fresh run.
+    pd.testing.assert_frame_equal(pd.read_parquet(out / "parts" / done_parts[0]), first)
+    fresh = run_sweep(spec, tmp_path / "fresh", workers=1, progress=False)
+    pd.testing.assert_frame_equal(pd.read_parquet(summary["results"]), pd.read_parquet(fresh["results"]))
+    # Nothing left to do on a third call.
+    assert run_sweep(spec, out, workers=1, progress=False)["tasks_run_now"] == 0
+
+
+@pytest.mark.slow
+def test_sweep_on_a_dask_cluster_on_loopback_equals_the_local_sweep(tmp_path: Path) -> None:
+    from distributed import LocalCluster
+
+    spec = load_sweep(write(tmp_path))
+    local = run_sweep(spec, tmp_path / "local", workers=2, progress=False)
+    with LocalCluster(
+        host="127.0.0.1", n_workers=2, threads_per_worker=1, processes=True, dashboard_address=None
+    ) as cluster:
+        assert cluster.scheduler_address.startswith("tcp://127.0.0.1:")
+        res = subprocess.run(
+            [
+                sys.executable,
+                "-m",
+                "rosdrill",
+                "sweep",
+                str(tmp_path / "s.toml"),
+                "--out",
+                str(tmp_path / "dask"),
+                "--scheduler",
+                cluster.scheduler_address,
+                "--no-progress",
+            ],
+            capture_output=True,
+            text=True,
+            timeout=300,
+        )
+        assert res.returncode == 0, res.stderr
+    pd.testing.assert_frame_equal(
+        pd.read_parquet(tmp_path / "dask" / "results.parquet"), pd.read_parquet(local["results"])
+    )
+
+
+@pytest.mark.parametrize(
+    ("text", "field"),
+    [
+        ("[sweep]\ndesign = 'lattice'\n", "sweep.design"),
+        ("[sweep]\nspeed = 1\n", "sweep.speed"),
+        ("[vary]\nwobble = [1, 2]\n", "vary.wobble"),
+        ("[sweep]\ndesign = 'random'\nruns = 0\n", "sweep.runs"),
+        ("[sweep]\ndesign = 'random'\nruns = 3\n[vary]\namplitude_deg = [1, 2]\n", "vary.amplitude_deg"),
+        ("[extra]\n", "extra"),
+    ],
+)
+def test_bad_sweep_files_are_refused(tmp_path: Path, text: str, field: str) -> None:
+    with pytest.raises(InputError, match=field.replace(".", r"\.")):
+        load_sweep(write(tmp_path, text))
+
+
+def test_sweep_cli_refuses_a_directory_of_another_sweep(tmp_path: Path) -> None:
+    spec = load_sweep(write(tmp_path))
+    run_sweep(spec, tmp_path / "out", workers=1, progress=False)
+    other = write(tmp_path, SWEEP.replace("0.9]", "0.8]"))
+    res = subprocess.run(
+        [sys.executable, "-m", "rosdrill", "sweep", str(other), "--out", str(tmp_path / "out")],
+        capture_output=True,
+        text=True,
+        timeout=120,
+    )
+    assert res.returncode == 2 and "--out" in res.stderr and "Traceback" not in res.stderr
+    assert json.loads((tmp_path / "out" / "sweep.json").read_text())["runs_total"] == 6
+
+
+def test_bench_cli_reports_consistent_ratios(tmp_path: Path) -> None:
+    """Not a timing assertion: the command runs and its ratios are its own figures' ratios."""
+    out = tmp_path / "b.json"
+    res = subprocess.run(
+        [sys.executable, "-m", "rosdrill", "bench", "--quick", "--n", "64", "--json", str(out)],
+        capture_output=True,
+        text=True,
+        timeout=300,
+    )
+    assert res.returncode == 0, res.stderr
+    r = json.loads(out.read_text())
+    assert r["batched_over_scalar"] == pytest.approx(r["batched_steps_per_s"] / r["scalar_steps_per_s"])
+    assert r["batched_over_limit"] == pytest.approx(r["batched_steps_per_s"] / r["physics_limit_steps_per_s"])
+    assert r["batched_over_scipy"] == pytest.approx(r["batched_steps_per_s"] / r["scipy_steps_per_s"])
