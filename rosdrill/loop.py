@@ -139,6 +139,7 @@ def run_closed_loop(
 
     m, d = plant.model, plant.data
     qpos, qvel, ctrl = d.qpos, d.qvel, d.ctrl
+    act = plant.actuator_index
     h = params.timestep_s
     step = mujoco.mj_step
     count_of = encoder.count
@@ -156,7 +157,7 @@ def run_closed_loop(
         pending = []
         u = float(controller.step(t_k, encoder.resolution_rad * c_now, r_k, edges_k))
         command[k] = u
-        ctrl[0] = u
+        ctrl[act] = u
         for j in range(n_sub):
             step(m, d)
             theta1 = float(qpos[0])

@@ -88,8 +88,12 @@ class MujocoPlant:
             raise InputError(
                 "plant.model", "a model with exactly one hinge or slide joint", f"{m.njnt} joints"
             )
-        if m.nu != 1:
-            raise InputError("plant.model", "a model with exactly one motor actuator", f"{m.nu} actuators")
+        if m.nu < 1:
+            raise InputError("plant.model", "a model with a motor actuator (the amplifier)", "no actuators")
+        # The amplifier: the actuator named "amplifier", else the first. Others (a calibrated
+        # torque bias, say) are passive: their force does not depend on their control.
+        names = [m.actuator(i).name for i in range(m.nu)]
+        self.actuator_index = names.index("amplifier") if "amplifier" in names else 0
         if int(m.jnt_type[0]) not in (int(mujoco.mjtJoint.mjJNT_HINGE), int(mujoco.mjtJoint.mjJNT_SLIDE)):
             raise InputError("plant.model", "a model whose joint is a hinge or a slide")
         self.joint_type = "hinge" if int(m.jnt_type[0]) == int(mujoco.mjtJoint.mjJNT_HINGE) else "slide"
@@ -110,13 +114,14 @@ class MujocoPlant:
     @property
     def parameters(self) -> PlantParameters:
         m = self.model
-        limited = bool(m.actuator_ctrllimited[0])
+        a = self.actuator_index
+        limited = bool(m.actuator_ctrllimited[a])
         return PlantParameters(
             inertia_kg_m2=self.inertia_kg_m2(),
             viscous_Nm_s_per_rad=float(m.dof_damping[0]),
             coulomb_Nm=float(m.dof_frictionloss[0]),
-            torque_per_volt_Nm_per_V=float(m.actuator_gear[0, 0]),
-            command_limit_V=float(np.max(np.abs(m.actuator_ctrlrange[0]))) if limited else math.inf,
+            torque_per_volt_Nm_per_V=float(m.actuator_gear[a, 0]),
+            command_limit_V=float(np.max(np.abs(m.actuator_ctrlrange[a]))) if limited else math.inf,
             timestep_s=float(m.opt.timestep),
             integrator=_INTEGRATORS.get(int(m.opt.integrator), str(m.opt.integrator)),
         )
@@ -146,7 +151,7 @@ class MujocoPlant:
             elif name == "torque_per_volt_Nm_per_V":
                 if not value > 0:
                     raise InputError("plant.torque_per_volt_Nm_per_V", "> 0", value)
-                m.actuator_gear[0, 0] = value
+                m.actuator_gear[self.actuator_index, 0] = value
         # Derived constants (invweight0, used by the friction constraint's regulariser).
         mujoco.mj_setConst(m, self.data)
 
@@ -170,7 +175,7 @@ class MujocoPlant:
         return float(self.data.qvel[0])
 
     def set_command(self, command_V: float) -> None:
-        self.data.ctrl[0] = command_V
+        self.data.ctrl[self.actuator_index] = command_V
 
     def step(self) -> None:
         mujoco.mj_step(self.model, self.data)

@@ -1,0 +1,447 @@
+"""The library of candidate effects for calibration, one small class each.
+
+Every effect enters the inverse dynamic model (IDIM)
+
+    kt u_eff(t) = J q'' + b q' + Fc sign(q') + sum_effects columns . coefficients
+
+in one of three ways:
+
+- ``torque``: it adds regressor columns (functions of the measured motion or of time),
+  linear in its coefficients, possibly with one nonlinear parameter found by a
+  bounded 1-D search (a Stribeck velocity, a cogging period, a disturbance frequency);
+- ``input``: it changes the torque the command produces (a transport delay, a
+  first-order lag, a clip), with one nonlinear parameter;
+- ``encoder``: it changes how the counts follow the angle (hysteresis), fitted on the
+  counts against the reference angle, not on the torque.
+
+Each class also says how to read its parameters from the fitted coefficients (SI),
+how it acts in simulation (`apply_torque` / `apply_command`, used to generate bench
+runs), and what its signature is: the signal a person would plot the residual
+against to see it.
+
+Columns with the same key are shared: the constant column of `TorqueBias` and of
+`TorsionalStiffness` (its neutral angle) is one column, so the two are not separable
+on their own; the report says so.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from typing import ClassVar
+
+import numpy as np
+from numpy.typing import NDArray
+
+F64 = NDArray[np.float64]
+
+__all__ = ["EFFECTS", "Effect", "Signals", "library"]
+
+
+@dataclass
+class Signals:
+    """Full-rate signals of a run: position (filtered), its derivatives, the command."""
+
+    t: F64
+    q: F64
+    qd: F64
+    qdd: F64
+    u: F64  # command, V (held over each sample)
+    dt: float
+    torque_per_volt: float
+    joint: str  # "hinge" or "slide"
+    stroke: float  # peak-to-peak of q
+    speed_scale: float  # typical |q'| (90th percentile)
+
+
+class Effect:
+    """Base class: an effect with regressor columns and/or an input transform."""
+
+    name: ClassVar[str] = ""
+    kind: ClassVar[str] = "torque"
+    #: nonlinear parameter: (name, unit) or None
+    nonlinear: ClassVar[tuple[str, str] | None] = None
+    #: effects that must be in the model first (this one is defined relative to them)
+    requires: ClassVar[tuple[str, ...]] = ()
+    #: number of parameters (linear coefficients + nonlinear), for parsimony
+    n_params: ClassVar[int] = 1
+    doc_signature: ClassVar[str] = ""
+
+    def bounds(self, sig: Signals) -> tuple[float, float, bool]:
+        """(lo, hi, log-scale) of the nonlinear parameter on this data."""
+        raise NotImplementedError
+
+    def columns(self, sig: Signals, nl: float | None) -> dict[str, F64]:
+        return {}
+
+    def apply_input(self, u: F64, sig: Signals, nl: float) -> F64:
+        return u
+
+    def parameters(self, coef: dict[str, float], nl: float | None, units: dict[str, str]) -> dict[str, float]:
+        return {}
+
+    def signature(self, sig: Signals) -> F64:
+        """The signal to plot the residual against (same length as sig.t)."""
+        return np.zeros_like(sig.t)
+
+    # Simulation (bench runs): torque added to the joint, or the command transformed.
+    def apply_torque(self, q: float, qd: float, t: float, p: dict[str, float]) -> float:
+        return 0.0
+
+
+class Inertia(Effect):
+    name = "inertia"
+    doc_signature = "acceleration"
+
+    def columns(self, sig: Signals, nl: float | None) -> dict[str, F64]:
+        return {"qdd": sig.qdd}
+
+    def parameters(self, coef: dict[str, float], nl: float | None, units: dict[str, str]) -> dict[str, float]:
+        return {units["inertia"]: coef["qdd"]}
+
+    def signature(self, sig: Signals) -> F64:
+        return sig.qdd
+
+
+class ViscousDamping(Effect):
+    name = "viscous_damping"
+    doc_signature = "velocity"
+
+    def columns(self, sig: Signals, nl: float | None) -> dict[str, F64]:
+        return {"qd": sig.qd}
+
+    def parameters(self, coef: dict[str, float], nl: float | None, units: dict[str, str]) -> dict[str, float]:
+        return {units["viscous"]: coef["qd"]}
+
+    def signature(self, sig: Signals) -> F64:
+        return sig.qd
+
+
+class CoulombFriction(Effect):
+    name = "coulomb_friction"
+    doc_signature = "sign of velocity"
+
+    def columns(self, sig: Signals, nl: float | None) -> dict[str, F64]:
+        return {"sign_qd": np.sign(sig.qd)}
+
+    def parameters(self, coef: dict[str, float], nl: float | None, units: dict[str, str]) -> dict[str, float]:
+        return {units["coulomb"]: coef["sign_qd"]}
+
+    def signature(self, sig: Signals) -> F64:
+        return np.sign(sig.qd)
+
+
+class TorqueBias(Effect):
+    """A constant torque (gravity imbalance, amplifier offset)."""
+
+    name = "torque_bias"
+    doc_signature = "constant (mean of the residual)"
+
+    def columns(self, sig: Signals, nl: float | None) -> dict[str, F64]:
+        return {"const": np.ones_like(sig.t)}
+
+    def parameters(self, coef: dict[str, float], nl: float | None, units: dict[str, str]) -> dict[str, float]:
+        return {f"torque_bias_{units['torque']}": coef["const"]}
+
+    def signature(self, sig: Signals) -> F64:
+        return np.ones_like(sig.t)
+
+    def apply_torque(self, q: float, qd: float, t: float, p: dict[str, float]) -> float:
+        return -p["torque_bias"]  # the motor must supply it: the joint sees -bias
+
+
+class TorsionalStiffness(Effect):
+    """A spring to a neutral angle: k (q - q0)."""
+
+    name = "torsional_stiffness"
+    n_params = 2
+    doc_signature = "position"
+
+    def columns(self, sig: Signals, nl: float | None) -> dict[str, F64]:
+        return {"q": sig.q, "const": np.ones_like(sig.t)}
+
+    def parameters(self, coef: dict[str, float], nl: float | None, units: dict[str, str]) -> dict[str, float]:
+        k = coef["q"]
+        return {
+            f"stiffness_{units['stiffness']}": k,
+            f"neutral_{units['position']}": -coef["const"] / k if k else 0.0,
+        }
+
+    def signature(self, sig: Signals) -> F64:
+        return sig.q
+
+    def apply_torque(self, q: float, qd: float, t: float, p: dict[str, float]) -> float:
+        return -p["stiffness"] * (q - p.get("neutral", 0.0))
+
+
+class StribeckFriction(Effect):
+    """Friction above Coulomb near rest: (Fs - Fc) exp(-(q'/vs)^2) sign(q')."""
+
+    name = "stribeck_friction"
+    nonlinear = ("stribeck_velocity", "speed")
+    requires = ("coulomb_friction",)
+    n_params = 2
+    doc_signature = "sign of velocity, weighted to low speed"
+
+    def bounds(self, sig: Signals) -> tuple[float, float, bool]:
+        return 0.01 * sig.speed_scale, 1.0 * sig.speed_scale, True
+
+    def columns(self, sig: Signals, nl: float | None) -> dict[str, F64]:
+        assert nl is not None
+        return {"stribeck": np.exp(-((sig.qd / nl) ** 2)) * np.sign(sig.qd)}
+
+    def parameters(self, coef: dict[str, float], nl: float | None, units: dict[str, str]) -> dict[str, float]:
+        return {
+            f"stribeck_{units['torque']}": coef["stribeck"],
+            f"stribeck_velocity_{units['speed']}": float(nl or 0.0),
+        }
+
+    def signature(self, sig: Signals) -> F64:
+        return np.exp(-((sig.qd / (0.1 * sig.speed_scale)) ** 2)) * np.sign(sig.qd)
+
+    def apply_torque(self, q: float, qd: float, t: float, p: dict[str, float]) -> float:
+        return -p["stribeck"] * math.exp(-((qd / p["stribeck_velocity"]) ** 2)) * float(np.sign(qd))
+
+
+class AsymmetricFriction(Effect):
+    """Direction-dependent friction: extra Coulomb and viscous terms while q' > 0."""
+
+    name = "asymmetric_friction"
+    requires = ("coulomb_friction", "viscous_damping")
+    n_params = 2
+    doc_signature = "velocity positive / negative"
+
+    def columns(self, sig: Signals, nl: float | None) -> dict[str, F64]:
+        pos = (sig.qd > 0).astype(np.float64)
+        return {"pos": pos, "qd_pos": sig.qd * pos}
+
+    def parameters(self, coef: dict[str, float], nl: float | None, units: dict[str, str]) -> dict[str, float]:
+        # torque = Fc sign(q') + p 1(q' > 0) + (Fv + pv 1(q' > 0)) q' (+ bias):
+        # moving up Fc+ = Fc + p, moving down Fc- = Fc; likewise for the viscous term.
+        fc, fv = coef.get("sign_qd", 0.0), coef.get("qd", 0.0)
+        c = units["coulomb"].split("_", 1)[1]
+        v = units["viscous"].split("_", 1)[1]
+        return {
+            f"coulomb_pos_{c}": fc + coef["pos"],
+            f"coulomb_neg_{c}": fc,
+            f"viscous_pos_{v}": fv + coef["qd_pos"],
+            f"viscous_neg_{v}": fv,
+        }
+
+    def signature(self, sig: Signals) -> F64:
+        return (sig.qd > 0).astype(np.float64) - 0.5
+
+    def apply_torque(self, q: float, qd: float, t: float, p: dict[str, float]) -> float:
+        return -p["coulomb_extra_pos"] if qd > 0 else 0.0
+
+
+class InputDelay(Effect):
+    """Transport delay of the command: the torque follows u(t - tau)."""
+
+    name = "input_delay"
+    kind = "input"
+    nonlinear = ("delay", "s")
+    doc_signature = "command lagged by the delay"
+
+    def bounds(self, sig: Signals) -> tuple[float, float, bool]:
+        return 0.0, 8.0 * sig.dt, False
+
+    def apply_input(self, u: F64, sig: Signals, nl: float) -> F64:
+        # u is the held command, value u[k] on [t_k, t_k+1): delayed staircase at t_k.
+        shift = nl / sig.dt
+        k = np.arange(len(u)) - shift
+        i0 = np.floor(k).astype(int)
+        frac = k - i0
+        i0c = np.clip(i0, 0, len(u) - 1)
+        i1c = np.clip(i0 + 1, 0, len(u) - 1)
+        return (1 - frac) * u[i0c] + frac * u[i1c]
+
+    def parameters(self, coef: dict[str, float], nl: float | None, units: dict[str, str]) -> dict[str, float]:
+        return {"input_delay_s": float(nl or 0.0)}
+
+    def signature(self, sig: Signals) -> F64:
+        return np.gradient(sig.u, sig.dt) * sig.dt
+
+
+class MotorInductance(Effect):
+    """First-order lag of torque behind the command: tau_e T' + T = kt u (L/R)."""
+
+    name = "motor_inductance"
+    kind = "input"
+    nonlinear = ("electrical_time_constant", "s")
+    doc_signature = "rate of change of the command"
+
+    def bounds(self, sig: Signals) -> tuple[float, float, bool]:
+        return 0.05 * sig.dt, 10.0 * sig.dt, True
+
+    def apply_input(self, u: F64, sig: Signals, nl: float) -> F64:
+        from scipy.signal import lfilter
+
+        a = math.exp(-sig.dt / nl)
+        # Exact response of the lag to the held input, sampled at t_k.
+        x = lfilter([0.0, 1 - a], [1.0, -a], u)
+        return x
+
+    def parameters(self, coef: dict[str, float], nl: float | None, units: dict[str, str]) -> dict[str, float]:
+        return {"electrical_time_constant_s": float(nl or 0.0)}
+
+    def signature(self, sig: Signals) -> F64:
+        return np.gradient(sig.u, sig.dt) * sig.dt
+
+
+class CommandSaturation(Effect):
+    """The amplifier clips at +-u_sat below the logged command."""
+
+    name = "command_saturation"
+    kind = "input"
+    nonlinear = ("saturation", "V")
+    doc_signature = "command beyond the clip level"
+
+    def bounds(self, sig: Signals) -> tuple[float, float, bool]:
+        top = float(np.max(np.abs(sig.u)))
+        return 0.3 * top, 0.999 * top, False
+
+    def apply_input(self, u: F64, sig: Signals, nl: float) -> F64:
+        return np.clip(u, -nl, nl)
+
+    def parameters(self, coef: dict[str, float], nl: float | None, units: dict[str, str]) -> dict[str, float]:
+        return {"saturation_V": float(nl or 0.0)}
+
+    def signature(self, sig: Signals) -> F64:
+        top = float(np.max(np.abs(sig.u)))
+        return np.sign(sig.u) * np.maximum(np.abs(sig.u) - 0.8 * top, 0.0)
+
+
+class CoggingTorque(Effect):
+    """Position-periodic torque A sin(2 pi q / P + phi) (slot cogging, screw pitch)."""
+
+    name = "cogging_torque"
+    nonlinear = ("cogging_period", "position")
+    n_params = 3
+    doc_signature = "position, modulo the period"
+
+    def bounds(self, sig: Signals) -> tuple[float, float, bool]:
+        return max(sig.stroke / 8.0, 1e-12), 4.0 * sig.stroke, True
+
+    def columns(self, sig: Signals, nl: float | None) -> dict[str, F64]:
+        assert nl is not None
+        ph = 2 * np.pi * sig.q / nl
+        return {"cog_sin": np.sin(ph), "cog_cos": np.cos(ph)}
+
+    def parameters(self, coef: dict[str, float], nl: float | None, units: dict[str, str]) -> dict[str, float]:
+        return {
+            f"cogging_{units['torque']}": math.hypot(coef["cog_sin"], coef["cog_cos"]),
+            "cogging_phase_rad": math.atan2(coef["cog_cos"], coef["cog_sin"]),
+            f"cogging_period_{units['position']}": float(nl or 0.0),
+        }
+
+    def signature(self, sig: Signals) -> F64:
+        return sig.q
+
+    def apply_torque(self, q: float, qd: float, t: float, p: dict[str, float]) -> float:
+        return -p["cogging"] * math.sin(2 * math.pi * q / p["cogging_period"] + p.get("cogging_phase", 0.0))
+
+
+class PeriodicDisturbance(Effect):
+    """A torque line at a frequency of its own: A sin(2 pi f t + phi)."""
+
+    name = "periodic_disturbance"
+    nonlinear = ("disturbance_frequency", "Hz")
+    n_params = 3
+    doc_signature = "time (a line in the residual spectrum)"
+
+    def bounds(self, sig: Signals) -> tuple[float, float, bool]:
+        return 1.0 / (sig.t[-1] - sig.t[0]) * 3, 0.04 / sig.dt, True
+
+    def columns(self, sig: Signals, nl: float | None) -> dict[str, F64]:
+        assert nl is not None
+        w = 2 * np.pi * nl
+        return {"dist_sin": np.sin(w * sig.t), "dist_cos": np.cos(w * sig.t)}
+
+    def parameters(self, coef: dict[str, float], nl: float | None, units: dict[str, str]) -> dict[str, float]:
+        return {
+            f"disturbance_{units['torque']}": math.hypot(coef["dist_sin"], coef["dist_cos"]),
+            "disturbance_frequency_hz": float(nl or 0.0),
+        }
+
+    def signature(self, sig: Signals) -> F64:
+        return sig.t
+
+    def apply_torque(self, q: float, qd: float, t: float, p: dict[str, float]) -> float:
+        return -p["disturbance"] * math.sin(
+            2 * math.pi * p["disturbance_frequency"] * t + p.get("disturbance_phase", 0.0)
+        )
+
+
+class EncoderHysteresis(Effect):
+    """Counts change at kDelta - a + h/2 going up and kDelta - a - h/2 going down."""
+
+    name = "encoder_hysteresis"
+    kind = "encoder"
+    nonlinear = ("hysteresis", "position")
+    doc_signature = "encoder mismatch against direction of motion"
+
+
+EFFECTS: dict[str, type[Effect]] = {
+    cls.name: cls
+    for cls in (
+        Inertia,
+        ViscousDamping,
+        CoulombFriction,
+        TorqueBias,
+        TorsionalStiffness,
+        StribeckFriction,
+        AsymmetricFriction,
+        InputDelay,
+        MotorInductance,
+        CommandSaturation,
+        CoggingTorque,
+        PeriodicDisturbance,
+        EncoderHysteresis,
+    )
+}
+NOMINAL = ("inertia", "viscous_damping", "coulomb_friction")
+
+
+def library() -> dict[str, Effect]:
+    return {name: cls() for name, cls in EFFECTS.items()}
+
+
+def encoder_counts(
+    theta: F64, offset: float, resolution: float, hysteresis: float = 0.0, start: int | None = None
+) -> NDArray[np.int64]:
+    """Counts of the offset-angle encoder, with optional hysteresis h (edges +-h/2)."""
+    if hysteresis <= 0:
+        return np.floor((theta + offset) / resolution).astype(np.int64)
+    out = np.empty(len(theta), dtype=np.int64)
+    c = int(math.floor((theta[0] + offset) / resolution)) if start is None else start
+    half = hysteresis / 2
+    for i, x in enumerate(theta.tolist()):
+        while x + offset - half >= (c + 1) * resolution:
+            c += 1
+        while x + offset + half < c * resolution:
+            c -= 1
+        out[i] = c
+    return out
+
+
+def describe_units(joint: str) -> dict[str, str]:
+    if joint == "slide":
+        return {
+            "inertia": "mass_kg",
+            "viscous": "viscous_N_s_per_m",
+            "coulomb": "coulomb_N",
+            "torque": "N",
+            "stiffness": "N_per_m",
+            "position": "m",
+            "speed": "m_s",
+        }
+    return {
+        "inertia": "inertia_kg_m2",
+        "viscous": "viscous_Nm_s_per_rad",
+        "coulomb": "coulomb_Nm",
+        "torque": "Nm",
+        "stiffness": "Nm_per_rad",
+        "position": "rad",
+        "speed": "rad_s",
+    }
