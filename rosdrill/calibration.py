@@ -508,7 +508,6 @@ def calibrate(
         prob = Problem(est, held, slice(0, n_est), slice(0, len(held.dec(held.sig.t))))
         holdout_desc = f"the validation run {vds.name}"
         raw_est, raw_held = slice(0, len(ds.time_s)), slice(0, len(vds.time_s))
-        enc_ds_held = vds
     else:
         cut = int(round((1 - holdout_fraction) * n_est))
         if n_est - cut < 50 or cut < 50:
@@ -519,7 +518,6 @@ def calibrate(
         holdout_desc = f"the last {100 * holdout_fraction:.0f} % of {ds.name}"
         raw_cut = (cut + est.trim) * est.decimation
         raw_est, raw_held = slice(0, raw_cut), slice(raw_cut, len(ds.time_s))
-        enc_ds_held = ds
     units = describe_units(ds.joint)
     lib = {name: cls() for name, cls in EFFECTS.items()}
     pool = [n for n in (candidates or list(EFFECTS)) if n not in nominal and lib[n].kind != "encoder"]
@@ -556,11 +554,12 @@ def calibrate(
         )
         order = near + sorted((n for n in trials if n not in near), key=lambda n: trials[n].error_held)
 
-        def passes(n: str) -> bool:
-            t = trials[n]
-            return (fit.error_held - t.error_held) / fit.error_held >= MIN_RELATIVE_DROP and t.bic < fit.bic
-
-        accepted = [n for n in order if passes(n)]
+        accepted = [
+            n
+            for n in order
+            if (fit.error_held - trials[n].error_held) / fit.error_held >= MIN_RELATIVE_DROP
+            and trials[n].bic < fit.bic
+        ]
         if not accepted:
             break
         best = accepted[0]
