@@ -47,6 +47,10 @@ F64 = NDArray[np.float64]
 __all__ = ["Dataset", "calibrate", "load_dataset"]
 
 MIN_RELATIVE_DROP = 0.03
+#: Practical significance, percentage points of the relative torque error: an effect
+#: whose torque is below ~0.1 % of the drive torque is not added. It also keeps the
+#: simulator's own friction switching (one physics step early, see the README) out.
+MIN_ABSOLUTE_DROP = 0.1
 PARSIMONY_SHARE = 0.5
 MAX_STEPS = 6
 
@@ -62,6 +66,11 @@ class Dataset:
     zoh: bool
     counts: NDArray[np.int64] | None = None
     counts_per_rev: int | None = None
+    reference: F64 | None = None  # the set-point, where recorded (its lines are excitation)
+    #: "central" (the published EMPS recipe) or "five-point": central differences applied
+    #: twice scale q'' by (sin x / x)^2, x = omega dt: 0.8 % low at 500 Hz for a 20 kHz run,
+    #: a frequency-dependent apparent inertia; the 5-point stencil is good to x^4 / 30.
+    differentiator: str = "five-point"
     meta: dict[str, Any] = field(default_factory=dict)
 
     @property
@@ -93,6 +102,8 @@ def load_dataset(path: str | Path) -> Dataset:
             float(np.ravel(d["gtau"])[0]),
             "slide",
             zoh=False,
+            reference=np.ravel(d["qg"]).astype(float) if "qg" in d else None,
+            differentiator="central",
             meta={"source": "EMPS .mat"},
         )
     else:
@@ -114,6 +125,7 @@ def load_dataset(path: str | Path) -> Dataset:
             zoh=True,
             counts=rec.encoder_counts,
             counts_per_rev=rec.counts_per_rev,
+            reference=rec.reference_rad,
             meta={"source": "rosdrill run", "description": rec.description},
         )
     _check_dataset(ds)
@@ -128,6 +140,20 @@ def _check_dataset(ds: Dataset) -> None:
     # Uniform within 0.1 % of the period (the EMPS files store time in single precision).
     if len(dt) < 2 or not np.all(dt > 0) or np.max(np.abs(dt - dt.mean())) > 1e-3 * dt.mean():
         raise InputError(f"{ds.name}: time", "uniformly sampled and increasing")
+
+
+def _five_point(x: F64, dt: float) -> F64:
+    """First derivative, 5-point central stencil (np.gradient at the two ends)."""
+    d = np.gradient(x, dt)
+    d[2:-2] = (-x[4:] + 8 * x[3:-1] - 8 * x[1:-3] + x[:-4]) / (12 * dt)
+    return d
+
+
+def _five_point_second(x: F64, dt: float) -> F64:
+    """Second derivative, 5-point central stencil."""
+    d = np.gradient(np.gradient(x, dt), dt)
+    d[2:-2] = (-x[4:] + 16 * x[3:-1] - 30 * x[2:-2] + 16 * x[1:-3] - x[:-4]) / (12 * dt * dt)
+    return d
 
 
 class Processed:
@@ -149,8 +175,12 @@ class Processed:
             )
         b, a = signal.butter(4, self.cutoff_hz / (fs / 2))
         q = signal.filtfilt(b, a, ds.position)
-        qd = np.gradient(q, dt)
-        qdd = np.gradient(qd, dt)
+        if ds.differentiator == "central":
+            qd = np.gradient(q, dt)
+            qdd = np.gradient(qd, dt)
+        else:
+            qd = _five_point(q, dt)
+            qdd = _five_point_second(q, dt)
         self.sig = Signals(
             ds.time_s,
             q,
@@ -242,6 +272,7 @@ class Problem:
 
     def __init__(self, est: Processed, held: Processed, est_sel: slice, held_sel: slice) -> None:
         self.est, self.held, self.est_sel, self.held_sel = est, held, est_sel, held_sel
+        self.excitation_lines = _lines(est.ds)
 
     def solve(self, effects: list[Effect], nl: dict[str, float]) -> Fit:
         names, x, y = _design(self.est, effects, nl)
@@ -274,14 +305,23 @@ class Problem:
             rank_deficient=bool(rank < k),
         )
 
-    def fit(self, effects: list[Effect], start: dict[str, float] | None = None) -> Fit:
-        """Linear LS inside a coordinate search over the nonlinear parameters."""
+    def fit(
+        self, effects: list[Effect], start: dict[str, float] | None = None, only: str | None = None
+    ) -> Fit:
+        """Linear LS inside a coordinate search over the nonlinear parameters.
+
+        ``only``: search that effect's parameter alone, the others held at ``start``
+        (how a candidate is scored); otherwise every nonlinear parameter is searched
+        (how an accepted model is refitted).
+        """
         nl = dict(start or {})
         searchable = [e for e in effects if e.nonlinear is not None and e.kind != "encoder"]
         for e in searchable:
             if e.name not in nl:
                 lo, hi, _ = e.bounds(self.est.sig)
                 nl[e.name] = lo if e.name != "command_saturation" else hi
+        if only is not None:
+            searchable = [e for e in searchable if e.name == only]
         for _ in range(2 if len(searchable) > 1 else 1):
             for e in searchable:
                 nl[e.name] = self._search(effects, nl, e)
@@ -293,8 +333,15 @@ class Problem:
             base = self.solve(
                 [x for x in effects if x.name != e.name], {k: v for k, v in nl.items() if k != e.name}
             )
-            f0 = _spectral_peak(base.residual_est, self.est.sig.dt * self.est.decimation, lo, hi)
-            lo, hi, log = f0 * 0.97, f0 * 1.03, False
+            f0 = _spectral_peak(
+                base.residual_est,
+                self.est.sig.dt * self.est.decimation,
+                lo,
+                hi,
+                exclude=self.excitation_lines,
+            )
+            bin_hz = 1.0 / (len(base.residual_est) * self.est.sig.dt * self.est.decimation)
+            lo, hi, log = f0 - 1.5 * bin_hz, f0 + 1.5 * bin_hz, False
 
         def cost(v: float) -> float:
             trial = dict(nl)
@@ -306,23 +353,41 @@ class Problem:
             return float(r @ r)
 
         a, b = (math.log(lo), math.log(hi)) if log else (lo, hi)
-        grid = np.linspace(a, b, 21)
+        grid = np.linspace(a, b, 13)
         costs = [cost(g) for g in grid]
         i = int(np.argmin(costs))
         lo_g, hi_g = grid[max(i - 1, 0)], grid[min(i + 1, len(grid) - 1)]
-        res = minimize_scalar(cost, bounds=(lo_g, hi_g), method="bounded", options={"xatol": (b - a) * 1e-5})
+        res = minimize_scalar(cost, bounds=(lo_g, hi_g), method="bounded", options={"xatol": (b - a) * 1e-4})
         best = float(res.x) if res.fun <= costs[i] else float(grid[i])
         return math.exp(best) if log else best
 
 
-def _spectral_peak(r: F64, dt: float, f_lo: float, f_hi: float) -> float:
+def _spectral_peak(r: F64, dt: float, f_lo: float, f_hi: float, exclude: list[float] | None = None) -> float:
+    """Frequency of the residual's strongest line in [f_lo, f_hi], away from ``exclude``.
+
+    A "disturbance" exactly on an excitation line cannot be told from a dynamics error
+    at that frequency, so the reference's own lines are excluded (within 2 %).
+    """
     n = len(r)
     spec = np.abs(np.fft.rfft((r - r.mean()) * np.hanning(n))) ** 2
     freqs = np.fft.rfftfreq(n, dt)
     band = (freqs >= f_lo) & (freqs <= f_hi)
+    for f in exclude or []:
+        band &= np.abs(freqs - f) > 0.02 * f + 2 * freqs[1]
     if not band.any():
         return float(0.5 * (f_lo + f_hi))
     return float(freqs[band][np.argmax(spec[band])])
+
+
+def _lines(ds: Dataset) -> list[float]:
+    """The reference's spectral lines (power above 1e-4 of its peak), Hz."""
+    if ds.reference is None or np.ptp(ds.reference) == 0:
+        return []
+    x = ds.reference - ds.reference.mean()
+    spec = np.abs(np.fft.rfft(x * np.hanning(len(x)))) ** 2
+    freqs = np.fft.rfftfreq(len(x), ds.dt)
+    peaks, _ = signal.find_peaks(spec, height=1e-4 * spec.max())
+    return [float(freqs[i]) for i in peaks if freqs[i] > 0]
 
 
 # -- residual tests ------------------------------------------------------------------
@@ -401,55 +466,58 @@ def structure_test(prob: Problem, fit: Fit) -> dict[str, Any]:
 
 
 # -- encoder sub-model ----------------------------------------------------------------
+def _transition_midpoints(theta: F64, counts: NDArray[np.int64], delta: float) -> tuple[F64, F64]:
+    """a estimates from upward and downward count changes: k delta - (theta_i + theta_i+1)/2."""
+    dc = np.diff(counts)
+    mid = 0.5 * (theta[1:] + theta[:-1])
+    up = np.nonzero(dc == 1)[0]
+    down = np.nonzero(dc == -1)[0]
+    # Upward into count k: edge at k delta - a (+ h/2); downward from k: edge at k delta - a (- h/2).
+    a_up = counts[up + 1] * delta - mid[up]
+    a_down = counts[down] * delta - mid[down]
+    return a_up, a_down
+
+
+def _mismatch(theta: F64, counts: NDArray[np.int64], a: float, h: float, delta: float) -> float:
+    model = encoder_counts(theta, a, delta, h)
+    shift = int(np.round(np.median(counts - model)))
+    return float(np.mean(counts != model + shift))
+
+
 def fit_encoder(ds: Dataset, est: slice, held: slice, hysteresis: bool) -> dict[str, Any] | None:
-    """Offset angle (and hysteresis) from counts against the reference angle."""
+    """Offset angle (and hysteresis) from counts against the reference angle.
+
+    Each count change puts the edge between the two reference-angle samples around it;
+    averaged over thousands of changes the midpoints give the edge angles: a from
+    their mean, and the hysteresis h from the gap between upward and downward edges
+    (the reference angle's noise and the sample spacing average out).
+    """
     if ds.counts is None or ds.counts_per_rev is None:
         return None
     delta = 2 * math.pi / ds.counts_per_rev
-    theta = ds.position
-    counts = ds.counts
-
-    def mismatch(a: float, h: float, sl: slice) -> float:
-        model = (
-            encoder_counts(theta[sl], a, delta, h)
-            if h > 0
-            else np.floor((theta[sl] + a) / delta).astype(np.int64)
-        )
-        shift = int(np.round(np.median(counts[sl] - model)))
-        return float(np.mean(counts[sl] != model + shift))
-
-    grid = (np.arange(400) + 0.5) / 400 * delta
-    sub = slice(est.start, est.stop, max(1, (est.stop - est.start) // 8000))
-    costs = [mismatch(a, 0.0, sub) for a in grid]
-    a0 = float(grid[int(np.argmin(costs))])
-    fine = np.linspace(a0 - delta / 400, a0 + delta / 400, 41) % delta
-    a_best = float(min(fine, key=lambda a: mismatch(a, 0.0, est)))
-    out = {
-        "offset_angle_rad": a_best,
+    th, c = ds.position[est], ds.counts[est]
+    a_up, a_down = _transition_midpoints(th, c, delta)
+    if len(a_up) < 5 or len(a_down) < 5:
+        return None
+    wrap = lambda x: float(np.angle(np.mean(np.exp(2j * np.pi * x / delta))) / (2 * np.pi) * delta % delta)  # noqa: E731
+    a0 = wrap(np.concatenate([a_up, a_down]))
+    out: dict[str, Any] = {
+        "offset_angle_rad": a0,
         "hysteresis_rad": 0.0,
-        "mismatch_est": mismatch(a_best, 0.0, est),
-        "mismatch_held": mismatch(a_best, 0.0, held),
+        "mismatch_est": _mismatch(th, c, a0, 0.0, delta),
+        "mismatch_held": _mismatch(ds.position[held], ds.counts[held], a0, 0.0, delta),
     }
     if hysteresis:
-        best = (out["mismatch_est"], a_best, 0.0)
-        for h in np.linspace(0.0, 0.4 * delta, 41)[1:]:
-            for a in np.linspace(a_best - delta / 20, a_best + delta / 20, 21):
-                m = mismatch(float(a % delta), float(h), sub)
-                if m < best[0]:
-                    best = (m, float(a % delta), float(h))
-        _, a_h, h_h = best
-        for h in np.linspace(max(h_h - 0.01 * delta, 0.0), h_h + 0.01 * delta, 11):
-            for a in np.linspace(a_h - delta / 200, a_h + delta / 200, 11):
-                m = mismatch(float(a % delta), float(h), est)
-                if m < best[0]:
-                    best = (m, float(a % delta), float(h))
-        _, a_h, h_h = best
+        au, ad = wrap(a_up), wrap(a_down)
+        gap = ((ad - au + delta / 2) % delta) - delta / 2  # a_down - a_up = h
+        h = max(float(gap), 0.0)
+        a_h = wrap(np.array([au + h / 2]))
         out.update(
             {
                 "hyst_offset_angle_rad": a_h,
-                "hysteresis_rad": h_h,
-                "hyst_mismatch_est": best[0],
-                "hyst_mismatch_held": mismatch(a_h, h_h, held),
+                "hysteresis_rad": h,
+                "hyst_mismatch_est": _mismatch(th, c, a_h, h, delta),
+                "hyst_mismatch_held": _mismatch(ds.position[held], ds.counts[held], a_h, h, delta),
             }
         )
     return out
@@ -537,7 +605,7 @@ def calibrate(
             break
         trials = {}
         for n in remaining:
-            trials[n] = prob.fit(current + [lib[n]], start=fit.nonlinear)
+            trials[n] = prob.fit(current + [lib[n]], start=fit.nonlinear, only=n)
         for n in pool:
             cand_scores[n].append(trials[n].error_held if n in trials else None)
             cand_est[n].append(trials[n].error_est if n in trials else None)
@@ -558,6 +626,7 @@ def calibrate(
             n
             for n in order
             if (fit.error_held - trials[n].error_held) / fit.error_held >= MIN_RELATIVE_DROP
+            and fit.error_held - trials[n].error_held >= MIN_ABSOLUTE_DROP
             and trials[n].bic < fit.bic
         ]
         if not accepted:
@@ -579,11 +648,13 @@ def calibrate(
                 f"{best}: its columns are collinear with the model's on this data (rank-deficient fit)"
             )
         current.append(lib[best])
-        fit = bt
+        fit = prob.fit(current, start=bt.nonlinear) if len(bt.nonlinear) > 1 else bt
         history.append(fit)
         steps.append(
             {
                 "effect": best,
+                "action": "added",
+                "model": _params(fit, units),
                 "parameters": EFFECTS[best]().parameters(fit.coef, fit.nonlinear.get(best), units),
                 "held_out_error": fit.error_held,
                 "estimation_error": fit.error_est,
@@ -591,6 +662,41 @@ def calibrate(
                 "bic": fit.bic,
             }
         )
+    # Backward pass: an effect added early whose work a later one took over (a torque bias
+    # before an asymmetric friction) is removed if the held-out error does not rise by the
+    # acceptance margins without it.
+    removed: list[str] = []
+    changed = True
+    while changed:
+        changed = False
+        for name in [e.name for e in current if e.name not in nominal]:
+            trial_effects = [e for e in current if e.name != name]
+            if any(r == name for e in trial_effects for r in e.requires):
+                continue
+            trial = prob.fit(trial_effects, start={k: v for k, v in fit.nonlinear.items() if k != name})
+            rise = trial.error_held - fit.error_held
+            if rise < MIN_ABSOLUTE_DROP or rise / trial.error_held < MIN_RELATIVE_DROP:
+                current = trial_effects
+                fit = trial
+                history.append(fit)
+                removed.append(name)
+                steps.append(
+                    {
+                        "effect": name,
+                        "action": "removed",
+                        "parameters": {},
+                        "held_out_error": fit.error_held,
+                        "estimation_error": fit.error_est,
+                        "relative_drop": -rise / trial.error_held,
+                        "bic": fit.bic,
+                    }
+                )
+                lookalikes.append(
+                    f"{name} was removed again: the later effects explain what it did "
+                    f"(held-out {trial.error_held:.3f} % without it)"
+                )
+                changed = True
+                break
     # Encoder sub-model: offset angle, and hysteresis if it clearly helps.
     enc = fit_encoder(ds, raw_est, raw_est, hysteresis=True) if ds.counts is not None else None
     enc_before = enc_after = None
@@ -610,6 +716,7 @@ def calibrate(
             steps.append(
                 {
                     "effect": "encoder_hysteresis",
+                    "action": "added",
                     "parameters": {
                         "hysteresis_rad": enc["hysteresis_rad"],
                         "offset_angle_rad": enc["hyst_offset_angle_rad"],
@@ -620,12 +727,21 @@ def calibrate(
                 }
             )
     st = structure_test(prob, fit)
-    white = st["ljung_box_p_prewhitened"] > 0.01 and st["predictable_r2"] < 0.02
+    white = bool(st["ljung_box_p_prewhitened"] > 0.01)
+    # Practical: how much lower the error would be if the residual's predictable part
+    # (from state and input) were modelled.
+    r2 = max(st["predictable_r2"], 0.0)
+    st["predictable_drop_pp"] = fit.error_held * (1.0 - math.sqrt(1.0 - min(r2, 1.0)))
+    structured = st["predictable_drop_pp"] >= MIN_ABSOLUTE_DROP or (
+        not white and st["predictable_r2"] < 0 and validate is not None and fit.error_held > 1.0
+    )
     unexplained = None
-    if not white:
+    note = None
+    if structured:
         how = (
-            f"{100 * st['predictable_r2']:.1f} % of the held-out residual is predictable from state and input"
-            if st["predictable_r2"] >= 0.02
+            f"{100 * st['predictable_r2']:.1f} % of the held-out residual is predictable from state and input "
+            f"(modelling it would lower the error by {st['predictable_drop_pp']:.2f} points)"
+            if st["predictable_r2"] >= 0.0
             else "the held-out residual is not white, though a linear map of state and input fitted on the estimation "
             "residual does not predict it (the structure differs between the two data sets)"
         )
@@ -635,6 +751,12 @@ def calibrate(
             f"most residual power in {st['band_hz'][0]:.3g}-{st['band_hz'][1]:.3g} Hz "
             f"({100 * st['band_share']:.0f} % of it), largest mean residual at velocities "
             f"{st['velocity_range'][0]:.3g} to {st['velocity_range'][1]:.3g} {units['speed'].replace('_', '/')}"
+        )
+    elif not white:
+        note = (
+            f"the residual is not white (Ljung-Box p = {st['ljung_box_p_prewhitened']:.2g}), but its part predictable "
+            f"from state and input is below the practical floor ({st['predictable_drop_pp']:.3f} of "
+            f"{MIN_ABSOLUTE_DROP} points): consistent with noise at the level that matters"
         )
     params = _params(fit, units)
     if enc is not None:
@@ -653,7 +775,10 @@ def calibrate(
         "error_before_estimation": first.error_est,
         "error_after_estimation": fit.error_est,
         "nominal": nominal,
-        "effects_added": [s["effect"] for s in steps],
+        "effects_added": [
+            s["effect"] for s in steps if s["action"] == "added" and s["effect"] not in removed
+        ],
+        "effects_removed": removed,
         "steps": steps,
         "parameters": params,
         "uncertainty": _params_std(fit, units),
@@ -666,6 +791,7 @@ def calibrate(
         "residual_white": bool(white),
         "residual_tests": st,
         "unexplained": unexplained,
+        "residual_note": note,
         "look_alike": lookalikes,
         "criterion": f"add the best candidate while it lowers the held-out error by >= {100 * MIN_RELATIVE_DROP:.0f} % "
         "of its value and lowers the BIC on the estimation data; encoder hysteresis when it halves the "
@@ -713,7 +839,7 @@ def _figures(report: dict[str, Any], out: Path) -> list[str]:
     names.append(p.name)
     # Evidence: residual of the model before each step against the added effect's signature.
     for k, step in enumerate(report["steps"]):
-        if step["effect"] == "encoder_hysteresis" or k >= len(hist) - 0:
+        if step["effect"] == "encoder_hysteresis" or step.get("action") == "removed" or k + 1 >= len(hist):
             continue
         before = hist[k]
         e = EFFECTS[step["effect"]]()

@@ -319,6 +319,56 @@ def cmd_sweep(args: argparse.Namespace) -> int:
     return 0
 
 
+def cmd_calibrate(args: argparse.Namespace) -> int:
+    from rosdrill.calibration import calibrate, write_report
+    from rosdrill.effects import EFFECTS
+
+    nominal = None
+    if args.nominal:
+        nominal = [x.strip() for x in args.nominal.split(",") if x.strip()]
+        for name in nominal:
+            if name not in EFFECTS or EFFECTS[name].kind == "encoder":
+                allowed = ", ".join(n for n, c in EFFECTS.items() if c.kind != "encoder")
+                raise InputError("--nominal", f"a comma-separated list of: {allowed}", name)
+    out = Path(args.report)
+    if out.exists() and not out.is_dir():
+        raise InputError("--report", "a directory", str(out))
+    parent = out.resolve().parent
+    if not parent.is_dir() or not os.access(parent, os.W_OK):
+        raise InputError("--report", "a directory in a writable place", str(out))
+    t0 = time.perf_counter()
+    report = calibrate(args.run, validate=args.validate, nominal=nominal)
+    wall = time.perf_counter() - t0
+    _check_out_dir(out)
+    write_report(report, out)
+    print(
+        f"rosdrill calibrate: {args.run}"
+        + (f" (held out: {args.validate})" if args.validate else "")
+        + f", {wall:.1f} s"
+    )
+    print(f"  metric: {report['metric']}")
+    print(
+        f"  error before: {report['error_before']:.3f} %   after: {report['error_after']:.3f} %  (held out)"
+    )
+    for i, step in enumerate(report["steps"], 1):
+        ps = ", ".join(f"{k} = {v:.5g}" for k, v in step["parameters"].items())
+        sign = "-" if step.get("action") == "removed" else "+"
+        print(f"  step {i}: {sign} {step['effect']:<22} held-out {step['held_out_error']:.3f} %   {ps}")
+    if report["effects_removed"]:
+        print(f"  removed again: {', '.join(report['effects_removed'])}")
+    if report["encoder_mismatch_before"] is not None:
+        print(
+            f"  encoder mismatch: {100 * report['encoder_mismatch_before']:.3f} % -> {100 * report['encoder_mismatch_after']:.3f} %"
+        )
+    print(
+        f"  residual white: {'yes' if report['residual_white'] else 'no'}; unexplained: {report['unexplained'] or 'none'}"
+    )
+    for note in report["look_alike"]:
+        print(f"  note: {note}")
+    print(f"  wrote {out / 'report.md'}, {out / 'report.json'}, {out / 'calibrated.xml'}")
+    return 0
+
+
 def _positive_float(name: str) -> Callable[[str], float]:
     def parse(text: str) -> float:
         try:
@@ -407,6 +457,21 @@ def build_parser() -> argparse.ArgumentParser:
     sw.add_argument("--no-progress", action="store_true", help="no progress bar")
     sw.set_defaults(func=cmd_sweep)
 
+    cal = sub.add_parser("calibrate", help="fit the model to a measured run, trace the residual, add effects")
+    cal.add_argument(
+        "run", metavar="RUN", help="a run file (NAME.csv with angle_ref_rad) or an EMPS .mat file"
+    )
+    cal.add_argument("--validate", metavar="OTHER", help="held-out run (default: the last 30 %% of RUN)")
+    cal.add_argument(
+        "--nominal",
+        metavar="EFFECTS",
+        help="starting effects, comma-separated (default: inertia,viscous_damping,coulomb_friction)",
+    )
+    cal.add_argument(
+        "--report", default="calibration", metavar="DIR", help="report directory (default: calibration)"
+    )
+    cal.set_defaults(func=cmd_calibrate)
+
     for register in _EXTRA_COMMANDS:
         register(sub)
     return parser
@@ -425,6 +490,9 @@ def main(argv: Sequence[str] | None = None) -> int:
     except KeyboardInterrupt:
         print("rosdrill: interrupted", file=sys.stderr)
         return 130
+    except BrokenPipeError:  # output piped into head and the like
+        sys.stderr.close()
+        return 0
 
 
 if __name__ == "__main__":

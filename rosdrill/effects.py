@@ -88,6 +88,11 @@ class Effect:
     def apply_torque(self, q: float, qd: float, t: float, p: dict[str, float]) -> float:
         return 0.0
 
+    def friction_level(self, qd: float, p: dict[str, float]) -> float:
+        """Extra dry-friction level (>= 0 added to F_c) at speed qd; the simulator's
+        friction constraint then does the switching, as for F_c itself."""
+        return 0.0
+
 
 class Inertia(Effect):
     name = "inertia"
@@ -199,8 +204,8 @@ class StribeckFriction(Effect):
     def signature(self, sig: Signals) -> F64:
         return np.exp(-((sig.qd / (0.1 * sig.speed_scale)) ** 2)) * np.sign(sig.qd)
 
-    def apply_torque(self, q: float, qd: float, t: float, p: dict[str, float]) -> float:
-        return -p["stribeck"] * math.exp(-((qd / p["stribeck_velocity"]) ** 2)) * float(np.sign(qd))
+    def friction_level(self, qd: float, p: dict[str, float]) -> float:
+        return p["stribeck"] * math.exp(-((qd / p["stribeck_velocity"]) ** 2))
 
 
 class AsymmetricFriction(Effect):
@@ -232,7 +237,10 @@ class AsymmetricFriction(Effect):
         return (sig.qd > 0).astype(np.float64) - 0.5
 
     def apply_torque(self, q: float, qd: float, t: float, p: dict[str, float]) -> float:
-        return -p["coulomb_extra_pos"] if qd > 0 else 0.0
+        return -p.get("viscous_extra_pos", 0.0) * qd if qd > 0 else 0.0
+
+    def friction_level(self, qd: float, p: dict[str, float]) -> float:
+        return p["coulomb_extra_pos"] if qd > 0 else 0.0
 
 
 class InputDelay(Effect):

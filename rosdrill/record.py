@@ -278,7 +278,9 @@ def load_run(path: str | Path, *, check_steps: bool = True) -> RunRecord:
     if offset is not None and "angle_true_rad" in cols:
         expected = np.floor((cols["angle_true_rad"] + offset) / delta)
         mismatch = float(np.mean(expected != counts))
-        if mismatch > 0.01:
+        # A wrong counts_per_rev or offset disagrees on most samples; an encoder effect
+        # the sidecar does not declare (hysteresis) on some: only the first is refused.
+        if mismatch > 0.3:
             raise InputError(
                 f"{json_path.name}",
                 "consistent with the CSV (counts_per_rev and offset_angle_rad reproduce encoder_counts from angle_true_rad)",
