@@ -392,7 +392,8 @@ class BatchEncoder:
             ok = (newton > lo) & (newton < hi) & np.isfinite(newton)
             done = (f == 0.0) | (hi - lo < 1e-15)
             s = np.where(done, s, np.where(ok, newton, 0.5 * (lo + hi)))
-            if done.all() or np.all(np.abs(f) <= 1e-18):
+            # 1e-15 rad of angle is ~1e-14 s of edge time at a tenth of the peak speed.
+            if done.all() or np.all(np.abs(f) <= 1e-15):
                 break
         direction = np.where(up, 1, -1).astype(np.int64)
         times = t0_s + js * h + s * h

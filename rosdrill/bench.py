@@ -89,28 +89,35 @@ def _scipy(duration_s: float) -> float:
     return duration_s / p.timestep_s / wall
 
 
-def run_bench(n: int = 1000, threads: int | None = None, quick: bool = False) -> dict[str, Any]:
-    scalar_s = 0.01 if quick else 0.05
-    batched_s = 0.001 if quick else 0.004
+def run_bench(n: int = 1000, threads: int | None = None, quick: bool = False, repeats: int = 3) -> dict[str, Any]:
+    """Each figure is the median of ``repeats`` runs, the four kinds interleaved so that
+    a burst of load on the (shared) machine hits them alike; the spread is reported."""
+    scalar_s = 0.01 if quick else 0.1
+    batched_s = 0.001 if quick else 0.01
     scipy_s = 0.002 if quick else 0.01
+    repeats = 1 if quick else repeats
     _scalar(0.002)  # warm-up (imports, caches)
-    scalar = _scalar(scalar_s)
-    batched, limit, threads_used = _batched(n, batched_s, threads)
-    scipy_rate = _scipy(scipy_s)
+    runs: dict[str, list[float]] = {"scalar": [], "batched": [], "limit": [], "scipy": []}
+    threads_used = 1
+    for _ in range(repeats):
+        runs["scalar"].append(_scalar(scalar_s))
+        batched, limit, threads_used = _batched(n, batched_s, threads)
+        runs["batched"].append(batched)
+        runs["limit"].append(limit)
+        runs["scipy"].append(_scipy(scipy_s))
+    med = {k: float(np.median(v)) for k, v in runs.items()}
     return {
-        "scalar_steps_per_s": scalar,
-        "batched_steps_per_s": batched,
-        "physics_limit_steps_per_s": limit,
-        "scipy_steps_per_s": scipy_rate,
-        "batched_over_scalar": batched / scalar,
-        "batched_over_limit": batched / limit,
-        "batched_over_scipy": batched / scipy_rate,
+        "scalar_steps_per_s": med["scalar"],
+        "batched_steps_per_s": med["batched"],
+        "physics_limit_steps_per_s": med["limit"],
+        "scipy_steps_per_s": med["scipy"],
+        "batched_over_scalar": med["batched"] / med["scalar"],
+        "batched_over_limit": med["batched"] / med["limit"],
+        "batched_over_scipy": med["batched"] / med["scipy"],
+        "spread": {k: [float(min(v)), float(max(v))] for k, v in runs.items()},
+        "repeats": repeats,
         "n": n,
         "threads": threads_used,
         "simulated_s": {"scalar": scalar_s, "batched": batched_s, "scipy": scipy_s},
-        "machine": {
-            "cpu_count": os.cpu_count(),
-            "platform": platform.platform(),
-            "processor": platform.processor(),
-        },
+        "machine": {"cpu_count": os.cpu_count(), "platform": platform.platform(), "processor": platform.processor()},
     }
