@@ -28,7 +28,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from controllers.base import Controller, LoopContext
-from rosdrill.encoder import EdgeEvents, hermite_edge_times
+from rosdrill.encoder import EdgeEvents, hermite, hermite_edge_times
 from rosdrill.errors import InputError
 from rosdrill.loop import SinusoidReference, control_substeps
 from rosdrill.plant import DEFAULT_MODEL_PATH, OVERRIDABLE, MujocoPlant
@@ -343,14 +343,7 @@ class BatchEncoder:
         for k, sk in enumerate(cand):
             valid = np.isfinite(sk) & (sk > 0) & (sk < 1)
             valid &= (np.abs(a) > 1e-300) & (disc >= 0) if k < 2 else (np.abs(a) <= 1e-300)
-            s2 = sk * sk
-            s3 = s2 * sk
-            val = (
-                (2 * s3 - 3 * s2 + 1) * p0
-                + (s3 - 2 * s2 + sk) * m0
-                + (-2 * s3 + 3 * s2) * p1
-                + (s3 - s2) * m1
-            )
+            val, _ = hermite(sk, p0, p1, m0, m1)
             with np.errstate(invalid="ignore"):
                 cnt = np.floor((val + self.offset_angle_rad[rs]) / delta)
             out |= valid & (cnt != c0[js, rs])
@@ -368,21 +361,8 @@ class BatchEncoder:
         f_lo = p0 - target
         s = np.full(len(js), 0.5)
         for _ in range(60):
-            s2 = s * s
-            s3 = s2 * s
-            f = (
-                (2 * s3 - 3 * s2 + 1) * p0
-                + (s3 - 2 * s2 + s) * m0
-                + (-2 * s3 + 3 * s2) * p1
-                + (s3 - s2) * m1
-                - target
-            )
-            df = (
-                (6 * s2 - 6 * s) * p0
-                + (3 * s2 - 4 * s + 1) * m0
-                + (-6 * s2 + 6 * s) * p1
-                + (3 * s2 - 2 * s) * m1
-            )
+            f, df = hermite(s, p0, p1, m0, m1)
+            f = f - target
             same = (f > 0) == (f_lo > 0)
             lo = np.where(same, s, lo)
             f_lo = np.where(same, f, f_lo)

@@ -89,7 +89,9 @@ def _scipy(duration_s: float) -> float:
     return duration_s / p.timestep_s / wall
 
 
-def run_bench(n: int = 1000, threads: int | None = None, quick: bool = False, repeats: int = 3) -> dict[str, Any]:
+def run_bench(
+    n: int = 1000, threads: int | None = None, quick: bool = False, repeats: int = 3
+) -> dict[str, Any]:
     """Each figure is the median of ``repeats`` runs, the four kinds interleaved so that
     a burst of load on the (shared) machine hits them alike; the spread is reported."""
     scalar_s = 0.01 if quick else 0.1
@@ -119,5 +121,9 @@ def run_bench(n: int = 1000, threads: int | None = None, quick: bool = False, re
         "n": n,
         "threads": threads_used,
         "simulated_s": {"scalar": scalar_s, "batched": batched_s, "scipy": scipy_s},
-        "machine": {"cpu_count": os.cpu_count(), "platform": platform.platform(), "processor": platform.processor()},
+        "machine": {
+            "cpu_count": os.cpu_count(),
+            "platform": platform.platform(),
+            "processor": platform.processor(),
+        },
     }

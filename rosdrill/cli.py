@@ -291,8 +291,10 @@ def cmd_bench(args: argparse.Namespace) -> int:
     print(f"  physics limit (bare mj_step)      {r['physics_limit_steps_per_s']:12.3e}")
     print(f"  scipy solve_ivp closed loop       {r['scipy_steps_per_s']:12.3e}")
     sp = r["spread"]
-    print(f"  (median of {r['repeats']}; ranges: scalar {sp['scalar'][0]:.3g}-{sp['scalar'][1]:.3g}, batched "
-          f"{sp['batched'][0]:.3g}-{sp['batched'][1]:.3g}, limit {sp['limit'][0]:.3g}-{sp['limit'][1]:.3g})")
+    print(
+        f"  (median of {r['repeats']}; ranges: scalar {sp['scalar'][0]:.3g}-{sp['scalar'][1]:.3g}, batched "
+        f"{sp['batched'][0]:.3g}-{sp['batched'][1]:.3g}, limit {sp['limit'][0]:.3g}-{sp['limit'][1]:.3g})"
+    )
     print(f"  batched / scalar  = {r['batched_over_scalar']:7.1f}   (target >= 10)")
     print(f"  batched / limit   = {r['batched_over_limit']:7.2f}   (target >= 0.5)")
     print(f"  batched / scipy   = {r['batched_over_scipy']:7.0f}   (target >= 100)")

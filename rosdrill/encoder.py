@@ -17,13 +17,14 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field
+from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
 
 from rosdrill.errors import InputError
 
-__all__ = ["EdgeEvents", "Encoder", "hermite_edge_times"]
+__all__ = ["EdgeEvents", "Encoder", "hermite", "hermite_edge_times"]
 
 
 @dataclass
@@ -58,8 +59,12 @@ class EdgeEvents:
         )
 
 
-def _hermite(s: float, theta0: float, theta1: float, m0: float, m1: float) -> tuple[float, float]:
-    """Cubic Hermite value and derivative (per unit s) on s in [0, 1]."""
+def hermite(s: Any, theta0: Any, theta1: Any, m0: Any, m1: Any) -> tuple[Any, Any]:
+    """Cubic Hermite value and derivative (per unit s) on s in [0, 1].
+
+    Arithmetic only, so it takes floats (the scalar loop) and numpy arrays (the batch)
+    alike, with the same operations in the same order in both.
+    """
     s2 = s * s
     s3 = s2 * s
     h00 = 2 * s3 - 3 * s2 + 1
@@ -84,10 +89,10 @@ def _solve_on_monotone(
     m1: float,
 ) -> float:
     """Root of hermite(s) = target on a monotone bracket, safeguarded Newton."""
-    f_lo = _hermite(s_lo, theta0, theta1, m0, m1)[0] - target
+    f_lo = hermite(s_lo, theta0, theta1, m0, m1)[0] - target
     s = 0.5 * (s_lo + s_hi)
     for _ in range(60):
-        f, df = _hermite(s, theta0, theta1, m0, m1)
+        f, df = hermite(s, theta0, theta1, m0, m1)
         f -= target
         if f == 0.0:
             return s
@@ -140,8 +145,8 @@ def hermite_edge_times(
     counts_after: list[int] = []
     directions: list[int] = []
     for s_lo, s_hi in zip(knots[:-1], knots[1:], strict=True):
-        v_lo = _hermite(s_lo, theta0_rad, theta1_rad, m0, m1)[0]
-        v_hi = _hermite(s_hi, theta0_rad, theta1_rad, m0, m1)[0]
+        v_lo = hermite(s_lo, theta0_rad, theta1_rad, m0, m1)[0]
+        v_hi = hermite(s_hi, theta0_rad, theta1_rad, m0, m1)[0]
         c_lo = math.floor((v_lo + offset_angle_rad) / resolution_rad)
         c_hi = math.floor((v_hi + offset_angle_rad) / resolution_rad)
         if c_hi == c_lo:

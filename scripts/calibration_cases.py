@@ -18,8 +18,18 @@ import numpy as np
 from rosdrill.benchsim import bench_run, draw_hidden
 from rosdrill.calibration import calibrate, public_report
 
-CASES = ["torque_bias", "torsional_stiffness", "command_saturation", "cogging_torque", "periodic_disturbance",
-         "encoder_hysteresis", "asymmetric_friction", "input_delay", "motor_inductance", "stribeck_friction"]
+CASES = [
+    "torque_bias",
+    "torsional_stiffness",
+    "command_saturation",
+    "cogging_torque",
+    "periodic_disturbance",
+    "encoder_hysteresis",
+    "asymmetric_friction",
+    "input_delay",
+    "motor_inductance",
+    "stribeck_friction",
+]
 
 
 def main() -> None:
@@ -32,8 +42,10 @@ def main() -> None:
     for name in CASES:
         cases[name] = {name: draw_hidden(name, np.random.default_rng(11))}
     rng = np.random.default_rng(12)
-    cases["two"] = {"torque_bias": draw_hidden("torque_bias", rng),
-                    "periodic_disturbance": draw_hidden("periodic_disturbance", rng)}
+    cases["two"] = {
+        "torque_bias": draw_hidden("torque_bias", rng),
+        "periodic_disturbance": draw_hidden("periodic_disturbance", rng),
+    }
     cases["second_mode"] = {}
     print("| case | hidden | added | recovered | held-out error before -> after | calibration time |")
     print("|---|---|---|---|---|---|")
@@ -43,13 +55,21 @@ def main() -> None:
         t0 = time.perf_counter()
         r = public_report(calibrate(root / f"{name}.csv"))
         wall = time.perf_counter() - t0
-        hid = "; ".join(f"{k}: " + ", ".join(f"{a} = {b:.4g}" for a, b in v.items()) for k, v in hidden.items()) or "-"
-        keep = {k: v for k, v in r["parameters"].items()
-                if k not in ("inertia_kg_m2", "viscous_Nm_s_per_rad", "coulomb_Nm", "offset_angle_rad")}
+        hid = (
+            "; ".join(f"{k}: " + ", ".join(f"{a} = {b:.4g}" for a, b in v.items()) for k, v in hidden.items())
+            or "-"
+        )
+        keep = {
+            k: v
+            for k, v in r["parameters"].items()
+            if k not in ("inertia_kg_m2", "viscous_Nm_s_per_rad", "coulomb_Nm", "offset_angle_rad")
+        }
         got = ", ".join(f"{k} = {v:.4g}" for k, v in keep.items()) or "-"
         extra = " (unexplained structure reported)" if r["unexplained"] else ""
-        print(f"| {name} | {hid} | {', '.join(r['effects_added']) or 'none'} | {got} | "
-              f"{r['error_before']:.3f} % -> {r['error_after']:.3f} %{extra} | {wall:.1f} s |")
+        print(
+            f"| {name} | {hid} | {', '.join(r['effects_added']) or 'none'} | {got} | "
+            f"{r['error_before']:.3f} % -> {r['error_after']:.3f} %{extra} | {wall:.1f} s |"
+        )
 
 
 if __name__ == "__main__":
