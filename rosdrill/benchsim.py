@@ -98,8 +98,14 @@ def bench_run(
     noise_rad: float = 2e-6,
     offset_over_resolution: float | None = None,
     second_mode: bool = False,
+    timestep_s: float | None = None,
 ) -> RunRecord:
-    """One bench run with the given hidden effects {name: parameters}."""
+    """One bench run with the given hidden effects {name: parameters}.
+
+    ``timestep_s`` overrides the model's physics step (with the friction time constant
+    kept at twice the step): the simulator's dry friction switches one step early, and
+    a finer step shrinks that error where a friction-level effect must stand out.
+    """
     hidden = dict(hidden or {})
     for name in hidden:
         if name not in HIDDEN_RANGES:
@@ -111,6 +117,9 @@ def bench_run(
         m = _second_mode_model()
     else:
         m = MujocoPlant().model
+    if timestep_s is not None:
+        m.opt.timestep = timestep_s
+        m.dof_solref[:, 0] = 2 * timestep_s  # the friction constraint's time constant
     d = mujoco.MjData(m)
     plant_params = MujocoPlant().parameters
     h = m.opt.timestep

@@ -48,8 +48,9 @@ __all__ = ["Dataset", "calibrate", "load_dataset"]
 
 MIN_RELATIVE_DROP = 0.03
 #: Practical significance, percentage points of the relative torque error: an effect
-#: whose torque is below ~0.1 % of the drive torque is not added. It also keeps the
-#: simulator's own friction switching (one physics step early, see the README) out.
+#: whose torque is below ~0.1 % of the drive torque is not added (it also keeps the
+#: small structure of a clean simulated run, from friction switching between samples,
+#: out of the model).
 MIN_ABSOLUTE_DROP = 0.1
 PARSIMONY_SHARE = 0.5
 MAX_STEPS = 6
@@ -192,6 +193,7 @@ class Processed:
             ds.joint,
             float(np.ptp(q)),
             float(np.percentile(np.abs(qd), 90)) or 1e-9,
+            interval_average=ds.differentiator != "central",
         )
         self._cache: dict[str, F64] = {}
 

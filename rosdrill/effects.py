@@ -28,7 +28,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
-from typing import ClassVar
+from typing import Any, ClassVar
 
 import numpy as np
 from numpy.typing import NDArray
@@ -52,6 +52,26 @@ class Signals:
     joint: str  # "hinge" or "slide"
     stroke: float  # peak-to-peak of q
     speed_scale: float  # typical |q'| (90th percentile)
+    #: average discontinuous functions of q' over each sample interval (True for the
+    #: rosdrill recipe; the published EMPS recipe samples them at the instants)
+    interval_average: bool = False
+
+    def of_speed(self, fn: Any) -> F64:
+        """fn(q') at the samples, or its mean over each sample interval.
+
+        A friction law jumps where q' changes sign, between two samples; sampled at the
+        instants the jump lands up to half a sample off, an error of up to 2 F T_s per
+        reversal that the decimation filter does not remove. The interval mean (8
+        sub-samples, q' interpolated linearly) is what the filtered torque sees.
+        """
+        if not self.interval_average:
+            return np.asarray(fn(self.qd), dtype=np.float64)
+        k = 8
+        n = len(self.qd)
+        offsets = (np.arange(k) + 0.5) / k - 0.5  # sub-sample positions in (-1/2, 1/2)
+        idx = np.arange(n)[:, None] + offsets[None, :]
+        fine = np.interp(idx.ravel(), np.arange(n), self.qd)
+        return np.asarray(fn(fine), dtype=np.float64).reshape(n, k).mean(axis=1)
 
 
 class Effect:
@@ -127,7 +147,7 @@ class CoulombFriction(Effect):
     doc_signature = "sign of velocity"
 
     def columns(self, sig: Signals, nl: float | None) -> dict[str, F64]:
-        return {"sign_qd": np.sign(sig.qd)}
+        return {"sign_qd": sig.of_speed(np.sign)}
 
     def parameters(self, coef: dict[str, float], nl: float | None, units: dict[str, str]) -> dict[str, float]:
         return {units["coulomb"]: coef["sign_qd"]}
@@ -193,7 +213,7 @@ class StribeckFriction(Effect):
 
     def columns(self, sig: Signals, nl: float | None) -> dict[str, F64]:
         assert nl is not None
-        return {"stribeck": np.exp(-((sig.qd / nl) ** 2)) * np.sign(sig.qd)}
+        return {"stribeck": sig.of_speed(lambda v: np.exp(-((v / nl) ** 2)) * np.sign(v))}
 
     def parameters(self, coef: dict[str, float], nl: float | None, units: dict[str, str]) -> dict[str, float]:
         return {
@@ -217,8 +237,8 @@ class AsymmetricFriction(Effect):
     doc_signature = "velocity positive / negative"
 
     def columns(self, sig: Signals, nl: float | None) -> dict[str, F64]:
-        pos = (sig.qd > 0).astype(np.float64)
-        return {"pos": pos, "qd_pos": sig.qd * pos}
+        pos = sig.of_speed(lambda v: (v > 0).astype(np.float64))
+        return {"pos": pos, "qd_pos": sig.of_speed(lambda v: v * (v > 0))}
 
     def parameters(self, coef: dict[str, float], nl: float | None, units: dict[str, str]) -> dict[str, float]:
         # torque = Fc sign(q') + p 1(q' > 0) + (Fv + pv 1(q' > 0)) q' (+ bias):

@@ -120,8 +120,7 @@ def test_asymmetric_friction_is_named_and_its_asymmetry_recovered(bench: dict[st
     assert p["viscous_pos_Nm_s_per_rad"] - p["viscous_neg_Nm_s_per_rad"] == pytest.approx(
         h["viscous_extra_pos"], rel=0.05
     )
-    # The Coulomb part of the asymmetry: 20 % (the simulator's friction switch, one
-    # physics step early, scales with the friction level and biases it low).
+    # The Coulomb part of the asymmetry is the smaller signal of the two: 20 %.
     assert p["coulomb_pos_Nm"] - p["coulomb_neg_Nm"] == pytest.approx(h["coulomb_extra_pos"], rel=0.2)
     assert r["error_after"] < 1.5 * bench["none"][1]["error_after"] + 0.05
 
@@ -153,16 +152,19 @@ def test_lag_or_delay_is_found_or_reported_as_indistinguishable(bench: dict[str,
 def test_stribeck_friction_is_named_with_its_level(bench: dict[str, Any]) -> None:
     hidden, r, _ = bench["stribeck_friction"]
     assert "stribeck_friction" in r["effects_added"]
-    assert r["parameters"]["stribeck_Nm"] == pytest.approx(hidden["stribeck_friction"]["stribeck"], rel=0.35)
+    assert r["parameters"]["stribeck_Nm"] == pytest.approx(hidden["stribeck_friction"]["stribeck"], rel=0.10)
+    assert r["parameters"]["stribeck_velocity_rad_s"] == pytest.approx(
+        hidden["stribeck_friction"]["stribeck_velocity"], rel=0.25
+    )
     assert r["error_after"] < 0.85 * r["error_before"]
 
 
 @pytest.mark.slow
 @pytest.mark.xfail(
     strict=True,
-    reason="the simulated plant switches dry friction one physics step early; with a "
-    "Stribeck level at rest of 3x F_c that structure is larger than the noise floor and no single "
-    "Stribeck curve removes it (README, 'What falls short')",
+    reason="with a friction level at rest of 3x F_c the residual after the Stribeck fit stays near 3x the "
+    "clean level; the simulated friction follows the intended law, so the gap is in how the IDIM samples so "
+    "steep a law at the reversals: not resolved (README, 'What falls short')",
 )
 def test_stribeck_residual_falls_to_the_clean_level(bench: dict[str, Any]) -> None:
     _, r, _ = bench["stribeck_friction"]
