@@ -176,3 +176,17 @@ def test_a_controller_from_outside_the_project_plugs_in(
     assert set(np.unique(rec.command_V)) <= {-2.0, 2.0}
     with pytest.raises(InputError, match="controller.params.gain"):
         make_controller("bang", gain=1.0)
+
+
+def test_serve_mode_serves_over_grpc_on_a_loopback_port() -> None:
+    import socket
+
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        port = s.getsockname()[1]
+    messages: list[str] = []
+    sink = RerunSink(f"serve:{port}", notify=messages.append)
+    assert sink.kind == "serve" and sink.url is not None and str(port) in sink.url
+    assert "rerun --connect" in messages[0]
+    Experiment(ExperimentConfig(duration_s=0.005), seed=0).run(sink=sink)
+    sink.close()
