@@ -39,7 +39,7 @@ from scipy import signal
 from scipy.optimize import minimize_scalar
 from scipy.stats import chi2
 
-from rosdrill.effects import EFFECTS, NOMINAL, Effect, Signals, describe_units, encoder_counts
+from rosdrill.effects import EFFECTS, NOMINAL, Effect, Signals, describe_units, encoder_counts, library
 from rosdrill.errors import InputError
 
 F64 = NDArray[np.float64]
@@ -589,7 +589,7 @@ def calibrate(
         raw_cut = (cut + est.trim) * est.decimation
         raw_est, raw_held = slice(0, raw_cut), slice(raw_cut, len(ds.time_s))
     units = describe_units(ds.joint)
-    lib = {name: cls() for name, cls in EFFECTS.items()}
+    lib = library()
     pool = [n for n in (candidates or list(EFFECTS)) if n not in nominal and lib[n].kind != "encoder"]
     current = [lib[n] for n in nominal]
     fit = prob.fit(current)

@@ -39,6 +39,14 @@ def _check_out_dir(out: Path) -> None:
         raise InputError("--out", "a writable directory", str(out))
 
 
+def _write_json(path: str, data: Any, indent: str = "") -> None:
+    """Write --json output atomically and say so."""
+    from rosdrill.record import write_files_atomically
+
+    write_files_atomically({Path(path): json.dumps(data, indent=2) + "\n"})
+    print(f"{indent}wrote {path}")
+
+
 def _seed(text: str) -> int:
     try:
         value = int(text)
@@ -119,9 +127,7 @@ def cmd_simulate(args: argparse.Namespace) -> int:
     if sink is not None and sink.kind == "save":
         print(f"  recording {sink.path} (open with: rerun {sink.path})")
     if args.summary_json:
-        from rosdrill.record import write_files_atomically
-
-        write_files_atomically({Path(args.summary_json): json.dumps(summary, indent=2) + "\n"})
+        _write_json(args.summary_json, summary, "  ")
     if sink is not None and sink.kind == "serve":
         print("  serving the recording; press Ctrl-C to stop", flush=True)
         try:
@@ -148,7 +154,7 @@ def _fmt(value: Any, unit: str) -> str:
 
 def cmd_descriptors(args: argparse.Namespace) -> int:
     from rosdrill.descriptors import PER_CYCLE_KEYS, describe
-    from rosdrill.record import load_run, write_files_atomically
+    from rosdrill.record import load_run
 
     record = load_run(args.run)
     result = describe(record, args.frequency_hz)
@@ -187,8 +193,7 @@ def cmd_descriptors(args: argparse.Namespace) -> int:
             label = "symmetric (fraction)"
         print(f"  {label:<26} {_fmt(mean.get(key), unit)}")
     if args.json:
-        write_files_atomically({Path(args.json): json.dumps(data, indent=2) + "\n"})
-        print(f"wrote {args.json}")
+        _write_json(args.json, data)
     return 0
 
 
@@ -227,7 +232,6 @@ def _positive_int(name: str) -> Callable[[str], int]:
 
 def cmd_montecarlo(args: argparse.Namespace) -> int:
     from rosdrill.montecarlo import MonteCarloSettings, run_montecarlo
-    from rosdrill.record import write_files_atomically
 
     params: dict[str, Any] = {}
     for item in args.param or []:
@@ -272,14 +276,12 @@ def cmd_montecarlo(args: argparse.Namespace) -> int:
     )
     print(f"  wall time {result['wall_time_s']:.1f} s on {result['workers']} processes")
     if args.json:
-        write_files_atomically({Path(args.json): json.dumps(result, indent=2) + "\n"})
-        print(f"  wrote {args.json}")
+        _write_json(args.json, result, "  ")
     return 0
 
 
 def cmd_bench(args: argparse.Namespace) -> int:
     from rosdrill.bench import run_bench
-    from rosdrill.record import write_files_atomically
 
     r = run_bench(n=args.n, threads=args.threads, quick=args.quick)
     print(
@@ -299,8 +301,7 @@ def cmd_bench(args: argparse.Namespace) -> int:
     print(f"  batched / limit   = {r['batched_over_limit']:7.2f}   (target >= 0.5)")
     print(f"  batched / scipy   = {r['batched_over_scipy']:7.0f}   (target >= 100)")
     if args.json:
-        write_files_atomically({Path(args.json): json.dumps(r, indent=2) + "\n"})
-        print(f"  wrote {args.json}")
+        _write_json(args.json, r, "  ")
     return 0
 
 
