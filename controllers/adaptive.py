@@ -5,7 +5,7 @@ from __future__ import annotations
 import math
 
 from controllers.base import LoopContext
-from controllers.pid import PID
+from controllers.pid import DEFAULT_GAINS, PID
 from rosdrill.encoder import EdgeEvents
 from rosdrill.errors import InputError
 
@@ -60,10 +60,10 @@ class AdaptiveSteps:
         unlock_cycles: int = 8,
         k_min: float = 0.1,
         k_max: float = 3.0,
-        kp_V_per_rad: float = 300.0,
-        ki_V_per_rad_s: float = 3.0e4,
-        kd_V_s_per_rad: float = 0.25,
-        derivative_filter_s: float = 5.0e-5,
+        kp_V_per_rad: float = DEFAULT_GAINS["kp_V_per_rad"],
+        ki_V_per_rad_s: float = DEFAULT_GAINS["ki_V_per_rad_s"],
+        kd_V_s_per_rad: float = DEFAULT_GAINS["kd_V_s_per_rad"],
+        derivative_filter_s: float = DEFAULT_GAINS["derivative_filter_s"],
     ) -> None:
         if not isinstance(n_steps, int) or n_steps < 1:
             raise InputError("controller.params.n_steps", "an integer >= 1", n_steps)

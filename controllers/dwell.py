@@ -5,7 +5,7 @@ from __future__ import annotations
 import math
 
 from controllers.base import LoopContext
-from controllers.pid import PID
+from controllers.pid import DEFAULT_GAINS, PID
 from controllers.turnarounds import TurnaroundTracker
 from rosdrill import analysis
 from rosdrill.encoder import EdgeEvents
@@ -99,7 +99,10 @@ class DwellAmplitude:
         self.ramp_cycles = ramp_cycles
         self.gain_min, self.gain_max = gain_min, gain_max
         g = pid_gain_scale
-        self._pid = PID(300.0 * g, 3.0e4 * g, 0.25 * g, 5.0e-5)
+        d = DEFAULT_GAINS
+        self._pid = PID(
+            d["kp_V_per_rad"] * g, d["ki_V_per_rad_s"] * g, d["kd_V_s_per_rad"] * g, d["derivative_filter_s"]
+        )
         self._tracker = TurnaroundTracker()
         self.gain = 1.0
         self.offset_rad = 0.0

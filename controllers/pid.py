@@ -8,7 +8,16 @@ from controllers.base import LoopContext
 from rosdrill.encoder import EdgeEvents
 from rosdrill.errors import InputError
 
-__all__ = ["PID"]
+__all__ = ["DEFAULT_GAINS", "PID"]
+
+#: The default PID of the Ros-Drill model (design: scripts/tune_pid.py); the adaptive
+#: laws, the batched PID and the sweeps start from these.
+DEFAULT_GAINS: dict[str, float] = {
+    "kp_V_per_rad": 300.0,
+    "ki_V_per_rad_s": 3.0e4,
+    "kd_V_s_per_rad": 0.25,
+    "derivative_filter_s": 5.0e-5,
+}
 
 
 class PID:
@@ -47,10 +56,10 @@ class PID:
 
     def __init__(
         self,
-        kp_V_per_rad: float = 300.0,
-        ki_V_per_rad_s: float = 3.0e4,
-        kd_V_s_per_rad: float = 0.25,
-        derivative_filter_s: float = 5.0e-5,
+        kp_V_per_rad: float = DEFAULT_GAINS["kp_V_per_rad"],
+        ki_V_per_rad_s: float = DEFAULT_GAINS["ki_V_per_rad_s"],
+        kd_V_s_per_rad: float = DEFAULT_GAINS["kd_V_s_per_rad"],
+        derivative_filter_s: float = DEFAULT_GAINS["derivative_filter_s"],
         command_limit_V: float | None = None,
         derivative_on_measurement: bool = False,
     ) -> None:

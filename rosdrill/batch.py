@@ -28,6 +28,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from controllers.base import Controller, LoopContext
+from controllers.pid import DEFAULT_GAINS
 from rosdrill.encoder import EdgeEvents, hermite, hermite_edge_times
 from rosdrill.errors import InputError
 from rosdrill.loop import SinusoidReference, control_substeps
@@ -399,10 +400,10 @@ class BatchPID:
 
     def __init__(
         self,
-        kp_V_per_rad: Any = 300.0,
-        ki_V_per_rad_s: Any = 3.0e4,
-        kd_V_s_per_rad: Any = 0.25,
-        derivative_filter_s: Any = 5.0e-5,
+        kp_V_per_rad: Any = DEFAULT_GAINS["kp_V_per_rad"],
+        ki_V_per_rad_s: Any = DEFAULT_GAINS["ki_V_per_rad_s"],
+        kd_V_s_per_rad: Any = DEFAULT_GAINS["kd_V_s_per_rad"],
+        derivative_filter_s: Any = DEFAULT_GAINS["derivative_filter_s"],
         command_limit_V: float | None = None,
     ) -> None:
         self.kp = np.asarray(kp_V_per_rad, dtype=np.float64)

@@ -433,37 +433,34 @@ CLAIMS: dict[str, Callable[[Path, bool], dict[str, Any]]] = {
 }
 
 
-#: (label, paper value, key in the results, unit) for the README table and the CLI.
+#: (label, paper value, key in the results) for the README table and the CLI.
 PAPER_TABLE = [
-    ("Sec. III-A: max stroke error, 4-step reading, 0.4° desired", "32.5 %", "stroke_error_max_pct", "%"),
+    ("Sec. III-A: max stroke error, 4-step reading, 0.4° desired", "32.5 %", "stroke_error_max_pct"),
     (
         "Sec. III-A: A12 range given a symmetric 4-step reading",
         "(3Δ, 5Δ) = (0.27°, 0.45°)",
         "stroke_a12_range_deg",
-        "deg",
     ),
-    ("Prop. 1 (iff): violations in random draws", "0", "prop1_violations", ""),
-    ("Eq. (6): symmetric readings outside ((2n-1)Δ, (2n+1)Δ)", "0", "eq6_violations", ""),
-    ("Eq. (20) vs integrated mean of θ_enc, max |error|", "0 (exact)", "c0_max_abs_error_rad", "rad"),
+    ("Prop. 1 (iff): violations in random draws", "0", "prop1_violations"),
+    ("Eq. (6): symmetric readings outside ((2n-1)Δ, (2n+1)Δ)", "0", "eq6_violations"),
+    ("Eq. (20) vs integrated mean of θ_enc, max |error|", "0 (exact)", "c0_max_abs_error_rad"),
     (
         "Eq. (19) as printed: sign agreement with the integrated mean",
         "(errata: opposite sign)",
         "eq19_as_printed_sign_agreement",
-        "",
     ),
-    ("Eq. (21): sign(c0) = sign(E_b), |c0| increasing in |E_b|", "yes", "c0_sign_matches_eb", ""),
+    ("Eq. (21): sign(c0) = sign(E_b), |c0| increasing in |E_b|", "yes", "c0_sign_matches_eb"),
     (
         "Eq. (4) from edge timestamps (1e-5 s physics steps), max rel. error",
         "exact",
         "eq4_rel_error.edges_hermite_1e-5s",
-        "",
     ),
-    ("Eq. (4) from a 1 µs capture timer, max rel. error", "-", "eq4_rel_error.edges_timer_1us", ""),
-    ("Eq. (4) from counts sampled at 10 / 20 / 100 kHz, max rel. error", "-", "eq4_rel_error.samples", ""),
-    ("Fig. 6: A12", "0.31°", "fig6_a12_deg", "deg"),
-    ("Fig. 6: ε/2", "0.02°", "fig6_eps_half_deg", "deg"),
-    ("Fig. 6: max |A12-b − ideal bias| (must stay < ε/2)", "< 0.02°", "fig6_bias_excursion_max_deg", "deg"),
-    ("Prop. 2 in the loop: sign(c0) = sign(E_b), per cycle / 4-cycle means", "yes", "prop2", ""),
+    ("Eq. (4) from a 1 µs capture timer, max rel. error", "-", "eq4_rel_error.edges_timer_1us"),
+    ("Eq. (4) from counts sampled at 10 / 20 / 100 kHz, max rel. error", "-", "eq4_rel_error.samples"),
+    ("Fig. 6: A12", "0.31°", "fig6_a12_deg"),
+    ("Fig. 6: ε/2", "0.02°", "fig6_eps_half_deg"),
+    ("Fig. 6: max |A12-b − ideal bias| (must stay < ε/2)", "< 0.02°", "fig6_bias_excursion_max_deg"),
+    ("Prop. 2 in the loop: sign(c0) = sign(E_b), per cycle / 4-cycle means", "yes", "prop2"),
 ]
 
 
@@ -492,7 +489,7 @@ def _lookup(results: dict[str, Any], key: str) -> str:
 
 def paper_table(results: dict[str, Any]) -> list[tuple[str, str, str]]:
     rows = []
-    for label, paper, key, _ in PAPER_TABLE:
+    for label, paper, key in PAPER_TABLE:
         try:
             rows.append((label, paper, _lookup(results, key)))
         except KeyError:

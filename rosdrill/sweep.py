@@ -257,12 +257,8 @@ def run_task(
     name = str(first["controller"])
     if name == "pid":
         kw: dict[str, Any] = {k[6:]: np.array([float(r.get(k, np.nan)) for r in rows]) for k in params}
-        defaults = {
-            "kp_V_per_rad": 300.0,
-            "ki_V_per_rad_s": 3.0e4,
-            "kd_V_s_per_rad": 0.25,
-            "derivative_filter_s": 5.0e-5,
-        }
+        from controllers.pid import DEFAULT_GAINS as defaults
+
         for k, v in kw.items():
             if k not in defaults:
                 raise InputError(f"vary.param.{k}", f"a pid parameter: {', '.join(defaults)}")

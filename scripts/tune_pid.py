@@ -49,29 +49,23 @@ def main() -> None:
     par = MujocoPlant().parameters
     ts = 1 / a.rate_hz
     w = np.logspace(1, 5.3, 40_000)
-    lw = loop_gain(
-        w,
-        a.kp,
-        a.ki,
-        a.kd,
-        a.tf,
-        ts,
-        par.inertia_kg_m2,
-        par.viscous_Nm_s_per_rad,
-        par.torque_per_volt_Nm_per_V,
-    )
+
+    def gain_at(w_rad_s: np.ndarray) -> np.ndarray:
+        return loop_gain(
+            w_rad_s,
+            a.kp,
+            a.ki,
+            a.kd,
+            a.tf,
+            ts,
+            par.inertia_kg_m2,
+            par.viscous_Nm_s_per_rad,
+            par.torque_per_volt_Nm_per_V,
+        )
+
+    lw = gain_at(w)
     i = int(np.argmin(np.abs(np.abs(lw) - 1)))
-    l500 = loop_gain(
-        np.array([2 * math.pi * 500]),
-        a.kp,
-        a.ki,
-        a.kd,
-        a.tf,
-        ts,
-        par.inertia_kg_m2,
-        par.viscous_Nm_s_per_rad,
-        par.torque_per_volt_Nm_per_V,
-    )[0]
+    l500 = gain_at(np.array([2 * math.pi * 500]))[0]
     t500 = l500 / (1 + l500)
     print(
         f"crossover {w[i] / 2 / math.pi:.0f} Hz, phase margin {180 + math.degrees(np.angle(lw[i])):.1f} deg"
