@@ -19,14 +19,13 @@ import numpy as np
 ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
 
-from tests.golden_cases import CASES, golden_path, run_case  # noqa: E402
+from tests.golden_cases import ALL_CASES, golden_path, run_case  # noqa: E402
 
 
 def main() -> int:
-    for name in CASES:
+    for name in ALL_CASES:
         rec = run_case(name)
         edges = rec.edges
-        assert edges is not None
         path = golden_path(name)
         np.savez_compressed(
             path,
@@ -34,13 +33,20 @@ def main() -> int:
             angle_true_rad=rec.angle_true_rad,
             encoder_counts=rec.encoder_counts,
             command_V=rec.command_V,
-            edge_time_s=edges.time_s,
-            edge_counts_after=edges.counts_after,
-            edge_direction=edges.direction,
+            reference_rad=rec.reference_rad,
+            **(
+                {}
+                if edges is None
+                else {
+                    "edge_time_s": edges.time_s,
+                    "edge_counts_after": edges.counts_after,
+                    "edge_direction": edges.direction,
+                }
+            ),
         )
         meta = {"case": name, "versions": rec.metadata.get("versions", {})}
         path.with_suffix(".json").write_text(json.dumps(meta, indent=2) + "\n")
-        print(f"wrote {path} ({len(rec.time_s)} samples, {len(edges)} edges)")
+        print(f"wrote {path} ({len(rec.time_s)} samples, {0 if edges is None else len(edges)} edges)")
     return 0
 
 

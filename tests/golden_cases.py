@@ -30,6 +30,30 @@ def golden_path(name: str) -> Path:
     return GOLDEN_DIR / f"{name}.npz"
 
 
+#: name -> hidden effects of a simulated bench run (rosdrill's bench generator), 0.05 s.
+BENCH_CASES: dict[str, dict[str, dict[str, float]]] = {
+    "bench_lag_cogging_hysteresis": {
+        "motor_inductance": {"electrical_time_constant": 5e-5},
+        "cogging_torque": {"cogging": 2.5e-3, "cogging_period": 0.015},
+        "encoder_hysteresis": {"hysteresis": 3e-4},
+    },
+    "bench_delay_stribeck_clip_bias": {
+        "input_delay": {"delay": 4e-5},
+        "stribeck_friction": {"stribeck": 3.5e-3, "stribeck_velocity": 3.0},
+        "command_saturation": {"saturation": 3.2},
+        "torque_bias": {"torque_bias": -2e-3},
+        "asymmetric_friction": {"coulomb_extra_pos": 1e-3, "viscous_extra_pos": 1.5e-4},
+        "periodic_disturbance": {"disturbance": 3e-3, "disturbance_frequency": 230.0},
+        "torsional_stiffness": {"stiffness": 0.3},
+    },
+}
+ALL_CASES = sorted(CASES) + sorted(BENCH_CASES)
+
+
 def run_case(name: str) -> RunRecord:
+    if name in BENCH_CASES:
+        from rosdrill.benchsim import bench_run
+
+        return bench_run(BENCH_CASES[name], seed=11, duration_s=0.05)
     cfg = parse_config(CASES[name])
     return Experiment(cfg).run()
