@@ -4,10 +4,10 @@ from __future__ import annotations
 
 import math
 
-from controllers.base import LoopContext
 from controllers.pid import DEFAULT_GAINS, PID
-from rosdrill.encoder import EdgeEvents
-from rosdrill.errors import InputError
+from rosdrill.io.errors import InputError
+from rosdrill.io.record import EdgeEvents
+from rosdrill.sim.control import LoopContext
 
 __all__ = ["AdaptiveSteps"]
 

@@ -4,12 +4,12 @@ from __future__ import annotations
 
 import math
 
-from controllers.base import LoopContext
 from controllers.pid import DEFAULT_GAINS, PID
 from controllers.turnarounds import TurnaroundTracker
-from rosdrill import analysis
-from rosdrill.encoder import EdgeEvents
-from rosdrill.errors import InputError
+from rosdrill.analysis import closed_forms as analysis
+from rosdrill.io.errors import InputError
+from rosdrill.io.record import EdgeEvents
+from rosdrill.sim.control import LoopContext
 
 __all__ = ["DwellAmplitude"]
 

@@ -2,11 +2,13 @@
 
 from __future__ import annotations
 
-import math
+from typing import Any
 
-from controllers.base import LoopContext
-from rosdrill.encoder import EdgeEvents
-from rosdrill.errors import InputError
+import numpy as np
+
+from rosdrill.io.errors import InputError
+from rosdrill.io.record import EdgeEvents
+from rosdrill.sim.control import LoopContext
 
 __all__ = ["DEFAULT_GAINS", "PID"]
 
@@ -42,6 +44,10 @@ class PID:
     Update rate: once per control period. Assumptions: the measurement is the encoder
     reading (rad); the output is the amplifier command (V).
 
+    One law for one drill or N (``vectorised``): gains may be (n,) arrays and the
+    measurement an (n,) array; the same operations run in the same order on floats
+    and on arrays, so N drills under one PID equal N one-drill runs bit for bit.
+
     Parameters
     ----------
     kp_V_per_rad, ki_V_per_rad_s, kd_V_s_per_rad : gains.
@@ -54,36 +60,34 @@ class PID:
     at two steps up and two down (``scripts/tune_pid.py`` shows the design).
     """
 
+    vectorised = True
+
     def __init__(
         self,
-        kp_V_per_rad: float = DEFAULT_GAINS["kp_V_per_rad"],
-        ki_V_per_rad_s: float = DEFAULT_GAINS["ki_V_per_rad_s"],
-        kd_V_s_per_rad: float = DEFAULT_GAINS["kd_V_s_per_rad"],
-        derivative_filter_s: float = DEFAULT_GAINS["derivative_filter_s"],
-        command_limit_V: float | None = None,
+        kp_V_per_rad: Any = DEFAULT_GAINS["kp_V_per_rad"],
+        ki_V_per_rad_s: Any = DEFAULT_GAINS["ki_V_per_rad_s"],
+        kd_V_s_per_rad: Any = DEFAULT_GAINS["kd_V_s_per_rad"],
+        derivative_filter_s: Any = DEFAULT_GAINS["derivative_filter_s"],
+        command_limit_V: Any = None,
         derivative_on_measurement: bool = False,
     ) -> None:
-        for name, value in (
-            ("kp_V_per_rad", kp_V_per_rad),
-            ("ki_V_per_rad_s", ki_V_per_rad_s),
-            ("kd_V_s_per_rad", kd_V_s_per_rad),
-            ("derivative_filter_s", derivative_filter_s),
-        ):
-            if not (math.isfinite(value) and value >= 0):
-                raise InputError(f"controller.params.{name}", "a finite number >= 0", value)
-        if command_limit_V is not None and not command_limit_V > 0:
-            raise InputError("controller.params.command_limit_V", "> 0", command_limit_V)
-        self.kp_V_per_rad = float(kp_V_per_rad)
-        self.ki_V_per_rad_s = float(ki_V_per_rad_s)
-        self.kd_V_s_per_rad = float(kd_V_s_per_rad)
-        self.derivative_filter_s = float(derivative_filter_s)
+        self.kp_V_per_rad = _gain("kp_V_per_rad", kp_V_per_rad)
+        self.ki_V_per_rad_s = _gain("ki_V_per_rad_s", ki_V_per_rad_s)
+        self.kd_V_s_per_rad = _gain("kd_V_s_per_rad", kd_V_s_per_rad)
+        self.derivative_filter_s = _gain("derivative_filter_s", derivative_filter_s)
+        if command_limit_V is not None:
+            command_limit_V = _gain("command_limit_V", command_limit_V, positive=True)
+        if not isinstance(derivative_on_measurement, bool):
+            raise InputError(
+                "controller.params.derivative_on_measurement", "true or false", derivative_on_measurement
+            )
         self.command_limit_V = command_limit_V
-        self.derivative_on_measurement = bool(derivative_on_measurement)
+        self.derivative_on_measurement = derivative_on_measurement
         self._ts = 0.0
-        self._limit = math.inf
-        self._integral = 0.0
-        self._derivative = 0.0
-        self._previous: float | None = None
+        self._limit: Any = np.inf
+        self._integral: Any = 0.0
+        self._derivative: Any = 0.0
+        self._previous: Any = None
 
     def reset(self, context: LoopContext) -> None:
         self._ts = context.control_period_s
@@ -92,9 +96,7 @@ class PID:
         self._derivative = 0.0
         self._previous = None
 
-    def step(
-        self, time_s: float, measured_angle_rad: float, reference_rad: float, edges: EdgeEvents
-    ) -> float:
+    def step(self, time_s: float, measured_angle_rad: Any, reference_rad: Any, edges: EdgeEvents) -> Any:
         error = reference_rad - measured_angle_rad
         signal = -measured_angle_rad if self.derivative_on_measurement else error
         previous = signal if self._previous is None else self._previous
@@ -106,8 +108,38 @@ class PID:
         proportional = self.kp_V_per_rad * error
         candidate = self._integral + self.ki_V_per_rad_s * self._ts * error
         unsaturated = proportional + candidate + self._derivative
-        winding_out = (unsaturated > self._limit and error > 0) or (unsaturated < -self._limit and error < 0)
-        if not winding_out:
-            self._integral = candidate
+        winding_out = ((unsaturated > self._limit) & (error > 0)) | (
+            (unsaturated < -self._limit) & (error < 0)
+        )
+        self._integral = _where(winding_out, self._integral, candidate)
         command = proportional + self._integral + self._derivative
-        return min(max(command, -self._limit), self._limit)
+        return _clip(command, self._limit)
+
+
+def _gain(name: str, value: Any, positive: bool = False) -> Any:
+    """A gain: a finite number >= 0 (> 0 where ``positive``), or an array of them."""
+    allowed = f"a finite number {'>' if positive else '>='} 0"
+    if isinstance(value, (bool, str, bytes)):
+        raise InputError(f"controller.params.{name}", allowed, value)
+    try:
+        arr = np.asarray(value, dtype=np.float64)
+    except (TypeError, ValueError):
+        raise InputError(f"controller.params.{name}", allowed, value) from None
+    ok = np.isfinite(arr) & ((arr > 0) if positive else (arr >= 0))
+    if arr.ndim > 1 or not np.all(ok):
+        raise InputError(f"controller.params.{name}", allowed, value)
+    return float(arr) if arr.ndim == 0 else arr
+
+
+def _where(condition: Any, if_true: Any, if_false: Any) -> Any:
+    """np.where for arrays, a plain choice for floats (the same values either way)."""
+    if isinstance(condition, np.ndarray):
+        return np.where(condition, if_true, if_false)
+    return if_true if condition else if_false
+
+
+def _clip(value: Any, limit: Any) -> Any:
+    """value clipped to [-limit, limit], for floats and arrays alike."""
+    if isinstance(value, np.ndarray) or isinstance(limit, np.ndarray):
+        return np.minimum(np.maximum(value, -limit), limit)
+    return min(max(value, -limit), limit)

@@ -11,7 +11,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
-from rosdrill.encoder import EdgeEvents
+from rosdrill.io.record import EdgeEvents
 
 __all__ = ["DwellCycle", "TurnaroundTracker"]
 

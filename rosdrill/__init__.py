@@ -1,10 +1,19 @@
 """rosdrill: a physics-simulated testbed for the Ros-Drill and its extreme low-resolution encoder.
 
-Blocks: `rosdrill.plant` (MuJoCo), `rosdrill.encoder` (offset-angle encoder),
-`controllers` (pluggable control laws), `rosdrill.loop` (sample and hold),
-`rosdrill.record` (the run and its file), `rosdrill.rerun_log` (live recording).
-The names below are imported lazily, so the `controllers` package can depend on
-`rosdrill.encoder` without a cycle.
+Layers, each importing only those below it:
+
+- `rosdrill.io`: the run record and its file, errors, units, the rerun sink;
+- `rosdrill.sim`: plant (MuJoCo), encoder and edge solver, references, effect blocks,
+  the controller protocol, the loop (one drill or N);
+- `rosdrill.analysis`: the paper's closed forms, per-cycle descriptors, the outcome
+  judge, the paper's claims reproduced;
+- `rosdrill.identify`: the effect library, the calibration, the simulated bench;
+- `rosdrill.scale`: sweeps, Monte Carlo, throughput;
+- `rosdrill.config`, `rosdrill.experiment`, `rosdrill.cli`: composition.
+
+`rosdrill.case` holds the Ros-Drill constants. The control laws are a separate
+package (``controllers``), found only through the ``rosdrill.controllers`` entry
+points. The names below are imported on first use, so ``import rosdrill`` stays cheap.
 """
 
 from __future__ import annotations
@@ -13,14 +22,19 @@ import importlib
 from typing import Any
 
 _EXPORTS = {
-    "EdgeEvents": "rosdrill.encoder",
-    "Encoder": "rosdrill.encoder",
-    "InputError": "rosdrill.errors",
-    "MujocoPlant": "rosdrill.plant",
-    "RunRecord": "rosdrill.record",
-    "load_run": "rosdrill.record",
-    "SinusoidReference": "rosdrill.loop",
-    "run_closed_loop": "rosdrill.loop",
+    "EdgeEvents": "rosdrill.io.record",
+    "Encoder": "rosdrill.sim.encoder",
+    "InputError": "rosdrill.io.errors",
+    "MujocoPlant": "rosdrill.sim.plant",
+    "Plant": "rosdrill.sim.plant",
+    "RunRecord": "rosdrill.io.record",
+    "load_run": "rosdrill.io.record",
+    "SinusoidReference": "rosdrill.sim.reference",
+    "MultisineReference": "rosdrill.sim.reference",
+    "run_closed_loop": "rosdrill.sim.loop",
+    "judge": "rosdrill.analysis.outcome",
+    "Outcome": "rosdrill.analysis.outcome",
+    "Experiment": "rosdrill.experiment",
 }
 __all__ = sorted(_EXPORTS)
 

@@ -15,7 +15,7 @@ from collections.abc import Callable, Sequence
 from pathlib import Path
 from typing import Any, NoReturn
 
-from rosdrill.errors import InputError
+from rosdrill.io.errors import InputError
 
 __all__ = ["main"]
 
@@ -41,7 +41,7 @@ def _check_out_dir(out: Path) -> None:
 
 def _write_json(path: str, data: Any, indent: str = "") -> None:
     """Write --json output atomically and say so."""
-    from rosdrill.record import write_files_atomically
+    from rosdrill.io.record import write_files_atomically
 
     write_files_atomically({Path(path): json.dumps(data, indent=2) + "\n"})
     print(f"{indent}wrote {path}")
@@ -60,7 +60,7 @@ def _seed(text: str) -> int:
 def cmd_simulate(args: argparse.Namespace) -> int:
     from rosdrill.config import ExperimentConfig, load_config
     from rosdrill.experiment import Experiment
-    from rosdrill.rerun_log import RerunSink, parse_mode
+    from rosdrill.io.rerun_log import RerunSink, parse_mode
 
     config = load_config(args.config) if args.config else ExperimentConfig()
     out = Path(args.out)
@@ -153,8 +153,8 @@ def _fmt(value: Any, unit: str) -> str:
 
 
 def cmd_descriptors(args: argparse.Namespace) -> int:
-    from rosdrill.descriptors import PER_CYCLE_KEYS, describe
-    from rosdrill.record import load_run
+    from rosdrill.analysis.descriptors import PER_CYCLE_KEYS, describe
+    from rosdrill.io.record import load_run
 
     record = load_run(args.run)
     result = describe(record, args.frequency_hz)
@@ -198,7 +198,7 @@ def cmd_descriptors(args: argparse.Namespace) -> int:
 
 
 def cmd_reproduce(args: argparse.Namespace) -> int:
-    from rosdrill.reproduce import paper_table, reproduce_all
+    from rosdrill.analysis.claims import paper_table, reproduce_all
 
     out = Path(args.out)
     _check_out_dir(out)
@@ -231,7 +231,7 @@ def _positive_int(name: str) -> Callable[[str], int]:
 
 
 def cmd_montecarlo(args: argparse.Namespace) -> int:
-    from rosdrill.montecarlo import MonteCarloSettings, run_montecarlo
+    from rosdrill.scale.montecarlo import MonteCarloSettings, run_montecarlo
 
     params: dict[str, Any] = {}
     for item in args.param or []:
@@ -281,7 +281,7 @@ def cmd_montecarlo(args: argparse.Namespace) -> int:
 
 
 def cmd_bench(args: argparse.Namespace) -> int:
-    from rosdrill.bench import run_bench
+    from rosdrill.scale.throughput import run_bench
 
     r = run_bench(n=args.n, threads=args.threads, quick=args.quick)
     print(
@@ -306,7 +306,7 @@ def cmd_bench(args: argparse.Namespace) -> int:
 
 
 def cmd_sweep(args: argparse.Namespace) -> int:
-    from rosdrill.sweep import load_sweep, run_sweep
+    from rosdrill.scale.sweep import load_sweep, run_sweep
 
     spec = load_sweep(args.sweep)
     out = Path(args.out)
@@ -326,8 +326,8 @@ def cmd_sweep(args: argparse.Namespace) -> int:
 
 
 def cmd_calibrate(args: argparse.Namespace) -> int:
-    from rosdrill.calibration import calibrate, write_report
-    from rosdrill.effects import EFFECTS
+    from rosdrill.identify.calibration import calibrate, write_report
+    from rosdrill.identify.effects import EFFECTS
 
     nominal = None
     if args.nominal:
@@ -478,12 +478,7 @@ def build_parser() -> argparse.ArgumentParser:
     )
     cal.set_defaults(func=cmd_calibrate)
 
-    for register in _EXTRA_COMMANDS:
-        register(sub)
     return parser
-
-
-_EXTRA_COMMANDS: list[Callable[[Any], None]] = []
 
 
 def main(argv: Sequence[str] | None = None) -> int:

@@ -40,8 +40,8 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-from rosdrill.errors import InputError
-from rosdrill.plant import OVERRIDABLE
+from rosdrill.io.errors import InputError
+from rosdrill.sim.plant import OVERRIDABLE
 
 __all__ = ["ExperimentConfig", "load_config", "parse_config"]
 

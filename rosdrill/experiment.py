@@ -2,63 +2,22 @@
 
 from __future__ import annotations
 
-import math
-from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
 
-from controllers import make_controller
+from rosdrill import case
+from rosdrill.analysis.outcome import judge
 from rosdrill.config import ExperimentConfig
-from rosdrill.descriptors import describe
-from rosdrill.encoder import Encoder
-from rosdrill.loop import BlockSink, SinusoidReference, control_substeps, run_closed_loop
-from rosdrill.plant import MujocoPlant
-from rosdrill.record import RunRecord
-from rosdrill.units import deg_to_rad, rad_to_deg
+from rosdrill.io.record import RunRecord
+from rosdrill.io.units import deg_to_rad, rad_to_deg
+from rosdrill.sim.control import make_controller
+from rosdrill.sim.encoder import Encoder
+from rosdrill.sim.loop import BlockSink, control_substeps, run_closed_loop
+from rosdrill.sim.plant import MujocoPlant
+from rosdrill.sim.reference import SinusoidReference
 
-__all__ = ["Experiment", "SteadyState", "steady_state"]
-
-
-@dataclass(frozen=True)
-class SteadyState:
-    """Motion over the last whole cycles of a run, per-cycle means (Zhang & Gao eq. (2))."""
-
-    cycles: int
-    a_enc_counts: int
-    counts_max: int
-    counts_min: int
-    symmetric_fraction: float
-    a12_rad: float  # mean over cycles of A12 = A1 + A2, true peak-to-peak stroke
-    bias_rad: float  # mean over cycles of A12-b = (A1 - A2) / 2
-    bias_min_rad: float
-    bias_max_rad: float
-
-
-def steady_state(record: RunRecord, frequency_hz: float, cycles: int = 20) -> SteadyState:
-    """Per-cycle descriptors over the last ``cycles`` whole cycles (at most half the run).
-
-    ``counts_max``/``counts_min`` are the extremes over those cycles; a12 and bias are
-    per-cycle means, with the range of the per-cycle bias.
-    """
-    result = describe(record, frequency_hz)
-    use = result.cycles[-max(1, min(cycles, len(result.cycles) // 2)) :]
-    cmax = max(c.values["counts_max"] for c in use)
-    cmin = min(c.values["counts_min"] for c in use)
-    known = use[0].values.get("a12_true_rad") is not None
-    a12 = np.array([c.values.get("a12_true_rad") for c in use], dtype=float) if known else np.zeros(0)
-    bias = np.array([c.values.get("bias_true_rad") for c in use], dtype=float) if known else np.zeros(0)
-    return SteadyState(
-        cycles=len(use),
-        a_enc_counts=cmax - cmin,
-        counts_max=cmax,
-        counts_min=cmin,
-        symmetric_fraction=float(np.mean([c.values["symmetric"] for c in use])),
-        a12_rad=float(np.mean(a12)) if known else math.nan,
-        bias_rad=float(np.mean(bias)) if known else math.nan,
-        bias_min_rad=float(np.min(bias)) if known else math.nan,
-        bias_max_rad=float(np.max(bias)) if known else math.nan,
-    )
+__all__ = ["Experiment"]
 
 
 class Experiment:
@@ -103,7 +62,7 @@ class Experiment:
         )
 
     def summary(self, record: RunRecord) -> dict[str, Any]:
-        ss = steady_state(record, self.config.frequency_hz)
+        ss = judge(record, self.config.frequency_hz, case.JUDGE_CYCLES)
         return {
             "offset_angle_deg": rad_to_deg(self.encoder.offset_angle_rad),
             "offset_angle_over_resolution": self.encoder.offset_angle_rad / self.encoder.resolution_rad,

@@ -16,7 +16,7 @@ import numpy as np
 
 from rosdrill.config import ExperimentConfig
 from rosdrill.experiment import Experiment
-from rosdrill.rerun_log import RerunSink
+from rosdrill.io.rerun_log import RerunSink
 
 
 def main() -> None:

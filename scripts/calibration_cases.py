@@ -15,8 +15,8 @@ from pathlib import Path
 
 import numpy as np
 
-from rosdrill.benchsim import bench_run, draw_hidden
-from rosdrill.calibration import calibrate, public_report
+from rosdrill.identify.bench import bench_run, draw_hidden
+from rosdrill.identify.calibration import calibrate, public_report
 
 CASES = [
     "torque_bias",

@@ -14,10 +14,10 @@ import math
 import numpy as np
 
 from controllers.pid import PID
-from rosdrill.encoder import Encoder
-from rosdrill.experiment import steady_state
-from rosdrill.loop import SinusoidReference, run_closed_loop
-from rosdrill.plant import MujocoPlant
+from rosdrill.analysis.outcome import judge
+from rosdrill.sim.encoder import Encoder
+from rosdrill.sim.loop import SinusoidReference, run_closed_loop
+from rosdrill.sim.plant import MujocoPlant
 
 
 def loop_gain(
@@ -81,7 +81,7 @@ def main() -> None:
             control_rate_hz=a.rate_hz,
             duration_s=0.2,
         )
-        ss = steady_state(rec, 500.0)
+        ss = judge(rec, 500.0)
         print(
             f"a = {frac:.1f} delta: reading {ss.counts_min:+d}..{ss.counts_max:+d}, A12 = {math.degrees(ss.a12_rad):.4f} deg, "
             f"bias {math.degrees(ss.bias_rad):+.4f} deg (ideal {math.degrees((delta - 2 * frac * delta) / 2):+.4f}), "

@@ -9,7 +9,7 @@ from pathlib import Path
 
 from rosdrill.config import parse_config
 from rosdrill.experiment import Experiment
-from rosdrill.record import RunRecord
+from rosdrill.io.record import RunRecord
 
 GOLDEN_DIR = Path(__file__).resolve().parent / "golden"
 
@@ -52,7 +52,7 @@ ALL_CASES = sorted(CASES) + sorted(BENCH_CASES)
 
 def run_case(name: str) -> RunRecord:
     if name in BENCH_CASES:
-        from rosdrill.benchsim import bench_run
+        from rosdrill.identify.bench import bench_run
 
         return bench_run(BENCH_CASES[name], seed=11, duration_s=0.05)
     cfg = parse_config(CASES[name])

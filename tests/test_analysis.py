@@ -13,11 +13,11 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from rosdrill import analysis
-from rosdrill.descriptors import describe, estimate_frequency
-from rosdrill.encoder import EdgeEvents, Encoder
-from rosdrill.errors import InputError
-from rosdrill.record import RunRecord
+from rosdrill.analysis import closed_forms as analysis
+from rosdrill.analysis.descriptors import describe, estimate_frequency
+from rosdrill.io.errors import InputError
+from rosdrill.io.record import EdgeEvents, RunRecord
+from rosdrill.sim.encoder import Encoder
 
 DELTA = 2 * math.pi / 4000
 F = 500.0

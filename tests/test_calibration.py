@@ -12,9 +12,10 @@ from typing import Any
 import numpy as np
 import pytest
 
-from rosdrill.benchsim import bench_run, draw_hidden
-from rosdrill.calibration import calibrate, public_report, write_report
-from rosdrill.effects import EFFECTS, encoder_counts
+from rosdrill.identify.bench import bench_run, draw_hidden
+from rosdrill.identify.calibration import calibrate, public_report, write_report
+from rosdrill.identify.effects import EFFECTS
+from rosdrill.sim.encoder import Encoder
 
 SHARED = Path(__file__).resolve().parents[2] / "shared" / "data" / "emps"
 EMPS = SHARED / "DATA_EMPS.mat"
@@ -335,7 +336,7 @@ def test_hysteretic_encoder_closed_form() -> None:
     delta = 2 * math.pi / 4000
     a, h = 0.4 * delta, 0.2 * delta
     theta = np.concatenate([np.linspace(0, 3 * delta, 301), np.linspace(3 * delta, -2 * delta, 501)])
-    c = encoder_counts(theta, a, delta, h)
+    c = Encoder(4000, a, h).count_sequence(theta)
     up = theta[:301]
     # Going up, count k is reached at k delta - a + h/2; going down it is left at k delta - a - h/2.
     assert np.all(c[:301] == np.floor((up + a - h / 2) / delta))

@@ -11,15 +11,16 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from controllers import LoopContext, make_controller
 from controllers.adaptive import AdaptiveSteps
 from controllers.dwell import DwellAmplitude
 from controllers.turnarounds import TurnaroundTracker
-from rosdrill.descriptors import describe
-from rosdrill.encoder import EdgeEvents, Encoder
-from rosdrill.loop import SinusoidReference, run_closed_loop
-from rosdrill.montecarlo import MonteCarloSettings, run_trial
-from rosdrill.plant import MujocoPlant
+from rosdrill.analysis.descriptors import describe
+from rosdrill.io.record import EdgeEvents
+from rosdrill.scale.montecarlo import MonteCarloSettings, run_trial
+from rosdrill.sim.control import LoopContext, make_controller
+from rosdrill.sim.encoder import Encoder
+from rosdrill.sim.loop import SinusoidReference, run_closed_loop
+from rosdrill.sim.plant import MujocoPlant
 
 DELTA = 2 * math.pi / 4000
 AMP = math.radians(0.2)

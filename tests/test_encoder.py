@@ -9,8 +9,8 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from rosdrill.encoder import Encoder
-from rosdrill.errors import InputError
+from rosdrill.io.errors import InputError
+from rosdrill.sim.encoder import Encoder
 
 CPR = 4000
 DELTA = 2 * math.pi / CPR

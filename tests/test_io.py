@@ -11,12 +11,12 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from controllers import available, make_controller
 from rosdrill.config import ExperimentConfig
-from rosdrill.errors import InputError
 from rosdrill.experiment import Experiment
-from rosdrill.record import load_run
-from rosdrill.rerun_log import RerunSink
+from rosdrill.io.errors import InputError
+from rosdrill.io.record import load_run
+from rosdrill.io.rerun_log import RerunSink
+from rosdrill.sim.control import available, make_controller
 
 
 @pytest.fixture(scope="module")

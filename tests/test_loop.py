@@ -8,14 +8,16 @@ import numpy as np
 import pytest
 from scipy.optimize import brentq
 
-from controllers import LoopContext, make_controller
 from controllers.pid import PID
+from rosdrill.analysis.outcome import judge
 from rosdrill.config import ExperimentConfig
-from rosdrill.encoder import EdgeEvents, Encoder
-from rosdrill.errors import InputError
-from rosdrill.experiment import Experiment, steady_state
-from rosdrill.loop import SinusoidReference, control_substeps, run_closed_loop
-from rosdrill.plant import MujocoPlant
+from rosdrill.experiment import Experiment
+from rosdrill.io.errors import InputError
+from rosdrill.io.record import EdgeEvents
+from rosdrill.sim.control import LoopContext, make_controller
+from rosdrill.sim.encoder import Encoder
+from rosdrill.sim.loop import SinusoidReference, control_substeps, run_closed_loop
+from rosdrill.sim.plant import MujocoPlant
 from tests.reference_models import zoh_rotor_angle_at, zoh_rotor_response
 
 DELTA = 2 * math.pi / 4000
@@ -156,7 +158,7 @@ def test_default_case_reads_two_steps_each_way(a_frac: float) -> None:
     cfg = ExperimentConfig(offset_angle_deg=math.degrees(a_frac * DELTA), duration_s=0.1)
     exp = Experiment(cfg, seed=0)
     rec = exp.run()
-    ss = steady_state(rec, 500.0, cycles=10)
+    ss = judge(rec, 500.0, cycles=10)
     assert (ss.counts_min, ss.counts_max) == (-2, 2)
     assert 3 * DELTA < ss.a12_rad < 5 * DELTA
     a = exp.encoder.offset_angle_rad

@@ -8,7 +8,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from rosdrill.plant import DEFAULT_MODEL_PATH, MujocoPlant
+from rosdrill.sim.plant import DEFAULT_MODEL_PATH, MujocoPlant
 from tests.reference_models import coulomb_stick_peak, fit_sinusoid, zoh_rotor_response
 
 
@@ -36,16 +36,16 @@ def creep_speed(plant: MujocoPlant, duration_s: float = 0.2) -> float:
     n = round(duration_s / p.timestep_s)
     for _ in range(n // 2):
         plant.step()
-    theta_mid, t_mid = plant.angle_rad, plant.time_s
+    theta_mid, t_mid = plant.angle_rad[0], plant.time_s
     for _ in range(n - n // 2):
         plant.step()
-    return abs(plant.angle_rad - theta_mid) / (plant.time_s - t_mid)
+    return abs(plant.angle_rad[0] - theta_mid) / (plant.time_s - t_mid)
 
 
 def test_dry_friction_holds_under_half_the_friction_torque() -> None:
     plant = MujocoPlant()
     assert creep_speed(plant) < 1e-6
-    assert abs(plant.velocity_rad_s) < 1e-6
+    assert abs(plant.velocity_rad_s[0]) < 1e-6
 
 
 def test_mujoco_default_friction_creeps(tmp_path: Path) -> None:
@@ -65,7 +65,7 @@ def stick_slip_peak(plant: MujocoPlant, frequency_hz: float, t_end_s: float) -> 
         # Torque held over each physics step at its mid-point value.
         plant.set_command(amp * math.sin(omega * (plant.time_s + h / 2)) / p.torque_per_volt_Nm_per_V)
         plant.step()
-        peak = max(peak, abs(plant.angle_rad))
+        peak = max(peak, abs(plant.angle_rad[0]))
     ref, _, _ = coulomb_stick_peak(
         lambda t: amp * math.sin(omega * t), p.inertia_kg_m2, p.viscous_Nm_s_per_rad, p.coulomb_Nm, t_end_s
     )
@@ -99,12 +99,12 @@ def forced_response_error(plant: MujocoPlant, control_rate_hz: float = 20_000.0)
     u = 4.0 * np.sin(omega * t)
     plant.reset()
     theta = np.empty(n + 1)
-    theta[0] = plant.angle_rad
+    theta[0] = plant.angle_rad[0]
     for k in range(n):
         plant.set_command(u[k])
         for _ in range(n_sub):
             plant.step()
-        theta[k + 1] = plant.angle_rad
+        theta[k + 1] = plant.angle_rad[0]
     exact, _ = zoh_rotor_response(
         u, period, p.inertia_kg_m2, p.viscous_Nm_s_per_rad, p.torque_per_volt_Nm_per_V
     )
@@ -165,4 +165,4 @@ def test_no_mujoco_warnings_under_pseudo_random_control(seed: int) -> None:
         for _ in range(5):
             plant.step()
     assert plant.warnings() == {}
-    assert math.isfinite(plant.angle_rad)
+    assert math.isfinite(plant.angle_rad[0])

@@ -13,12 +13,12 @@ import pandas as pd
 import pytest
 
 from controllers.pid import PID
-from rosdrill.descriptors import describe
-from rosdrill.encoder import Encoder
-from rosdrill.errors import InputError
-from rosdrill.loop import SinusoidReference, run_closed_loop
-from rosdrill.plant import MujocoPlant
-from rosdrill.sweep import load_sweep, run_sweep
+from rosdrill.analysis.descriptors import describe
+from rosdrill.io.errors import InputError
+from rosdrill.scale.sweep import load_sweep, run_sweep
+from rosdrill.sim.encoder import Encoder
+from rosdrill.sim.loop import SinusoidReference, run_closed_loop
+from rosdrill.sim.plant import MujocoPlant
 
 SWEEP = """
 [sweep]

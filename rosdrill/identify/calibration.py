@@ -39,8 +39,16 @@ from scipy import signal
 from scipy.optimize import minimize_scalar
 from scipy.stats import chi2
 
-from rosdrill.effects import EFFECTS, NOMINAL, Effect, Signals, describe_units, encoder_counts, library
-from rosdrill.errors import InputError
+from rosdrill.identify.effects import (
+    EFFECTS,
+    NOMINAL,
+    Effect,
+    Signals,
+    describe_units,
+    library,
+)
+from rosdrill.io.errors import InputError
+from rosdrill.sim.encoder import Encoder
 
 F64 = NDArray[np.float64]
 
@@ -108,7 +116,7 @@ def load_dataset(path: str | Path) -> Dataset:
             meta={"source": "EMPS .mat"},
         )
     else:
-        from rosdrill.record import load_run
+        from rosdrill.io.record import load_run
 
         rec = load_run(path)
         if rec.angle_ref_rad is None:
@@ -481,7 +489,8 @@ def _transition_midpoints(theta: F64, counts: NDArray[np.int64], delta: float) -
 
 
 def _mismatch(theta: F64, counts: NDArray[np.int64], a: float, h: float, delta: float) -> float:
-    model = encoder_counts(theta, a, delta, h)
+    a_open = min(max(a % delta, 1e-300), delta * (1 - 1e-15))  # the encoder takes a in (0, delta)
+    model = Encoder(round(2 * math.pi / delta), a_open, h).count_sequence(theta)
     shift = int(np.round(np.median(counts - model)))
     return float(np.mean(counts != model + shift))
 
@@ -943,7 +952,7 @@ def public_report(report: dict[str, Any]) -> dict[str, Any]:
 
 def write_report(report: dict[str, Any], out: Path) -> list[Path]:
     """report.json, report.md, figures and calibrated.xml into out (atomically per file)."""
-    from rosdrill.record import write_files_atomically
+    from rosdrill.io.record import write_files_atomically
 
     out.mkdir(parents=True, exist_ok=True)
     tmpdir = out / ".figures.partial"

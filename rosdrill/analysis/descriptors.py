@@ -14,7 +14,7 @@ Per cycle:
   where the run has them, else from sampled counts; w1_samples_s, w2_samples_s always
   from the samples (resolution one sample period);
 - a12_reconstructed_rad (generalised eq. (4)) and bias_error_rad (E_b from the same
-  dwell times), see `rosdrill.analysis`;
+  dwell times), see `rosdrill.analysis.closed_forms`;
 - where the true (or bench reference) angle is known: a12_true_rad = A1 + A2 and
   bias_true_rad = (A1 - A2)/2, eq. (2), the extremes refined by a parabola through
   the three samples around each;
@@ -35,10 +35,9 @@ import numpy as np
 from numpy.typing import NDArray
 from scipy.optimize import minimize_scalar
 
-from rosdrill import analysis
-from rosdrill.encoder import EdgeEvents
-from rosdrill.errors import InputError
-from rosdrill.record import RunRecord
+from rosdrill.analysis import closed_forms as analysis
+from rosdrill.io.errors import InputError
+from rosdrill.io.record import EdgeEvents, RunRecord
 
 __all__ = ["CycleDescriptors", "RunDescriptors", "describe", "estimate_frequency"]
 

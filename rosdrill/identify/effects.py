@@ -15,8 +15,8 @@ in one of three ways:
   counts against the reference angle, not on the torque.
 
 Each class also says how to read its parameters from the fitted coefficients (SI),
-how it acts in simulation (`apply_torque` / `apply_command`, used to generate bench
-runs), and what its signature is: the signal a person would plot the residual
+how it acts in simulation (`Effect.block`: a joint term or a command stage on the loop,
+`rosdrill.sim.blocks`), and what its signature is: the signal a person would plot the residual
 against to see it.
 
 Columns with the same key are shared: the constant column of `TorqueBias` and of
@@ -104,14 +104,116 @@ class Effect:
         """The signal to plot the residual against (same length as sig.t)."""
         return np.zeros_like(sig.t)
 
-    # Simulation (bench runs): torque added to the joint, or the command transformed.
-    def apply_torque(self, q: float, qd: float, t: float, p: dict[str, float]) -> float:
+    # -- simulation: the effect as a block on the loop (`rosdrill.sim.blocks`) ----------
+    #: where the effect acts in simulation: "joint" (a torque or a friction level),
+    #: "command" (a stage between controller and amplifier), "encoder", or "" (none:
+    #: the nominal terms, which are the MJCF's own)
+    acts_on: ClassVar[str] = ""
+    #: order of command stages between controller and amplifier (lower first)
+    stage_order: ClassVar[int] = 0
+
+    def torque(self, q: Any, qd: Any, t: float, p: dict[str, Any]) -> Any:
+        """Torque the effect applies to the joint (vectorised over drills)."""
         return 0.0
 
-    def friction_level(self, qd: float, p: dict[str, float]) -> float:
+    def friction_level(self, qd: Any, p: dict[str, Any]) -> Any:
         """Extra dry-friction level (>= 0 added to F_c) at speed qd; the simulator's
         friction constraint then does the switching, as for F_c itself."""
         return 0.0
+
+    def stage(self, p: dict[str, Any]) -> Any:
+        """The command stage of an effect that acts on the command."""
+        raise NotImplementedError
+
+    def block(self, p: dict[str, Any]) -> Any:
+        """This effect with parameters ``p`` (scalars or one per drill) as a loop block."""
+        if self.acts_on == "command":
+            return self.stage(p)
+        if self.acts_on == "joint":
+            return JointTermOf(self, p)
+        raise ValueError(f"{self.name} is not simulated as a loop block")
+
+
+class JointTermOf:
+    """An effect's torque and friction level as a `rosdrill.sim.blocks.JointTerm`."""
+
+    def __init__(self, effect: Effect, params: dict[str, Any]) -> None:
+        self.effect = effect
+        self.params = {k: np.asarray(v, dtype=np.float64) for k, v in params.items()}
+        self._by_chunk: dict[tuple[int, int], dict[str, Any]] = {}
+
+    def _of(self, sl: slice) -> dict[str, Any]:
+        key = (sl.start, sl.stop)
+        if key not in self._by_chunk:
+            self._by_chunk[key] = {k: (float(v) if v.ndim == 0 else v[sl]) for k, v in self.params.items()}
+        return self._by_chunk[key]
+
+    def torque(self, q: Any, qd: Any, t: float, sl: slice) -> Any:
+        return self.effect.torque(q, qd, t, self._of(sl))
+
+    def friction_level(self, qd: Any, sl: slice) -> Any:
+        return self.effect.friction_level(qd, self._of(sl))
+
+
+def _per_drill(value: Any, n: int) -> NDArray[np.float64]:
+    return np.array(np.broadcast_to(np.asarray(value, dtype=np.float64), (n,)))
+
+
+class DelayStage:
+    """u(t - tau), tau a whole number of physics steps (a ring buffer per drill)."""
+
+    def __init__(self, delay_s: Any) -> None:
+        self.delay_s = delay_s
+
+    def reset(self, n: int, timestep_s: float) -> None:
+        self.steps = np.round(_per_drill(self.delay_s, n) / timestep_s).astype(np.int64)
+        self.buffer = np.zeros((n, int(self.steps.max()) + 1))
+        self.position: dict[int, int] = {}
+
+    def apply(self, command_V: Any, sl: slice) -> Any:
+        length = self.buffer.shape[1]
+        p = self.position.get(sl.start, 0)
+        self.buffer[sl, p] = command_V
+        rows = np.arange(sl.start, sl.stop)
+        self.position[sl.start] = (p + 1) % length
+        return self.buffer[rows, (p - self.steps[sl]) % length]
+
+
+class ClipStage:
+    """The amplifier's clip at +-level."""
+
+    def __init__(self, level_V: Any) -> None:
+        self.level_V = level_V
+
+    def reset(self, n: int, timestep_s: float) -> None:
+        self.level = _per_drill(self.level_V, n)
+
+    def apply(self, command_V: Any, sl: slice) -> Any:
+        level = self.level[sl]
+        return np.minimum(np.maximum(command_V, -level), level)
+
+
+class LagStage:
+    """First-order lag tau x' + x = u, exact over each held physics step.
+
+    The amplifier sees the lag's mean over the step (what a held control must be), and
+    the state moves to the lag's end value.
+    """
+
+    def __init__(self, time_constant_s: Any) -> None:
+        self.time_constant_s = time_constant_s
+
+    def reset(self, n: int, timestep_s: float) -> None:
+        self.tau = _per_drill(self.time_constant_s, n)
+        self.h = timestep_s
+        self.decay = np.array([math.exp(-timestep_s / x) for x in self.tau])
+        self.state = np.zeros(n)
+
+    def apply(self, command_V: Any, sl: slice) -> Any:
+        state, decay, tau = self.state[sl], self.decay[sl], self.tau[sl]
+        mean = command_V + (state - command_V) * tau / self.h * (1.0 - decay)
+        self.state[sl] = command_V + (state - command_V) * decay
+        return mean
 
 
 class Inertia(Effect):
@@ -171,7 +273,9 @@ class TorqueBias(Effect):
     def signature(self, sig: Signals) -> F64:
         return np.ones_like(sig.t)
 
-    def apply_torque(self, q: float, qd: float, t: float, p: dict[str, float]) -> float:
+    acts_on = "joint"
+
+    def torque(self, q: Any, qd: Any, t: float, p: dict[str, Any]) -> Any:
         return -p["torque_bias"]  # the motor must supply it: the joint sees -bias
 
 
@@ -195,7 +299,9 @@ class TorsionalStiffness(Effect):
     def signature(self, sig: Signals) -> F64:
         return sig.q
 
-    def apply_torque(self, q: float, qd: float, t: float, p: dict[str, float]) -> float:
+    acts_on = "joint"
+
+    def torque(self, q: Any, qd: Any, t: float, p: dict[str, Any]) -> Any:
         return -p["stiffness"] * (q - p.get("neutral", 0.0))
 
 
@@ -224,8 +330,10 @@ class StribeckFriction(Effect):
     def signature(self, sig: Signals) -> F64:
         return np.exp(-((sig.qd / (0.1 * sig.speed_scale)) ** 2)) * np.sign(sig.qd)
 
-    def friction_level(self, qd: float, p: dict[str, float]) -> float:
-        return p["stribeck"] * math.exp(-((qd / p["stribeck_velocity"]) ** 2))
+    acts_on = "joint"
+
+    def friction_level(self, qd: Any, p: dict[str, Any]) -> Any:
+        return p["stribeck"] * np.exp(-((qd / p["stribeck_velocity"]) ** 2))
 
 
 class AsymmetricFriction(Effect):
@@ -256,11 +364,13 @@ class AsymmetricFriction(Effect):
     def signature(self, sig: Signals) -> F64:
         return (sig.qd > 0).astype(np.float64) - 0.5
 
-    def apply_torque(self, q: float, qd: float, t: float, p: dict[str, float]) -> float:
-        return -p.get("viscous_extra_pos", 0.0) * qd if qd > 0 else 0.0
+    acts_on = "joint"
 
-    def friction_level(self, qd: float, p: dict[str, float]) -> float:
-        return p["coulomb_extra_pos"] if qd > 0 else 0.0
+    def torque(self, q: Any, qd: Any, t: float, p: dict[str, Any]) -> Any:
+        return np.where(qd > 0, -p.get("viscous_extra_pos", 0.0) * qd, 0.0)
+
+    def friction_level(self, qd: Any, p: dict[str, Any]) -> Any:
+        return np.where(qd > 0, p["coulomb_extra_pos"], 0.0)
 
 
 class InputDelay(Effect):
@@ -270,6 +380,11 @@ class InputDelay(Effect):
     kind = "input"
     nonlinear = ("delay", "s")
     doc_signature = "command lagged by the delay"
+    acts_on = "command"
+    stage_order = 0
+
+    def stage(self, p: dict[str, Any]) -> Any:
+        return DelayStage(p["delay"])
 
     def bounds(self, sig: Signals) -> tuple[float, float, bool]:
         return 0.0, 8.0 * sig.dt, False
@@ -298,6 +413,11 @@ class MotorInductance(Effect):
     kind = "input"
     nonlinear = ("electrical_time_constant", "s")
     doc_signature = "rate of change of the command"
+    acts_on = "command"
+    stage_order = 2
+
+    def stage(self, p: dict[str, Any]) -> Any:
+        return LagStage(p["electrical_time_constant"])
 
     def bounds(self, sig: Signals) -> tuple[float, float, bool]:
         return 0.05 * sig.dt, 10.0 * sig.dt, True
@@ -324,6 +444,11 @@ class CommandSaturation(Effect):
     kind = "input"
     nonlinear = ("saturation", "V")
     doc_signature = "command beyond the clip level"
+    acts_on = "command"
+    stage_order = 1
+
+    def stage(self, p: dict[str, Any]) -> Any:
+        return ClipStage(p["saturation"])
 
     def bounds(self, sig: Signals) -> tuple[float, float, bool]:
         top = float(np.max(np.abs(sig.u)))
@@ -366,8 +491,10 @@ class CoggingTorque(Effect):
     def signature(self, sig: Signals) -> F64:
         return sig.q
 
-    def apply_torque(self, q: float, qd: float, t: float, p: dict[str, float]) -> float:
-        return -p["cogging"] * math.sin(2 * math.pi * q / p["cogging_period"] + p.get("cogging_phase", 0.0))
+    acts_on = "joint"
+
+    def torque(self, q: Any, qd: Any, t: float, p: dict[str, Any]) -> Any:
+        return -p["cogging"] * np.sin(2 * math.pi * q / p["cogging_period"] + p.get("cogging_phase", 0.0))
 
 
 class PeriodicDisturbance(Effect):
@@ -395,8 +522,10 @@ class PeriodicDisturbance(Effect):
     def signature(self, sig: Signals) -> F64:
         return sig.t
 
-    def apply_torque(self, q: float, qd: float, t: float, p: dict[str, float]) -> float:
-        return -p["disturbance"] * math.sin(
+    acts_on = "joint"
+
+    def torque(self, q: Any, qd: Any, t: float, p: dict[str, Any]) -> Any:
+        return -p["disturbance"] * np.sin(
             2 * math.pi * p["disturbance_frequency"] * t + p.get("disturbance_phase", 0.0)
         )
 
@@ -408,6 +537,7 @@ class EncoderHysteresis(Effect):
     kind = "encoder"
     nonlinear = ("hysteresis", "position")
     doc_signature = "encoder mismatch against direction of motion"
+    acts_on = "encoder"  # the encoder's hysteresis_rad (`rosdrill.sim.encoder.Encoder`)
 
 
 EFFECTS: dict[str, type[Effect]] = {
@@ -433,24 +563,6 @@ NOMINAL = ("inertia", "viscous_damping", "coulomb_friction")
 
 def library() -> dict[str, Effect]:
     return {name: cls() for name, cls in EFFECTS.items()}
-
-
-def encoder_counts(
-    theta: F64, offset: float, resolution: float, hysteresis: float = 0.0, start: int | None = None
-) -> NDArray[np.int64]:
-    """Counts of the offset-angle encoder, with optional hysteresis h (edges +-h/2)."""
-    if hysteresis <= 0:
-        return np.floor((theta + offset) / resolution).astype(np.int64)
-    out = np.empty(len(theta), dtype=np.int64)
-    c = int(math.floor((theta[0] + offset) / resolution)) if start is None else start
-    half = hysteresis / 2
-    for i, x in enumerate(theta.tolist()):
-        while x + offset - half >= (c + 1) * resolution:
-            c += 1
-        while x + offset + half < c * resolution:
-            c -= 1
-        out[i] = c
-    return out
 
 
 def describe_units(joint: str) -> dict[str, str]:

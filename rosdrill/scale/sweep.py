@@ -31,8 +31,8 @@ renamed), ``results.parquet`` (all rows, sorted by run_id) and ``sweep.json`` (t
 sweep file's hash and settings). Restarted on the same DIR with the same sweep file,
 it runs only the tasks without a part: nothing already written is redone or lost.
 Runs that share reference, encoder resolution and controller are batched together
-(`rosdrill.batch`); the PID is vectorised, other controllers run through a
-`ScalarBank`.
+(one `rosdrill.sim.plant.Plant` of N drills); a vectorised law (the PID) drives them
+with per-drill parameter arrays, any other runs one instance per drill.
 """
 
 from __future__ import annotations
@@ -51,7 +51,7 @@ from typing import Any
 
 import numpy as np
 
-from rosdrill.errors import InputError
+from rosdrill.io.errors import InputError
 
 __all__ = ["SweepSpec", "load_sweep", "run_sweep", "run_task"]
 
@@ -227,91 +227,71 @@ def make_tasks(rows: list[dict[str, Any]], batch_size: int) -> list[list[dict[st
     return tasks
 
 
-def run_task(
-    rows: list[dict[str, Any]], duration_s: float, judge_cycles: int, threads: int = 1
-) -> list[dict[str, Any]]:
-    """Simulate one task (runs sharing reference and controller) and describe each run."""
-    from controllers import make_controller
-    from rosdrill.batch import BatchEncoder, BatchPID, BatchPlant, ScalarBank, run_batched_loop
-    from rosdrill.descriptors import describe
-    from rosdrill.loop import SinusoidReference
-    from rosdrill.plant import MujocoPlant
+def _plant_overrides(rows: list[dict[str, Any]]) -> dict[str, np.ndarray]:
+    """Per-run plant parameters: the value given, else the nominal one times its factor."""
+    from rosdrill.sim.plant import Plant
 
-    first = rows[0]
-    n = len(rows)
-    cpr = int(first["counts_per_rev"])
-    delta = 2 * math.pi / cpr
-    nominal = MujocoPlant().parameters
+    nominal = Plant().parameters
     overrides: dict[str, np.ndarray] = {}
     for key in PLANT_KEYS:
-        vals = np.full(n, getattr(nominal, key))
+        vals = np.full(len(rows), getattr(nominal, key))
         for i, r in enumerate(rows):
             if key in r:
                 vals[i] = float(r[key])
             elif f"{key}_factor" in r:
                 vals[i] = vals[i] * float(r[f"{key}_factor"])
         overrides[key] = vals
-    plant = BatchPlant(n, overrides=overrides, threads=threads)
-    offsets = np.array([float(r["offset_over_resolution"]) * delta for r in rows])
-    params = sorted({k for r in rows for k in r if k.startswith("param.")})
-    name = str(first["controller"])
-    if name == "pid":
-        kw: dict[str, Any] = {k[6:]: np.array([float(r.get(k, np.nan)) for r in rows]) for k in params}
-        from controllers.pid import DEFAULT_GAINS as defaults
+    return overrides
 
-        for k, v in kw.items():
-            if k not in defaults:
-                raise InputError(f"vary.param.{k}", f"a pid parameter: {', '.join(defaults)}")
-            kw[k] = np.where(np.isnan(v), defaults[k], v)
-        controller: Any = BatchPID(**kw)
-    else:
-        controller = ScalarBank(
-            [make_controller(name, **{k[6:]: r[k] for k in params if k in r}) for r in rows]
-        )
+
+def run_task(
+    rows: list[dict[str, Any]], duration_s: float, judge_cycles: int, threads: int = 1
+) -> list[dict[str, Any]]:
+    """Simulate one task (runs sharing reference and controller) and judge each run."""
+    from rosdrill.analysis.outcome import judge
+    from rosdrill.sim.control import make_batch_controller
+    from rosdrill.sim.encoder import Encoder
+    from rosdrill.sim.loop import run_closed_loop
+    from rosdrill.sim.plant import Plant
+    from rosdrill.sim.reference import SinusoidReference
+
+    first = rows[0]
+    n = len(rows)
+    cpr = int(first["counts_per_rev"])
+    delta = 2 * math.pi / cpr
+    overrides = _plant_overrides(rows)
+    plant = Plant(n, overrides=overrides, threads=threads)
+    offsets = np.array([float(r["offset_over_resolution"]) * delta for r in rows])
+    per_drill = [{k[6:]: v for k, v in r.items() if k.startswith("param.")} for r in rows]
+    controller = make_batch_controller(str(first["controller"]), n, per_drill)
     amp = math.radians(float(first["amplitude_deg"]))
     freq = float(first["frequency_hz"])
-    res = run_batched_loop(
-        plant, BatchEncoder(cpr, offsets), controller, SinusoidReference(amp, freq), duration_s=duration_s
+    res = run_closed_loop(
+        plant,
+        Encoder(cpr, offsets if n > 1 else float(offsets[0])),
+        controller,
+        SinusoidReference(amp, freq),
+        duration_s=duration_s,
     )
     plant.close()
     out = []
-    samples_per_cycle = res.metadata["control_rate_hz"] / freq
-    keep = int(min(len(res.time_s), round((judge_cycles + 1.5) * samples_per_cycle)))
-    for i, r in enumerate(rows):
-        rec = res.record(i)
-        sl = slice(len(rec.time_s) - keep, None)
-        rec.time_s, rec.command_V, rec.encoder_counts = (
-            rec.time_s[sl],
-            rec.command_V[sl],
-            rec.encoder_counts[sl],
-        )
-        rec.angle_true_rad = rec.angle_true_rad[sl]
-        rec.reference_rad = rec.reference_rad[sl]
-        d = describe(rec, freq)
-        judged = d.cycles[-judge_cycles:]
-        a12 = np.array([c.values["a12_true_rad"] for c in judged])
-        eb = np.array([c.values["bias_error_true_rad"] for c in judged])
-        a12_hat = np.array([c.values["a12_reconstructed_rad"] or np.nan for c in judged], dtype=float)
-        symmetric = [c.values["symmetric"] for c in judged]
-        cmax = max(c.values["counts_max"] for c in judged)
-        cmin = min(c.values["counts_min"] for c in judged)
+    for i, (r, rec) in enumerate(zip(rows, res.drills(), strict=True)):
+        outcome = judge(rec, freq, judge_cycles, tail_only=True)
         row = {k: v for k, v in r.items()}
         row.update(
             {
                 "offset_angle_rad": float(offsets[i]),
                 **{f"{k}_used": float(overrides[k][i]) for k in PLANT_KEYS},
-                "a12_true_rad": float(a12.mean()),
-                "stroke_error": float(abs(a12.mean() - 2 * amp) / (2 * amp)) if amp > 0 else math.nan,
-                "bias_true_rad": float(np.mean([c.values["bias_true_rad"] for c in judged])),
-                "bias_error_rad": float(eb.mean()),
-                "a12_reconstructed_rad": float(np.nanmean(a12_hat))
-                if np.isfinite(a12_hat).any()
-                else math.nan,
-                "counts_max": int(cmax),
-                "counts_min": int(cmin),
-                "a_enc_counts": int(cmax - cmin),
-                "symmetric_fraction": float(np.mean(symmetric)),
-                "command_peak_V": float(np.max(np.abs(res.command_V[:, i]))),
+                "a12_true_rad": outcome.a12_rad,
+                "stroke_error": outcome.stroke_error(2 * amp),
+                "bias_true_rad": outcome.bias_rad,
+                "bias_error_rad": outcome.bias_error_rad,
+                "a12_reconstructed_rad": outcome.a12_reconstructed_rad,
+                "counts_max": outcome.counts_max,
+                "counts_min": outcome.counts_min,
+                "a_enc_counts": outcome.a_enc_counts,
+                "symmetric_fraction": outcome.symmetric_fraction,
+                "command_peak_V": outcome.command_peak_V,
             }
         )
         out.append(row)
@@ -358,7 +338,7 @@ def run_sweep(
             )
     rows = expand_design(spec)
     tasks = make_tasks(rows, spec.batch_size)
-    from rosdrill.record import write_files_atomically
+    from rosdrill.io.record import write_files_atomically
 
     write_files_atomically(
         {

@@ -26,7 +26,7 @@ import io
 import json
 import math
 import os
-import tempfile
+import secrets
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -34,14 +34,11 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-from rosdrill.encoder import EdgeEvents
-from rosdrill.errors import InputError
+from rosdrill.io.errors import InputError
 
-__all__ = ["FORMAT", "RunRecord", "load_run", "write_files_atomically"]
+__all__ = ["FORMAT", "EdgeEvents", "RunRecord", "load_run", "write_files_atomically"]
 
 FORMAT = "rosdrill-run/1"
-_UMASK = os.umask(0)
-os.umask(_UMASK)
 REQUIRED_COLUMNS = ("time_s", "command_V", "encoder_counts")
 OPTIONAL_COLUMNS = ("angle_ref_rad", "reference_rad", "angle_true_rad")
 REQUIRED_SIDECAR = {
@@ -53,14 +50,70 @@ REQUIRED_SIDECAR = {
 
 
 @dataclass
-class RunRecord:
-    """A run: channels on a uniform time grid (axis 0 is time) plus metadata.
+class EdgeEvents:
+    """Count changes with their times, as a capture timer records them.
 
     Attributes
     ----------
-    time_s, command_V : (N,) float arrays.
-    encoder_counts : (N,) int array, counts latched at each sample.
-    angle_true_rad, reference_rad, angle_ref_rad : (N,) float arrays or None.
+    time_s : (M,) float array
+        Time of each edge, interpolated inside the physics step.
+    counts_after : (M,) int array
+        Count just after the edge.
+    direction : (M,) int array
+        +1 for an upward edge (count rose), -1 for a downward one.
+    drill : (M,) int array or None
+        Which drill each edge belongs to, for the events of N drills (None: one drill).
+    """
+
+    time_s: NDArray[np.float64] = field(default_factory=lambda: np.zeros(0))
+    counts_after: NDArray[np.int64] = field(default_factory=lambda: np.zeros(0, dtype=np.int64))
+    direction: NDArray[np.int64] = field(default_factory=lambda: np.zeros(0, dtype=np.int64))
+    drill: NDArray[np.int64] | None = None
+
+    def __len__(self) -> int:
+        return int(self.time_s.shape[0])
+
+    @classmethod
+    def concatenate(cls, parts: list[EdgeEvents]) -> EdgeEvents:
+        if not parts:
+            return cls()
+        with_drill = [p for p in parts if p.drill is not None]
+        drill = None
+        if with_drill:
+            drill = np.concatenate(
+                [p.drill if p.drill is not None else np.zeros(len(p), dtype=np.int64) for p in parts]
+            ).astype(np.int64)
+        return cls(
+            np.concatenate([p.time_s for p in parts]),
+            np.concatenate([p.counts_after for p in parts]).astype(np.int64),
+            np.concatenate([p.direction for p in parts]).astype(np.int64),
+            drill,
+        )
+
+    def of(self, i: int) -> EdgeEvents:
+        """Drill i's events (all of them where the events have no drill index)."""
+        if self.drill is None:
+            return EdgeEvents(self.time_s, self.counts_after, self.direction)
+        sel = self.drill == i
+        return EdgeEvents(self.time_s[sel], self.counts_after[sel], self.direction[sel])
+
+
+@dataclass
+class RunRecord:
+    """A run: channels on a uniform time grid (axis 0 is time) plus metadata.
+
+    One record holds one drill or N: the per-drill channels are then (T, N) arrays
+    (time on axis 0, drill on axis 1), the per-drill scalars (offset angle, torque per
+    volt, model parameters) (N,) arrays, and the edges carry a drill index. `drill`
+    takes one drill's record out; only one-drill records are saved as run files.
+
+    Attributes
+    ----------
+    time_s : (T,) float array.
+    command_V : (T,) or (T, N) float array.
+    encoder_counts : (T,) or (T, N) int array, counts latched at each sample.
+    angle_true_rad, angle_ref_rad : (T,) or (T, N) float arrays, or None.
+    reference_rad : (T,) float array or None (the set-point, shared by the drills).
     edges : capture-timer edge events, or None where not recorded.
     counts_per_rev, torque_per_volt_Nm_per_V, description : sidecar fields.
     offset_angle_rad : the encoder offset a (simulation), or None.
@@ -72,15 +125,51 @@ class RunRecord:
     command_V: NDArray[np.float64]
     encoder_counts: NDArray[np.int64]
     counts_per_rev: int
-    torque_per_volt_Nm_per_V: float
+    torque_per_volt_Nm_per_V: Any
     description: str = ""
     angle_true_rad: NDArray[np.float64] | None = None
     reference_rad: NDArray[np.float64] | None = None
     angle_ref_rad: NDArray[np.float64] | None = None
     edges: EdgeEvents | None = None
-    offset_angle_rad: float | None = None
+    offset_angle_rad: Any = None
     model: dict[str, Any] | None = None
     metadata: dict[str, Any] = field(default_factory=dict)
+
+    @property
+    def n_drills(self) -> int | None:
+        """None for a one-drill record, else N."""
+        return None if self.command_V.ndim == 1 else int(self.command_V.shape[1])
+
+    def drill(self, i: int) -> RunRecord:
+        """Drill i of an N-drill record, as a one-drill record (copies)."""
+        if self.n_drills is None:
+            raise ValueError("drill(i) takes one drill out of an N-drill record")
+
+        def col(x: Any) -> Any:
+            return None if x is None else np.array(x[:, i])
+
+        def per(x: Any) -> Any:
+            return float(x[i]) if isinstance(x, np.ndarray) and x.ndim == 1 else x
+
+        return RunRecord(
+            time_s=self.time_s,
+            command_V=np.array(self.command_V[:, i]),
+            encoder_counts=np.array(self.encoder_counts[:, i]),
+            counts_per_rev=self.counts_per_rev,
+            torque_per_volt_Nm_per_V=per(self.torque_per_volt_Nm_per_V),
+            description=self.description,
+            angle_true_rad=col(self.angle_true_rad),
+            reference_rad=self.reference_rad,
+            angle_ref_rad=col(self.angle_ref_rad),
+            edges=None if self.edges is None else self.edges.of(i),
+            offset_angle_rad=per(self.offset_angle_rad),
+            model=None if self.model is None else {k: per(v) for k, v in self.model.items()},
+            metadata=dict(self.metadata),
+        )
+
+    def drills(self) -> list[RunRecord]:
+        """Every drill's one-drill record ([self] for a one-drill record)."""
+        return [self] if self.n_drills is None else [self.drill(i) for i in range(self.n_drills)]
 
     @property
     def resolution_rad(self) -> float:
@@ -126,6 +215,8 @@ class RunRecord:
 
     def save(self, stem: str | Path) -> list[Path]:
         """Write NAME.csv, NAME.json (and NAME.edges.csv) atomically; return the paths."""
+        if self.n_drills is not None:
+            raise ValueError("an N-drill record is saved one drill at a time: record.drill(i).save(...)")
         stem = Path(stem)
         if stem.suffix in (".csv", ".json"):
             stem = stem.with_suffix("")
@@ -162,6 +253,16 @@ def _csv_text(columns: dict[str, NDArray[Any]]) -> str:
     return buf.getvalue()
 
 
+def temporary_sibling(path: Path) -> tuple[int, Path]:
+    """Create a new hidden file beside ``path`` (mode 0666 less the umask); (fd, its path)."""
+    while True:
+        tmp = path.with_name(f".{path.name}.{os.getpid()}.{secrets.token_hex(4)}.tmp")
+        try:
+            return os.open(tmp, os.O_WRONLY | os.O_CREAT | os.O_EXCL, 0o666), tmp
+        except FileExistsError:  # pragma: no cover - a 32-bit collision
+            continue
+
+
 def write_files_atomically(files: dict[Path, str]) -> None:
     """Write every file to a temporary sibling first, then rename them all.
 
@@ -172,11 +273,10 @@ def write_files_atomically(files: dict[Path, str]) -> None:
     try:
         for path, text in files.items():
             path.parent.mkdir(parents=True, exist_ok=True)
-            fd, tmp_name = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
+            fd, tmp_name = temporary_sibling(path)
+            temps.append((tmp_name, path))
             with os.fdopen(fd, "w", encoding="utf-8", newline="\n") as fh:
                 fh.write(text)
-            os.chmod(tmp_name, 0o666 & ~_UMASK)
-            temps.append((Path(tmp_name), path))
         for tmp, target_path in temps:
             os.replace(tmp, target_path)
     except OSError as exc:

@@ -18,12 +18,13 @@ from typing import Any
 
 import numpy as np
 
-from controllers import make_controller
-from rosdrill.descriptors import describe
-from rosdrill.encoder import Encoder
-from rosdrill.errors import InputError
-from rosdrill.loop import SinusoidReference, run_closed_loop
-from rosdrill.plant import MujocoPlant
+from rosdrill.analysis.outcome import judge
+from rosdrill.io.errors import InputError
+from rosdrill.sim.control import make_controller
+from rosdrill.sim.encoder import Encoder
+from rosdrill.sim.loop import run_closed_loop
+from rosdrill.sim.plant import MujocoPlant
+from rosdrill.sim.reference import SinusoidReference
 
 __all__ = ["MonteCarloSettings", "run_montecarlo", "run_trial", "summarise"]
 
@@ -67,41 +68,28 @@ def run_trial(settings: MonteCarloSettings, seed: int, index: int) -> dict[str, 
         duration_s=settings.duration_s,
     )
     wall = time.perf_counter() - t0
-    d = describe(rec, settings.frequency_hz)
-    cycles = d.cycles
-    judged = cycles[-settings.judge_cycles :]
-    a12 = np.array([c.values["a12_true_rad"] for c in judged])
-    bias = np.array([c.values["bias_true_rad"] for c in judged])
-    eb = np.array([c.values["bias_error_true_rad"] for c in judged])
-    target = 2 * settings.n_steps
-    symmetric = all(c.values["symmetric"] and c.values["a_enc_counts"] == target for c in judged)
+    outcome = judge(
+        rec,
+        settings.frequency_hz,
+        settings.judge_cycles,
+        n_steps=settings.n_steps,
+        settle_band=settings.settle_band,
+    )
     desired = 2 * amp
-    final = float(a12.mean())
-    # Settled: from the first cycle after which the 5-cycle moving mean of A12 stays
-    # within +-settle_band of the final stroke (per-cycle A12 ripples by a few percent).
-    all_a12 = np.array([c.values["a12_true_rad"] for c in cycles])
-    moving = np.convolve(all_a12, np.ones(5) / 5, mode="valid")  # moving[k]: cycles k..k+4
-    outside = np.nonzero(np.abs(moving - final) > settings.settle_band * final)[0]
-    if len(outside) == 0:
-        settling = cycles[0].t_start_s
-    elif outside[-1] + 1 < len(moving):
-        settling = cycles[outside[-1] + 1 + 4].t_start_s
-    else:
-        settling = math.nan  # never settled within the band
     return {
         "trial": index,
         "offset_angle_rad": encoder.offset_angle_rad,
         "offset_over_resolution": encoder.offset_angle_rad / delta,
         **{f"{k}_factor": float(f) for k, f in zip(overrides, factors, strict=True)},
-        "a12_rad": final,
-        "stroke_error": abs(final - desired) / desired,
-        "stroke_error_signed": (final - desired) / desired,
-        "bias_rad": float(bias.mean()),
-        "bias_error_rad": float(eb.mean()),
-        "bias_error_ripple_rad": float(np.max(np.abs(eb - eb.mean()))),
-        "symmetric": bool(symmetric),
-        "settling_time_s": float(settling),
-        "command_peak_V": float(np.max(np.abs(rec.command_V))),
+        "a12_rad": outcome.a12_rad,
+        "stroke_error": outcome.stroke_error(desired),
+        "stroke_error_signed": (outcome.a12_rad - desired) / desired,
+        "bias_rad": outcome.bias_rad,
+        "bias_error_rad": outcome.bias_error_rad,
+        "bias_error_ripple_rad": outcome.bias_error_ripple_rad,
+        "symmetric": outcome.symmetric_2n,
+        "settling_time_s": outcome.settling_time_s,
+        "command_peak_V": outcome.command_peak_V,
         "mujoco_warnings": rec.metadata["mujoco_warnings"],
         "wall_time_s": wall,
     }

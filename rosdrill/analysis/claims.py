@@ -18,10 +18,10 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-from rosdrill import analysis
-from rosdrill.descriptors import describe
-from rosdrill.encoder import EdgeEvents, Encoder
-from rosdrill.record import RunRecord, write_files_atomically
+from rosdrill.analysis import closed_forms as analysis
+from rosdrill.analysis.descriptors import describe
+from rosdrill.io.record import EdgeEvents, RunRecord, write_files_atomically
+from rosdrill.sim.encoder import Encoder
 
 __all__ = ["CLAIMS", "reproduce_all"]
 
@@ -336,14 +336,19 @@ FIG6_GAIN_SCALE = 0.72  # of the default PID gains: A12 about 0.31 deg, as in th
 
 def claim_fig6(out_dir: Path, quick: bool) -> dict[str, Any]:
     """Closed loop, PID tuned to A_enc = 4 Delta: A12-b oscillates around the ideal bias."""
-    from controllers.pid import PID
-    from rosdrill.loop import SinusoidReference, run_closed_loop
-    from rosdrill.plant import MujocoPlant
-    from rosdrill.rerun_log import RerunSink
+    from rosdrill.io.rerun_log import RerunSink
+    from rosdrill.sim.control import controller_defaults, make_controller
+    from rosdrill.sim.loop import SinusoidReference, run_closed_loop
+    from rosdrill.sim.plant import MujocoPlant
 
     a = 0.25 * DELTA
     g = FIG6_GAIN_SCALE
-    pid = PID(300.0 * g, 3.0e4 * g, 0.25 * g, 5.0e-5)
+    gains = controller_defaults("pid")
+    pid = make_controller(
+        "pid",
+        **{k: gains[k] * g for k in ("kp_V_per_rad", "ki_V_per_rad_s", "kd_V_s_per_rad")},
+        derivative_filter_s=gains["derivative_filter_s"],
+    )
     sink = RerunSink(f"save:{out_dir / 'fig6.rrd'}", resolution_rad=DELTA, notify=lambda m: None)
     rec = run_closed_loop(
         MujocoPlant(),
@@ -488,13 +493,8 @@ def _lookup(results: dict[str, Any], key: str) -> str:
 
 
 def paper_table(results: dict[str, Any]) -> list[tuple[str, str, str]]:
-    rows = []
-    for label, paper, key in PAPER_TABLE:
-        try:
-            rows.append((label, paper, _lookup(results, key)))
-        except KeyError:
-            continue
-    return rows
+    """The claim table; a claim whose key is missing from the results is an error, not a gap."""
+    return [(label, paper, _lookup(results, key)) for label, paper, key in PAPER_TABLE]
 
 
 def run_claim_script(name: str) -> None:

@@ -37,7 +37,6 @@ __all__ = [
     "prop1_holds",
     "reconstruct_a12",
     "reconstruct_bias_error",
-    "reading_extremes",
     "stroke_band",
 ]
 
@@ -72,18 +71,6 @@ def prop1_holds(
     """
     eps = epsilon(a12_rad, resolution_rad)
     return np.abs(np.asarray(bias_rad) - ideal_bias(resolution_rad, offset_angle_rad)) < eps / 2.0
-
-
-def reading_extremes(
-    a12_rad: ArrayLike, bias_rad: ArrayLike, offset_angle_rad: ArrayLike, resolution_rad: float
-) -> tuple[NDArray[np.int64], NDArray[np.int64]]:
-    """Top and bottom counts of theta = bias + (A12/2) sin(.) (exact: the reading is monotone)."""
-    half = np.asarray(a12_rad, dtype=np.float64) / 2.0
-    b = np.asarray(bias_rad, dtype=np.float64)
-    a = np.asarray(offset_angle_rad, dtype=np.float64)
-    top = np.floor((b + half + a) / resolution_rad).astype(np.int64)
-    bottom = np.floor((b - half + a) / resolution_rad).astype(np.int64)
-    return top, bottom
 
 
 def reconstruct_a12(

@@ -4,8 +4,9 @@ Unit: rotor-steps per second, one rotor-step being one drill advanced by one phy
 timestep (1e-5 s of simulated time) with the loop around it. Same model and timestep
 throughout:
 
-- scalar: `rosdrill.loop.run_closed_loop`, N = 1, PID, encoder with edge capture;
-- batched: `rosdrill.batch.run_batched_loop`, N drills, vectorised PID and encoder;
+- scalar: `rosdrill.sim.loop.run_closed_loop`, N = 1, PID, encoder with edge capture;
+- batched: the same loop with N drills (`rosdrill.sim.plant.Plant`), one vectorised
+  PID and encoder;
 - physics limit: bare mj_step on the same batched models (same threads), no encoder,
   no controller, no recording;
 - scipy: what a user would otherwise write, `scipy.integrate.solve_ivp` (RK45) over
@@ -23,34 +24,37 @@ from typing import Any
 
 import numpy as np
 
-from controllers.base import LoopContext
-from controllers.pid import PID
-from rosdrill.batch import BatchEncoder, BatchPID, BatchPlant, run_batched_loop
-from rosdrill.encoder import EdgeEvents, Encoder
-from rosdrill.loop import SinusoidReference, run_closed_loop
-from rosdrill.plant import MujocoPlant
+from rosdrill import case
+from rosdrill.io.record import EdgeEvents
+from rosdrill.sim.control import LoopContext, make_controller
+from rosdrill.sim.encoder import Encoder
+from rosdrill.sim.loop import run_closed_loop
+from rosdrill.sim.plant import MujocoPlant, Plant
+from rosdrill.sim.reference import SinusoidReference
 
 __all__ = ["run_bench"]
 
-REF = SinusoidReference(math.radians(0.2), 500.0)
-DELTA = 2 * math.pi / 4000
+REF = SinusoidReference(case.AMPLITUDE_RAD, case.FREQUENCY_HZ)
+DELTA = case.RESOLUTION_RAD
 
 
 def _scalar(duration_s: float) -> float:
     plant = MujocoPlant()
-    enc = Encoder(4000, 0.3 * DELTA)
+    enc = Encoder(case.COUNTS_PER_REV, 0.3 * DELTA)
     t0 = time.perf_counter()
-    run_closed_loop(plant, enc, PID(), REF, duration_s=duration_s)
+    run_closed_loop(plant, enc, make_controller("pid"), REF, duration_s=duration_s)
     wall = time.perf_counter() - t0
     return duration_s / plant.parameters.timestep_s / wall
 
 
 def _batched(n: int, duration_s: float, threads: int | None) -> tuple[float, float, int]:
-    plant = BatchPlant(n, threads=threads)
+    plant = Plant(n, threads=threads)
     offsets = np.random.default_rng(0).uniform(0.01, 0.99, n) * DELTA
-    h = plant.nominal.timestep_s
+    h = plant.parameters.timestep_s
     t0 = time.perf_counter()
-    run_batched_loop(plant, BatchEncoder(4000, offsets), BatchPID(), REF, duration_s=duration_s)
+    run_closed_loop(
+        plant, Encoder(case.COUNTS_PER_REV, offsets), make_controller("pid"), REF, duration_s=duration_s
+    )
     loop = n * duration_s / h / (time.perf_counter() - t0)
     plant.reset()
     for d in plant.datas:
@@ -69,16 +73,17 @@ def _scipy(duration_s: float) -> float:
 
     p = MujocoPlant().parameters
     j, b, fc, kt = p.inertia_kg_m2, p.viscous_Nm_s_per_rad, p.coulomb_Nm, p.torque_per_volt_Nm_per_V
-    enc = Encoder(4000, 0.3 * DELTA)
-    pid = PID()
-    period = 5e-5
-    pid.reset(LoopContext(period, DELTA, 10.0, REF.amplitude_rad, REF.frequency_hz))
+    enc = Encoder(case.COUNTS_PER_REV, 0.3 * DELTA)
+    pid = make_controller("pid")
+    period = 1.0 / case.CONTROL_RATE_HZ
+    limit = case.COMMAND_LIMIT_V
+    pid.reset(LoopContext(period, DELTA, limit, REF.amplitude_rad, REF.frequency_hz))
     x = np.zeros(2)
     n = round(duration_s / period)
     t0 = time.perf_counter()
     for k in range(n):
         t = k * period
-        u = min(max(pid.step(t, enc.resolution_rad * enc.count(x[0]), REF(t), EdgeEvents()), -10.0), 10.0)
+        u = min(max(pid.step(t, enc.resolution_rad * enc.count(x[0]), REF(t), EdgeEvents()), -limit), limit)
 
         def rhs(_t: float, y: np.ndarray, u: float = u) -> list[float]:
             return [y[1], (kt * u - b * y[1] - fc * math.tanh(y[1] / 1e-3)) / j]

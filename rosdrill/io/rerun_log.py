@@ -26,8 +26,8 @@ from typing import Any
 
 import numpy as np
 
-from rosdrill.encoder import EdgeEvents
-from rosdrill.errors import InputError
+from rosdrill.io.errors import InputError
+from rosdrill.io.record import EdgeEvents
 
 __all__ = ["RerunSink", "has_display", "parse_mode"]
 
@@ -55,7 +55,7 @@ def parse_mode(text: str) -> tuple[str, str | None]:
 
 
 class RerunSink:
-    """Streams a run to rerun in blocks (a `rosdrill.loop.BlockSink`).
+    """Streams a run to rerun in blocks (a `rosdrill.sim.loop.BlockSink`).
 
     Parameters
     ----------
@@ -148,9 +148,6 @@ class RerunSink:
             rec.send_blueprint(blueprint)
         except Exception:  # a blueprint is a convenience; the data stands without it
             pass
-
-    def log_static_text(self, path: str, text: str) -> None:
-        self.rec.log(path, self._rr.TextDocument(text), static=True)
 
     def log_block(self, start: int, channels: dict[str, np.ndarray], edges: EdgeEvents) -> None:
         rr = self._rr
