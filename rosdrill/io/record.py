@@ -36,7 +36,7 @@ from numpy.typing import NDArray
 
 from rosdrill.io.errors import InputError
 
-__all__ = ["FORMAT", "EdgeEvents", "RunRecord", "load_run", "write_files_atomically"]
+__all__ = ["FORMAT", "NO_EDGES", "EdgeEvents", "RunRecord", "load_run", "write_files_atomically"]
 
 FORMAT = "rosdrill-run/1"
 REQUIRED_COLUMNS = ("time_s", "command_V", "encoder_counts")
@@ -96,6 +96,10 @@ class EdgeEvents:
             return EdgeEvents(self.time_s, self.counts_after, self.direction)
         sel = self.drill == i
         return EdgeEvents(self.time_s[sel], self.counts_after[sel], self.direction[sel])
+
+
+#: The empty event list (shared: events are never modified in place).
+NO_EDGES = EdgeEvents()
 
 
 @dataclass

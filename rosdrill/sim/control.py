@@ -125,15 +125,24 @@ class ScalarBank:
 
 
 class VectorisedOne:
-    """A vectorised controller driving N drills with one instance (arrays in, arrays out)."""
+    """A vectorised controller driving N drills with one instance (arrays in, arrays out).
+
+    One drill gets floats: a vectorised law runs the same operations on floats and on
+    arrays, and floats are the cheaper of the two.
+    """
 
     def __init__(self, controller: Any) -> None:
         self.controller = controller
+        self._one = False
 
     def reset(self, context: LoopContext, n: int) -> None:
+        self._one = n == 1
         self.controller.reset(context)
 
     def step(self, time_s: float, measured_angle_rad: F64, reference_rad: float, edges: EdgeEvents) -> F64:
+        if self._one:
+            u = self.controller.step(time_s, float(measured_angle_rad[0]), reference_rad, edges)
+            return np.array([u], dtype=np.float64)
         return np.asarray(
             self.controller.step(time_s, measured_angle_rad, reference_rad, edges), dtype=np.float64
         )

@@ -14,6 +14,7 @@ would.
 from __future__ import annotations
 
 import math
+import threading
 
 import numba
 import numpy as np
@@ -109,13 +110,11 @@ def _kernel(
     knots = np.empty(4)
     for r in range(drills):
         c = count0[r]
-        counts[0, r] = c
         for j in range(steps):
             p0, p1 = theta[j, r], theta[j + 1, r]
             turning = omega[j, r] * omega[j + 1, r] <= 0.0
             c_end = _follow(c, p1, a[r], half[r], delta)
             if c_end == c and not turning:
-                counts[j + 1, r] = c
                 continue
             m0, m1 = omega[j, r] * h, omega[j + 1, r] * h
             knots[0] = 0.0
@@ -141,8 +140,13 @@ def _kernel(
                         written += 1
                     c += step
                     k += step
-            counts[j + 1, r] = c
+        counts[r] = c
     return written
+
+
+_EMPTY_F = np.zeros(0)
+_EMPTY_I = np.zeros(0, dtype=np.int64)
+_SCRATCH = threading.local()
 
 
 def step_edges(
@@ -158,9 +162,13 @@ def step_edges(
 ) -> tuple[
     NDArray[np.int64], tuple[NDArray[np.float64], NDArray[np.int64], NDArray[np.int64], NDArray[np.int64]]
 ]:
-    """(k + 1, n) counts over consecutive steps and the edges (time, count after,
-    direction, drill), ordered by drill and time."""
-    counts = np.empty(theta.shape, dtype=np.int64)
+    """The (n,) counts after the last of k steps, and the edges crossed in them (time,
+    count after, direction, drill), ordered by drill and time.
+
+    ``theta``, ``omega``: (k + 1, n) angles and speeds at the step ends; ``count0``:
+    (n,) counts at the first.
+    """
+    counts = np.empty(theta.shape[1], dtype=np.int64)
     cap = 8 * theta.shape[1] + 16
     while True:
         bufs = _buffers(cap)
@@ -177,29 +185,18 @@ def step_edges(
             counts,
             *bufs,
         )
+        if written == 0:
+            return counts, (_EMPTY_F, _EMPTY_I, _EMPTY_I, _EMPTY_I)
         if written <= cap:
-            return counts, (
-                bufs[0][:written].copy(),
-                bufs[1][:written].copy(),
-                bufs[2][:written].copy(),
-                bufs[3][:written].copy(),
-            )
+            return counts, (bufs[0][:written].copy(), *(b[:written].copy() for b in bufs[1:]))
         cap = written
 
 
-_BUFFERS: dict[int, tuple[NDArray[np.float64], NDArray[np.int64], NDArray[np.int64], NDArray[np.int64]]] = {}
-
-
 def _buffers(cap: int) -> tuple[NDArray[np.float64], NDArray[np.int64], NDArray[np.int64], NDArray[np.int64]]:
-    """Scratch space for the edges of one call, reused (one set per thread and size)."""
-    import threading
-
-    key = hash((threading.get_ident(), cap))
-    if key not in _BUFFERS:
-        _BUFFERS[key] = (
-            np.empty(cap),
-            np.empty(cap, np.int64),
-            np.empty(cap, np.int64),
-            np.empty(cap, np.int64),
-        )
-    return _BUFFERS[key]
+    """Scratch space for the edges of one call, reused (per thread: the drills' chunks
+    may run in threads)."""
+    store = getattr(_SCRATCH, "buffers", None)
+    if store is None or store[0].shape[0] < cap:
+        store = (np.empty(cap), np.empty(cap, np.int64), np.empty(cap, np.int64), np.empty(cap, np.int64))
+        _SCRATCH.buffers = store
+    return store

@@ -31,7 +31,7 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from rosdrill.io.errors import InputError
-from rosdrill.io.record import EdgeEvents
+from rosdrill.io.record import NO_EDGES, EdgeEvents
 from rosdrill.sim.edges import step_edges
 
 __all__ = ["Encoder"]
@@ -152,7 +152,7 @@ class Encoder:
     def advance(
         self, t0_s: float, h_s: float, theta: F64, omega: F64, count0: I64, edges: bool = True
     ) -> tuple[I64, EdgeEvents]:
-        """Counts after each physics step and the edges crossed, timed inside the steps.
+        """The counts after k physics steps and the edges crossed, timed inside the steps.
 
         ``theta``, ``omega``: (k + 1, n) angles and speeds at t0, t0 + h, ..., t0 + k h;
         ``count0``: (n,) counts at t0. The solver is `rosdrill.sim.edges`: the angle over
@@ -175,7 +175,7 @@ class Encoder:
             t0_s, h_s, theta, omega, np.asarray(count0, dtype=np.int64), a, half, self.resolution_rad, edges
         )
         if not len(t):
-            return counts, EdgeEvents()
+            return counts, NO_EDGES
         return counts, EdgeEvents(t, after, direction, drill=drill)
 
     def edges_in_step(

@@ -220,13 +220,12 @@ def _drive(
         trace.counts[k] = c_now
         r_k = reference(t_k)
         trace.reference[k] = r_k
-        u = np.asarray(law.step(t_k, (delta * c_now).astype(np.float64), r_k, pending), dtype=np.float64)
+        u = law.step(t_k, delta * c_now, r_k, pending)
         trace.command[k] = u
         plant.advance(u, n_sub, theta[1:], omega[1:], t_k, hook)
-        sub_counts, pending = encoder.advance(t_k, h, theta, omega, c_now, settings.capture_edges)
+        c_now, pending = encoder.advance(t_k, h, theta, omega, c_now, settings.capture_edges)
         if len(pending):
             trace.edges.append(pending)
-        c_now = sub_counts[-1]
         theta[0] = theta[-1]
         omega[0] = omega[-1]
         if sink is not None and (k + 1 - block_start >= settings.block_steps or k == trace.n - 1):
