@@ -326,8 +326,9 @@ def cmd_sweep(args: argparse.Namespace) -> int:
 
 
 def cmd_calibrate(args: argparse.Namespace) -> int:
-    from rosdrill.identify.calibration import calibrate, write_report
+    from rosdrill.identify.calibration import calibrate
     from rosdrill.identify.effects import EFFECTS
+    from rosdrill.identify.report import write_report
 
     nominal = None
     if args.nominal:
@@ -343,10 +344,11 @@ def cmd_calibrate(args: argparse.Namespace) -> int:
     if not parent.is_dir() or not os.access(parent, os.W_OK):
         raise InputError("--report", "a directory in a writable place", str(out))
     t0 = time.perf_counter()
-    report = calibrate(args.run, validate=args.validate, nominal=nominal)
+    result = calibrate(args.run, validate=args.validate, nominal=nominal)
     wall = time.perf_counter() - t0
     _check_out_dir(out)
-    write_report(report, out)
+    write_report(result, out)
+    report = result.public()
     print(
         f"rosdrill calibrate: {args.run}"
         + (f" (held out: {args.validate})" if args.validate else "")

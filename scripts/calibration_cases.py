@@ -16,7 +16,8 @@ from pathlib import Path
 import numpy as np
 
 from rosdrill.identify.bench import bench_run, draw_hidden
-from rosdrill.identify.calibration import calibrate, public_report
+from rosdrill.identify.calibration import calibrate
+from rosdrill.identify.report import public_report
 
 CASES = [
     "torque_bias",

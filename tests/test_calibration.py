@@ -13,8 +13,9 @@ import numpy as np
 import pytest
 
 from rosdrill.identify.bench import bench_run, draw_hidden
-from rosdrill.identify.calibration import calibrate, public_report, write_report
+from rosdrill.identify.calibration import calibrate
 from rosdrill.identify.effects import EFFECTS
+from rosdrill.identify.report import public_report, write_report
 from rosdrill.sim.encoder import Encoder
 
 SHARED = Path(__file__).resolve().parents[2] / "shared" / "data" / "emps"

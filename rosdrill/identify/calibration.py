@@ -26,33 +26,19 @@ value and lowers the BIC on the estimation data; repeat until none does.
 
 from __future__ import annotations
 
-import json
 import math
-import os
-from dataclasses import dataclass, field
+from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Any
 
-import numpy as np
-from numpy.typing import NDArray
-from scipy import signal
-from scipy.optimize import minimize_scalar
-from scipy.stats import chi2
-
-from rosdrill.identify.effects import (
-    EFFECTS,
-    NOMINAL,
-    Effect,
-    Signals,
-    describe_units,
-    library,
-)
+from rosdrill.identify.effects import EFFECTS, NOMINAL, Effect, describe_units, library
+from rosdrill.identify.encoder_fit import fit_encoder
+from rosdrill.identify.problem import Fit, Problem
+from rosdrill.identify.residual import structure_test
+from rosdrill.identify.signals import Dataset, Processed, load_dataset
 from rosdrill.io.errors import InputError
-from rosdrill.sim.encoder import Encoder
 
-F64 = NDArray[np.float64]
-
-__all__ = ["Dataset", "calibrate", "load_dataset"]
+__all__ = ["CalibrationResult", "Calibrator", "calibrate"]
 
 MIN_RELATIVE_DROP = 0.03
 #: Practical significance, percentage points of the relative torque error: an effect
@@ -64,477 +50,6 @@ PARSIMONY_SHARE = 0.5
 MAX_STEPS = 6
 
 
-@dataclass
-class Dataset:
-    name: str
-    time_s: F64
-    command_V: F64
-    position: F64
-    torque_per_volt: float
-    joint: str
-    zoh: bool
-    counts: NDArray[np.int64] | None = None
-    counts_per_rev: int | None = None
-    reference: F64 | None = None  # the set-point, where recorded (its lines are excitation)
-    #: "central" (the published EMPS recipe) or "five-point": central differences applied
-    #: twice scale q'' by (sin x / x)^2, x = omega dt: 0.8 % low at 500 Hz for a 20 kHz run,
-    #: a frequency-dependent apparent inertia; the 5-point stencil is good to x^4 / 30.
-    differentiator: str = "five-point"
-    meta: dict[str, Any] = field(default_factory=dict)
-
-    @property
-    def dt(self) -> float:
-        return float((self.time_s[-1] - self.time_s[0]) / (len(self.time_s) - 1))
-
-
-def load_dataset(path: str | Path) -> Dataset:
-    """A rosdrill run file (with angle_ref_rad) or an EMPS .mat file."""
-    path = Path(path)
-    if path.suffix.lower() == ".mat":
-        from scipy.io import loadmat
-
-        if not path.is_file():
-            raise InputError("RUN", "an existing file", str(path))
-        try:
-            d = loadmat(str(path))
-        except Exception as exc:  # scipy raises several types on a bad file
-            raise InputError("RUN", f"a readable MATLAB file ({exc})", str(path)) from None
-        for key in ("t", "qm", "vir", "gtau"):
-            if key not in d:
-                raise InputError(f"{path.name}: {key}", "present (EMPS signals t, qm, vir, gtau)")
-        t = np.ravel(d["t"]).astype(float)
-        ds = Dataset(
-            path.name,
-            t,
-            np.ravel(d["vir"]).astype(float),
-            np.ravel(d["qm"]).astype(float),
-            float(np.ravel(d["gtau"])[0]),
-            "slide",
-            zoh=False,
-            reference=np.ravel(d["qg"]).astype(float) if "qg" in d else None,
-            differentiator="central",
-            meta={"source": "EMPS .mat"},
-        )
-    else:
-        from rosdrill.io.record import load_run
-
-        rec = load_run(path)
-        if rec.angle_ref_rad is None:
-            raise InputError(
-                f"{path.name}: column angle_ref_rad",
-                "present: calibration needs the bench reference angle (encoder-only runs are not supported yet)",
-            )
-        ds = Dataset(
-            path.name,
-            rec.time_s,
-            rec.command_V,
-            rec.angle_ref_rad,
-            rec.torque_per_volt_Nm_per_V,
-            str((rec.model or {}).get("joint", "hinge")),
-            zoh=True,
-            counts=rec.encoder_counts,
-            counts_per_rev=rec.counts_per_rev,
-            reference=rec.reference_rad,
-            meta={"source": "rosdrill run", "description": rec.description},
-        )
-    _check_dataset(ds)
-    return ds
-
-
-def _check_dataset(ds: Dataset) -> None:
-    for name, arr in (("time", ds.time_s), ("command", ds.command_V), ("position", ds.position)):
-        if not np.all(np.isfinite(arr)):
-            raise InputError(f"{ds.name}: {name}", "finite numbers (no NaN)")
-    dt = np.diff(ds.time_s)
-    # Uniform within 0.1 % of the period (the EMPS files store time in single precision).
-    if len(dt) < 2 or not np.all(dt > 0) or np.max(np.abs(dt - dt.mean())) > 1e-3 * dt.mean():
-        raise InputError(f"{ds.name}: time", "uniformly sampled and increasing")
-
-
-def _five_point(x: F64, dt: float) -> F64:
-    """First derivative, 5-point central stencil (np.gradient at the two ends)."""
-    d = np.gradient(x, dt)
-    d[2:-2] = (-x[4:] + 8 * x[3:-1] - 8 * x[1:-3] + x[:-4]) / (12 * dt)
-    return d
-
-
-def _five_point_second(x: F64, dt: float) -> F64:
-    """Second derivative, 5-point central stencil."""
-    d = np.gradient(np.gradient(x, dt), dt)
-    d[2:-2] = (-x[4:] + 16 * x[3:-1] - 30 * x[2:-2] + 16 * x[1:-3] - x[:-4]) / (12 * dt * dt)
-    return d
-
-
-class Processed:
-    """The IDIM signal chain of one data set (Butterworth, derivatives, decimation)."""
-
-    def __init__(self, ds: Dataset, cutoff_fraction: float = 0.1, decimation: int = 10) -> None:
-        self.ds = ds
-        dt = ds.dt
-        fs = 1.0 / dt
-        self.decimation = decimation
-        self.cutoff_hz = cutoff_fraction * fs
-        self.trim = int(math.ceil(10.0 / self.cutoff_hz * fs / decimation))
-        n_dec = len(ds.time_s) // decimation - 2 * self.trim
-        if n_dec < 100:
-            raise InputError(
-                f"{ds.name}",
-                f"a run long enough to fit and hold out (at least {(100 + 2 * self.trim) * decimation} samples)",
-                len(ds.time_s),
-            )
-        b, a = signal.butter(4, self.cutoff_hz / (fs / 2))
-        q = signal.filtfilt(b, a, ds.position)
-        if ds.differentiator == "central":
-            qd = np.gradient(q, dt)
-            qdd = np.gradient(qd, dt)
-        else:
-            qd = _five_point(q, dt)
-            qdd = _five_point_second(q, dt)
-        self.sig = Signals(
-            ds.time_s,
-            q,
-            qd,
-            qdd,
-            ds.command_V,
-            dt,
-            ds.torque_per_volt,
-            ds.joint,
-            float(np.ptp(q)),
-            float(np.percentile(np.abs(qd), 90)) or 1e-9,
-            interval_average=ds.differentiator != "central",
-        )
-        self._cache: dict[str, F64] = {}
-
-    def dec(self, x: F64) -> F64:
-        y = signal.decimate(x, self.decimation, ftype="iir", zero_phase=True)
-        return y[self.trim : len(y) - self.trim]
-
-    def column(self, key: str, values: F64, cache: bool) -> F64:
-        if cache and key in self._cache:
-            return self._cache[key]
-        out = self.dec(values)
-        if cache:
-            self._cache[key] = out
-        return out
-
-    def torque(self, inputs: list[tuple[Effect, float]]) -> F64:
-        """Effective torque samples for the given input effects (saturation, lag, delay)."""
-        sig = self.sig
-        u = sig.u
-        names = {e.name: (e, v) for e, v in inputs}
-        if "command_saturation" in names:
-            e, v = names["command_saturation"]
-            u = e.apply_input(u, sig, v)
-        if "motor_inductance" in names:
-            e, v = names["motor_inductance"]
-            x = e.apply_input(u, sig, v)  # exact lag response at the sample instants
-        elif self.ds.zoh:
-            x = 0.5 * (np.concatenate([[u[0]], u[:-1]]) + u)  # the hold around each instant
-        else:
-            x = u
-        if "input_delay" in names:
-            e, v = names["input_delay"]
-            x = e.apply_input(x, sig, v)
-        key = "torque:" + ",".join(f"{k}={names[k][1]:.6g}" for k in sorted(names))
-        return self.column(key, sig.torque_per_volt * x, cache=not names)
-
-
-@dataclass
-class Fit:
-    effects: list[str]
-    nonlinear: dict[str, float]
-    coef: dict[str, float]
-    coef_std: dict[str, float]
-    error_est: float
-    error_held: float
-    bic: float
-    residual_est: F64
-    residual_held: F64
-    y_held: F64
-    rank_deficient: bool
-
-
-def _design(p: Processed, effects: list[Effect], nl: dict[str, float]) -> tuple[list[str], F64, F64]:
-    cols: dict[str, F64] = {}
-    inputs = []
-    for e in effects:
-        if e.kind == "input":
-            inputs.append((e, nl[e.name]))
-            continue
-        if e.kind != "torque":
-            continue
-        v = nl.get(e.name)
-        for key, values in e.columns(p.sig, v).items():
-            if key not in cols:
-                cache_key = key if e.nonlinear is None else f"{key}@{v:.9g}"
-                cols[key] = p.column(cache_key, values, cache=e.nonlinear is None)
-    names = list(cols)
-    x = np.column_stack([cols[k] for k in names]) if names else np.zeros((len(p.dec(p.sig.t)), 0))
-    return names, x, p.torque(inputs)
-
-
-def _relerr(y: F64, r: F64) -> float:
-    return float(100.0 * np.linalg.norm(r) / np.linalg.norm(y))
-
-
-class Problem:
-    """Estimation and held-out parts, each a `Processed` and a sample selection."""
-
-    def __init__(self, est: Processed, held: Processed, est_sel: slice, held_sel: slice) -> None:
-        self.est, self.held, self.est_sel, self.held_sel = est, held, est_sel, held_sel
-        self.excitation_lines = _lines(est.ds)
-
-    def solve(self, effects: list[Effect], nl: dict[str, float]) -> Fit:
-        names, x, y = _design(self.est, effects, nl)
-        x, y = x[self.est_sel], y[self.est_sel]
-        coef, _, rank, _ = np.linalg.lstsq(x, y, rcond=None)
-        r = y - x @ coef
-        n, k = x.shape
-        sigma2 = float(r @ r) / max(n - k, 1)
-        try:
-            cov = sigma2 * np.linalg.inv(x.T @ x)
-            std = np.sqrt(np.maximum(np.diag(cov), 0.0))
-        except np.linalg.LinAlgError:
-            std = np.full(k, np.nan)
-        names_h, xh, yh = _design(self.held, effects, nl)
-        xh, yh = xh[self.held_sel], yh[self.held_sel]
-        rh = yh - xh @ coef
-        n_params = k + len(nl)
-        bic = n * math.log(max(float(r @ r), 1e-300) / n) + n_params * math.log(n)
-        return Fit(
-            effects=[e.name for e in effects],
-            nonlinear=dict(nl),
-            coef=dict(zip(names, coef.tolist(), strict=True)),
-            coef_std=dict(zip(names, std.tolist(), strict=True)),
-            error_est=_relerr(y, r),
-            error_held=_relerr(yh, rh),
-            bic=bic,
-            residual_est=r,
-            residual_held=rh,
-            y_held=yh,
-            rank_deficient=bool(rank < k),
-        )
-
-    def fit(
-        self, effects: list[Effect], start: dict[str, float] | None = None, only: str | None = None
-    ) -> Fit:
-        """Linear LS inside a coordinate search over the nonlinear parameters.
-
-        ``only``: search that effect's parameter alone, the others held at ``start``
-        (how a candidate is scored); otherwise every nonlinear parameter is searched
-        (how an accepted model is refitted).
-        """
-        nl = dict(start or {})
-        searchable = [e for e in effects if e.nonlinear is not None and e.kind != "encoder"]
-        for e in searchable:
-            if e.name not in nl:
-                lo, hi, _ = e.bounds(self.est.sig)
-                nl[e.name] = lo if e.name != "command_saturation" else hi
-        if only is not None:
-            searchable = [e for e in searchable if e.name == only]
-        for _ in range(2 if len(searchable) > 1 else 1):
-            for e in searchable:
-                nl[e.name] = self._search(effects, nl, e)
-        return self.solve(effects, nl)
-
-    def _search(self, effects: list[Effect], nl: dict[str, float], e: Effect) -> float:
-        lo, hi, log = e.bounds(self.est.sig)
-        if e.name == "periodic_disturbance":
-            base = self.solve(
-                [x for x in effects if x.name != e.name], {k: v for k, v in nl.items() if k != e.name}
-            )
-            f0 = _spectral_peak(
-                base.residual_est,
-                self.est.sig.dt * self.est.decimation,
-                lo,
-                hi,
-                exclude=self.excitation_lines,
-            )
-            bin_hz = 1.0 / (len(base.residual_est) * self.est.sig.dt * self.est.decimation)
-            lo, hi, log = f0 - 1.5 * bin_hz, f0 + 1.5 * bin_hz, False
-
-        def cost(v: float) -> float:
-            trial = dict(nl)
-            trial[e.name] = math.exp(v) if log else v
-            names, x, y = _design(self.est, effects, trial)
-            x, y = x[self.est_sel], y[self.est_sel]
-            coef, *_ = np.linalg.lstsq(x, y, rcond=None)
-            r = y - x @ coef
-            return float(r @ r)
-
-        a, b = (math.log(lo), math.log(hi)) if log else (lo, hi)
-        grid = np.linspace(a, b, 13)
-        costs = [cost(g) for g in grid]
-        i = int(np.argmin(costs))
-        lo_g, hi_g = grid[max(i - 1, 0)], grid[min(i + 1, len(grid) - 1)]
-        res = minimize_scalar(cost, bounds=(lo_g, hi_g), method="bounded", options={"xatol": (b - a) * 1e-4})
-        best = float(res.x) if res.fun <= costs[i] else float(grid[i])
-        return math.exp(best) if log else best
-
-
-def _spectral_peak(r: F64, dt: float, f_lo: float, f_hi: float, exclude: list[float] | None = None) -> float:
-    """Frequency of the residual's strongest line in [f_lo, f_hi], away from ``exclude``.
-
-    A "disturbance" exactly on an excitation line cannot be told from a dynamics error
-    at that frequency, so the reference's own lines are excluded (within 2 %).
-    """
-    n = len(r)
-    spec = np.abs(np.fft.rfft((r - r.mean()) * np.hanning(n))) ** 2
-    freqs = np.fft.rfftfreq(n, dt)
-    band = (freqs >= f_lo) & (freqs <= f_hi)
-    for f in exclude or []:
-        band &= np.abs(freqs - f) > 0.02 * f + 2 * freqs[1]
-    if not band.any():
-        return float(0.5 * (f_lo + f_hi))
-    return float(freqs[band][np.argmax(spec[band])])
-
-
-def _lines(ds: Dataset) -> list[float]:
-    """The reference's spectral lines (power above 1e-4 of its peak), Hz."""
-    if ds.reference is None or np.ptp(ds.reference) == 0:
-        return []
-    x = ds.reference - ds.reference.mean()
-    spec = np.abs(np.fft.rfft(x * np.hanning(len(x)))) ** 2
-    freqs = np.fft.rfftfreq(len(x), ds.dt)
-    peaks, _ = signal.find_peaks(spec, height=1e-4 * spec.max())
-    return [float(freqs[i]) for i in peaks if freqs[i] > 0]
-
-
-# -- residual tests ------------------------------------------------------------------
-def ljung_box(r: F64, lags: int = 20) -> float:
-    """p-value of the Ljung-Box test that r is white."""
-    r = r - r.mean()
-    n = len(r)
-    denom = float(r @ r)
-    q = 0.0
-    for k in range(1, lags + 1):
-        rho = float(r[k:] @ r[:-k]) / denom
-        q += rho * rho / (n - k)
-    q *= n * (n + 2)
-    return float(chi2.sf(q, lags))
-
-
-def _ar_whiten(r_fit: F64, r_apply: F64, order: int = 8) -> F64:
-    """Prewhiten r_apply with an AR(order) model fitted (least squares) on r_fit."""
-    x = np.column_stack([r_fit[order - k - 1 : len(r_fit) - k - 1] for k in range(order)])
-    a, *_ = np.linalg.lstsq(x, r_fit[order:], rcond=None)
-    xa = np.column_stack([r_apply[order - k - 1 : len(r_apply) - k - 1] for k in range(order)])
-    return r_apply[order:] - xa @ a
-
-
-def _structure_features(p: Processed) -> F64:
-    """State and input features a missing effect would be a function of (decimated)."""
-    s = p.sig
-    feats = [s.q, s.qd, s.qdd, np.sign(s.qd), np.abs(s.qd), s.qd * np.abs(s.qd), s.q**2, s.u]
-    step = p.decimation
-    for lag in (1, 2, 4, 8):
-        feats.append(np.concatenate([np.full(lag * step, s.u[0]), s.u[: -lag * step]]))
-        feats.append(np.concatenate([np.full(lag * step, s.qdd[0]), s.qdd[: -lag * step]]))
-    cols = [p.column(f"feat{i}", f, cache=True) for i, f in enumerate(feats)]
-    x = np.column_stack(cols)
-    return (x - x.mean(axis=0)) / (x.std(axis=0) + 1e-300)
-
-
-def structure_test(prob: Problem, fit: Fit) -> dict[str, Any]:
-    """Is the held-out residual white, and is it predictable from state and input?"""
-    white_p = ljung_box(_ar_whiten(fit.residual_est, fit.residual_held))
-    fe = _structure_features(prob.est)[prob.est_sel]
-    fh = _structure_features(prob.held)[prob.held_sel]
-    coef, *_ = np.linalg.lstsq(fe, fit.residual_est - fit.residual_est.mean(), rcond=None)
-    rh = fit.residual_held - fit.residual_held.mean()
-    pred = fh @ coef
-    r2 = 1.0 - float(((rh - pred) ** 2).sum()) / float((rh**2).sum())
-    # Where: the frequency band with most excess residual power, and the speed range
-    # with the largest mean residual relative to its standard error.
-    dt = prob.held.sig.dt * prob.held.decimation
-    n = len(rh)
-    spec = np.abs(np.fft.rfft(rh * np.hanning(n))) ** 2
-    freqs = np.fft.rfftfreq(n, dt)
-    edges = np.geomspace(max(freqs[1], 1e-3), freqs[-1], 9)
-    band_power = [
-        float(spec[(freqs >= a) & (freqs < b)].mean()) if np.any((freqs >= a) & (freqs < b)) else 0.0
-        for a, b in zip(edges[:-1], edges[1:], strict=True)
-    ]
-    ib = int(np.argmax(band_power))
-    qd = prob.held.column("qd_plain", prob.held.sig.qd, cache=True)[prob.held_sel]
-    qbins = np.quantile(qd, np.linspace(0, 1, 9))
-    worst, worst_range = 0.0, (0.0, 0.0)
-    for a, b in zip(qbins[:-1], qbins[1:], strict=True):
-        m = (qd >= a) & (qd <= b)
-        if m.sum() > 10:
-            z = abs(float(rh[m].mean())) / (float(rh[m].std()) / math.sqrt(m.sum()) + 1e-300)
-            if z > worst:
-                worst, worst_range = z, (float(a), float(b))
-    return {
-        "ljung_box_p_prewhitened": white_p,
-        "predictable_r2": r2,
-        "band_hz": [float(edges[ib]), float(edges[ib + 1])],
-        "band_share": band_power[ib] / (sum(band_power) + 1e-300),
-        "velocity_range": list(worst_range),
-        "velocity_z": worst,
-    }
-
-
-# -- encoder sub-model ----------------------------------------------------------------
-def _transition_midpoints(theta: F64, counts: NDArray[np.int64], delta: float) -> tuple[F64, F64]:
-    """a estimates from upward and downward count changes: k delta - (theta_i + theta_i+1)/2."""
-    dc = np.diff(counts)
-    mid = 0.5 * (theta[1:] + theta[:-1])
-    up = np.nonzero(dc == 1)[0]
-    down = np.nonzero(dc == -1)[0]
-    # Upward into count k: edge at k delta - a (+ h/2); downward from k: edge at k delta - a (- h/2).
-    a_up = counts[up + 1] * delta - mid[up]
-    a_down = counts[down] * delta - mid[down]
-    return a_up, a_down
-
-
-def _mismatch(theta: F64, counts: NDArray[np.int64], a: float, h: float, delta: float) -> float:
-    a_open = min(max(a % delta, 1e-300), delta * (1 - 1e-15))  # the encoder takes a in (0, delta)
-    model = Encoder(round(2 * math.pi / delta), a_open, h).count_sequence(theta)
-    shift = int(np.round(np.median(counts - model)))
-    return float(np.mean(counts != model + shift))
-
-
-def fit_encoder(ds: Dataset, est: slice, held: slice, hysteresis: bool) -> dict[str, Any] | None:
-    """Offset angle (and hysteresis) from counts against the reference angle.
-
-    Each count change puts the edge between the two reference-angle samples around it;
-    averaged over thousands of changes the midpoints give the edge angles: a from
-    their mean, and the hysteresis h from the gap between upward and downward edges
-    (the reference angle's noise and the sample spacing average out).
-    """
-    if ds.counts is None or ds.counts_per_rev is None:
-        return None
-    delta = 2 * math.pi / ds.counts_per_rev
-    th, c = ds.position[est], ds.counts[est]
-    a_up, a_down = _transition_midpoints(th, c, delta)
-    if len(a_up) < 5 or len(a_down) < 5:
-        return None
-    wrap = lambda x: float(np.angle(np.mean(np.exp(2j * np.pi * x / delta))) / (2 * np.pi) * delta % delta)  # noqa: E731
-    a0 = wrap(np.concatenate([a_up, a_down]))
-    out: dict[str, Any] = {
-        "offset_angle_rad": a0,
-        "hysteresis_rad": 0.0,
-        "mismatch_est": _mismatch(th, c, a0, 0.0, delta),
-        "mismatch_held": _mismatch(ds.position[held], ds.counts[held], a0, 0.0, delta),
-    }
-    if hysteresis:
-        au, ad = wrap(a_up), wrap(a_down)
-        gap = ((ad - au + delta / 2) % delta) - delta / 2  # a_down - a_up = h
-        h = max(float(gap), 0.0)
-        a_h = wrap(np.array([au + h / 2]))
-        out.update(
-            {
-                "hyst_offset_angle_rad": a_h,
-                "hysteresis_rad": h,
-                "hyst_mismatch_est": _mismatch(th, c, a_h, h, delta),
-                "hyst_mismatch_held": _mismatch(ds.position[held], ds.counts[held], a_h, h, delta),
-            }
-        )
-    return out
-
-
-# -- the loop -------------------------------------------------------------------------
 def _params(fit: Fit, units: dict[str, str]) -> dict[str, float]:
     out: dict[str, float] = {}
     for name in fit.effects:
@@ -543,188 +58,225 @@ def _params(fit: Fit, units: dict[str, str]) -> dict[str, float]:
 
 
 def _params_std(fit: Fit, units: dict[str, str]) -> dict[str, float]:
+    """Standard deviations of the parameters that are one linear coefficient each."""
     std: dict[str, float] = {}
     for name in fit.effects:
         e = EFFECTS[name]()
         base = e.parameters(fit.coef, fit.nonlinear.get(name), units)
-        for key in base:
-            # Linear parameters map one-to-one onto a column for the main effects.
-            col = {
-                "inertia": "qdd",
-                "viscous_damping": "qd",
-                "coulomb_friction": "sign_qd",
-                "torque_bias": "const",
-            }.get(name)
-            if col and len(base) == 1:
-                std[key] = fit.coef_std.get(col, math.nan)
+        if e.std_column is not None and len(base) == 1:
+            std[next(iter(base))] = fit.coef_std.get(e.std_column, math.nan)
     return std
 
 
-def calibrate(
-    run: str | Path,
-    validate: str | Path | None = None,
-    nominal: list[str] | None = None,
-    candidates: list[str] | None = None,
-    holdout_fraction: float = 0.3,
-) -> dict[str, Any]:
-    """The whole loop; returns the report as a dict (see `write_report`)."""
-    ds = load_dataset(run)
-    nominal = list(nominal or NOMINAL)
-    for name in nominal + list(candidates or []):
-        if name not in EFFECTS or EFFECTS[name].kind == "encoder" and name in nominal:
-            raise InputError("--nominal", f"effect names from: {', '.join(EFFECTS)}", name)
-    est = Processed(ds)
-    n_est = len(est.dec(est.sig.t))
-    if validate is not None:
-        vds = load_dataset(validate)
-        if vds.joint != ds.joint or abs(vds.torque_per_volt - ds.torque_per_volt) > 1e-9 * abs(
-            ds.torque_per_volt
-        ):
-            raise InputError(
-                "--validate", "a run of the same machine (same joint type and torque per volt)", str(validate)
-            )
-        held = Processed(vds)
-        prob = Problem(est, held, slice(0, n_est), slice(0, len(held.dec(held.sig.t))))
-        holdout_desc = f"the validation run {vds.name}"
-        raw_est, raw_held = slice(0, len(ds.time_s)), slice(0, len(vds.time_s))
-    else:
-        cut = int(round((1 - holdout_fraction) * n_est))
+@dataclass
+class CalibrationResult:
+    """What a calibration found (`Calibrator.result_`); `rosdrill.identify.report` writes it.
+
+    Errors are the relative error of the filtered torque in percent, on held-out data
+    (``error_*``) or on the estimation data (``error_*_estimation``). ``steps`` lists
+    every effect added or removed, in order, with the figures it was judged on.
+    """
+
+    run: str
+    validate: str | None
+    joint: str
+    metric: str
+    held_out: str
+    error_before: float
+    error_after: float
+    error_before_estimation: float
+    error_after_estimation: float
+    nominal: list[str]
+    effects_added: list[str]
+    effects_removed: list[str]
+    steps: list[dict[str, Any]]
+    parameters: dict[str, float]
+    uncertainty: dict[str, float]
+    nonlinear: dict[str, float]
+    candidates: dict[str, list[float | None]]
+    candidates_estimation_error: dict[str, list[float | None]]
+    encoder_mismatch_before: float | None
+    encoder_mismatch_after: float | None
+    encoder: dict[str, Any] | None
+    residual_white: bool
+    residual_tests: dict[str, Any]
+    unexplained: str | None
+    residual_note: str | None
+    look_alike: list[str]
+    criterion: str
+    processing: dict[str, Any]
+    #: the fits in order (nominal first), the problem and the data set, for the report
+    history: list[Fit] = field(repr=False, default_factory=list)
+    problem: Problem | None = field(repr=False, default=None)
+    dataset: Dataset | None = field(repr=False, default=None)
+
+    def public(self) -> dict[str, Any]:
+        """The JSON-able part (everything but the fits, the problem and the data)."""
+        out = asdict(self)
+        for key in ("history", "problem", "dataset"):
+            out.pop(key)
+        return out
+
+
+class Calibrator:
+    """Fit, residual, trace, add, report: the calibration loop as an estimator.
+
+    Parameters
+    ----------
+    nominal : effects the model starts from (default: inertia, viscous damping,
+        Coulomb friction).
+    candidates : effects the search may add (default: the whole library).
+    holdout_fraction : share of the run held out when no validation run is given.
+
+    ``fit(dataset, validation=None)`` returns self with ``result_`` (a
+    `CalibrationResult`) and ``effects_`` (the final model's effects) set.
+    """
+
+    def __init__(
+        self,
+        nominal: list[str] | None = None,
+        candidates: list[str] | None = None,
+        holdout_fraction: float = 0.3,
+    ) -> None:
+        self.nominal = list(nominal or NOMINAL)
+        self.candidates = list(candidates) if candidates else None
+        self.holdout_fraction = holdout_fraction
+        for name in self.nominal + list(self.candidates or []):
+            if name not in EFFECTS or EFFECTS[name].kind == "encoder" and name in self.nominal:
+                raise InputError("--nominal", f"effect names from: {', '.join(EFFECTS)}", name)
+
+    # -- the problem -----------------------------------------------------------------
+    def _problem(self, ds: Dataset, vds: Dataset | None) -> tuple[Problem, str, slice, slice]:
+        est = Processed(ds)
+        n_est = len(est.dec(est.sig.t))
+        if vds is not None:
+            if vds.joint != ds.joint or abs(vds.torque_per_volt - ds.torque_per_volt) > 1e-9 * abs(
+                ds.torque_per_volt
+            ):
+                raise InputError(
+                    "--validate", "a run of the same machine (same joint type and torque per volt)", vds.name
+                )
+            held = Processed(vds)
+            prob = Problem(est, held, slice(0, n_est), slice(0, len(held.dec(held.sig.t))))
+            return prob, f"the validation run {vds.name}", slice(0, len(ds.time_s)), slice(0, len(vds.time_s))
+        cut = int(round((1 - self.holdout_fraction) * n_est))
         if n_est - cut < 50 or cut < 50:
             raise InputError(
                 f"{ds.name}", "a run long enough to hold out 30 % (at least 50 decimated samples each side)"
             )
-        prob = Problem(est, est, slice(0, cut), slice(cut, n_est))
-        holdout_desc = f"the last {100 * holdout_fraction:.0f} % of {ds.name}"
         raw_cut = (cut + est.trim) * est.decimation
-        raw_est, raw_held = slice(0, raw_cut), slice(raw_cut, len(ds.time_s))
-    units = describe_units(ds.joint)
-    lib = library()
-    pool = [n for n in (candidates or list(EFFECTS)) if n not in nominal and lib[n].kind != "encoder"]
-    current = [lib[n] for n in nominal]
-    fit = prob.fit(current)
-    first = fit
-    steps: list[dict[str, Any]] = []
-    cand_scores: dict[str, list[float | None]] = {n: [] for n in pool}
-    cand_est: dict[str, list[float | None]] = {n: [] for n in pool}
-    lookalikes: list[str] = []
-    history = [fit]
-    for _ in range(MAX_STEPS):
-        remaining = [
-            n for n in pool if n not in fit.effects and all(r in fit.effects for r in lib[n].requires)
-        ]
-        if not remaining:
-            break
-        trials = {}
-        for n in remaining:
-            trials[n] = prob.fit(current + [lib[n]], start=fit.nonlinear, only=n)
-        for n in pool:
-            cand_scores[n].append(trials[n].error_held if n in trials else None)
-            cand_est[n].append(trials[n].error_est if n in trials else None)
-        best = min(trials, key=lambda n: trials[n].error_held)
-        # Parsimony: of the candidates reaching half the best improvement, those with the
-        # fewest parameters come first (Coulomb friction before a Stribeck curve that
-        # mimics it; a torque bias before an asymmetric friction whose direction term
-        # contains one); then the rest by held-out error. The first that passes both
-        # tests is added.
-        gain = fit.error_held - trials[best].error_held
-        near = sorted(
-            (n for n in trials if fit.error_held - trials[n].error_held >= PARSIMONY_SHARE * gain),
-            key=lambda n: (lib[n].n_params, trials[n].error_held),
+        desc = f"the last {100 * self.holdout_fraction:.0f} % of {ds.name}"
+        return (
+            Problem(est, est, slice(0, cut), slice(cut, n_est)),
+            desc,
+            slice(0, raw_cut),
+            slice(raw_cut, len(ds.time_s)),
         )
-        order = near + sorted((n for n in trials if n not in near), key=lambda n: trials[n].error_held)
 
-        accepted = [
-            n
-            for n in order
-            if (fit.error_held - trials[n].error_held) / fit.error_held >= MIN_RELATIVE_DROP
-            and fit.error_held - trials[n].error_held >= MIN_ABSOLUTE_DROP
-            and trials[n].bic < fit.bic
-        ]
-        if not accepted:
-            break
-        best = accepted[0]
-        bt = trials[best]
-        drop = (fit.error_held - bt.error_held) / fit.error_held
+    # -- forward selection -------------------------------------------------------------
+    def _forward(self, prob: Problem, state: _State) -> None:
+        lib = state.lib
+        for _ in range(MAX_STEPS):
+            fit = state.fit
+            remaining = [
+                n
+                for n in state.pool
+                if n not in fit.effects and all(r in fit.effects for r in lib[n].requires)
+            ]
+            if not remaining:
+                return
+            trials = {n: prob.fit(state.current + [lib[n]], start=fit.nonlinear, only=n) for n in remaining}
+            for n in state.pool:
+                state.cand_scores[n].append(trials[n].error_held if n in trials else None)
+                state.cand_est[n].append(trials[n].error_est if n in trials else None)
+            best = _choose(fit, trials, lib)
+            if best is None:
+                return
+            self._add(prob, state, best, trials)
+
+    def _add(self, prob: Problem, state: _State, best: str, trials: dict[str, Fit]) -> None:
+        fit, bt, lib = state.fit, trials[best], state.lib
         gain_b = fit.error_held - bt.error_held
         close = [n for n in trials if n != best and (fit.error_held - trials[n].error_held) > 0.8 * gain_b]
         if close:
-            lookalikes.append(
-                f"{best} and {', '.join(close)} explain the residual about as well at step {len(steps) + 1} "
+            state.lookalikes.append(
+                f"{best} and {', '.join(close)} explain the residual about as well at step {len(state.steps) + 1} "
                 f"(held-out {bt.error_held:.3f} % vs "
                 + ", ".join(f"{trials[n].error_held:.3f} %" for n in close)
                 + "): the data cannot tell them apart well"
             )
         if bt.rank_deficient:
-            lookalikes.append(
+            state.lookalikes.append(
                 f"{best}: its columns are collinear with the model's on this data (rank-deficient fit)"
             )
-        current.append(lib[best])
-        fit = prob.fit(current, start=bt.nonlinear) if len(bt.nonlinear) > 1 else bt
-        history.append(fit)
-        steps.append(
+        state.current.append(lib[best])
+        new = prob.fit(state.current, start=bt.nonlinear) if len(bt.nonlinear) > 1 else bt
+        state.fit = new
+        state.history.append(new)
+        state.steps.append(
             {
                 "effect": best,
                 "action": "added",
-                "model": _params(fit, units),
-                "parameters": EFFECTS[best]().parameters(fit.coef, fit.nonlinear.get(best), units),
-                "held_out_error": fit.error_held,
-                "estimation_error": fit.error_est,
-                "relative_drop": drop,
-                "bic": fit.bic,
+                "model": _params(new, state.units),
+                "parameters": EFFECTS[best]().parameters(new.coef, new.nonlinear.get(best), state.units),
+                "held_out_error": new.error_held,
+                "estimation_error": new.error_est,
+                "relative_drop": gain_b / fit.error_held,
+                "bic": new.bic,
             }
         )
-    # Backward pass: an effect added early whose work a later one took over (a torque bias
-    # before an asymmetric friction) is removed if the held-out error does not rise by the
-    # acceptance margins without it.
-    removed: list[str] = []
-    changed = True
-    while changed:
-        changed = False
-        for name in [e.name for e in current if e.name not in nominal]:
-            trial_effects = [e for e in current if e.name != name]
-            if any(r == name for e in trial_effects for r in e.requires):
-                continue
-            trial = prob.fit(trial_effects, start={k: v for k, v in fit.nonlinear.items() if k != name})
-            rise = trial.error_held - fit.error_held
-            if rise < MIN_ABSOLUTE_DROP or rise / trial.error_held < MIN_RELATIVE_DROP:
-                current = trial_effects
-                fit = trial
-                history.append(fit)
-                removed.append(name)
-                steps.append(
-                    {
-                        "effect": name,
-                        "action": "removed",
-                        "parameters": {},
-                        "held_out_error": fit.error_held,
-                        "estimation_error": fit.error_est,
-                        "relative_drop": -rise / trial.error_held,
-                        "bic": fit.bic,
-                    }
-                )
-                lookalikes.append(
-                    f"{name} was removed again: the later effects explain what it did "
-                    f"(held-out {trial.error_held:.3f} % without it)"
-                )
-                changed = True
-                break
-    # Encoder sub-model: offset angle, and hysteresis if it clearly helps.
-    enc = fit_encoder(ds, raw_est, raw_est, hysteresis=True) if ds.counts is not None else None
-    enc_before = enc_after = None
-    hyst_added = False
-    if enc is not None:
-        if validate is None:
-            enc = fit_encoder(ds, raw_est, raw_held, hysteresis=True)
-        assert enc is not None
-        enc_before = enc["mismatch_held"]
-        enc_after = enc_before
-        if (
-            enc.get("hyst_mismatch_held", 1.0) < 0.5 * enc_before
-            and enc_before - enc["hyst_mismatch_held"] > 0.002
-        ):
-            hyst_added = True
-            enc_after = enc["hyst_mismatch_held"]
-            steps.append(
+
+    # -- backward pass -------------------------------------------------------------------
+    def _backward(self, prob: Problem, state: _State) -> None:
+        """Remove an effect added early whose work a later one took over (a torque bias
+        before an asymmetric friction), if the held-out error does not rise by the
+        acceptance margins without it."""
+        changed = True
+        while changed:
+            changed = False
+            for name in [e.name for e in state.current if e.name not in self.nominal]:
+                trial_effects = [e for e in state.current if e.name != name]
+                if any(r == name for e in trial_effects for r in e.requires):
+                    continue
+                start = {k: v for k, v in state.fit.nonlinear.items() if k != name}
+                trial = prob.fit(trial_effects, start=start)
+                rise = trial.error_held - state.fit.error_held
+                if rise < MIN_ABSOLUTE_DROP or rise / trial.error_held < MIN_RELATIVE_DROP:
+                    state.current, state.fit = trial_effects, trial
+                    state.history.append(trial)
+                    state.removed.append(name)
+                    state.steps.append(
+                        {
+                            "effect": name,
+                            "action": "removed",
+                            "parameters": {},
+                            "held_out_error": trial.error_held,
+                            "estimation_error": trial.error_est,
+                            "relative_drop": -rise / trial.error_held,
+                            "bic": trial.bic,
+                        }
+                    )
+                    state.lookalikes.append(
+                        f"{name} was removed again: the later effects explain what it did "
+                        f"(held-out {trial.error_held:.3f} % without it)"
+                    )
+                    changed = True
+                    break
+
+    # -- the encoder sub-model --------------------------------------------------------------
+    @staticmethod
+    def _encoder(
+        state: _State, ds: Dataset, vds: Dataset | None, raw_est: slice, raw_held: slice
+    ) -> dict[str, Any]:
+        """Offset angle, and hysteresis where it halves the held-out count mismatch."""
+        enc = fit_encoder(ds, raw_est, vds if vds is not None else ds, raw_held, hysteresis=True)
+        if enc is None:
+            return {"encoder": None, "before": None, "after": None, "hysteresis": False}
+        before = after = enc["mismatch_held"]
+        added = enc["hyst_mismatch_held"] < 0.5 * before and before - enc["hyst_mismatch_held"] > 0.002
+        if added:
+            after = enc["hyst_mismatch_held"]
+            state.steps.append(
                 {
                     "effect": "encoder_hysteresis",
                     "action": "added",
@@ -732,29 +284,161 @@ def calibrate(
                         "hysteresis_rad": enc["hysteresis_rad"],
                         "offset_angle_rad": enc["hyst_offset_angle_rad"],
                     },
-                    "held_out_error": fit.error_held,
-                    "encoder_mismatch": enc_after,
-                    "relative_drop": 0.0,
+                    "held_out_error": state.fit.error_held,
+                    "judged_on": "encoder count mismatch (share of samples), held out",
+                    "encoder_mismatch_before": before,
+                    "encoder_mismatch": after,
+                    "relative_drop": (before - after) / before if before > 0 else None,
                 }
             )
+        return {"encoder": enc, "before": before, "after": after, "hysteresis": added}
+
+    # -- fit -------------------------------------------------------------------------------
+    def fit(self, dataset: Dataset, validation: Dataset | None = None) -> Calibrator:
+        """Calibrate on ``dataset``; hold out ``validation`` (else the run's last part)."""
+        prob, holdout_desc, raw_est, raw_held = self._problem(dataset, validation)
+        lib = library()
+        pool = [
+            n
+            for n in (self.candidates or list(EFFECTS))
+            if n not in self.nominal and lib[n].kind != "encoder"
+        ]
+        first = prob.fit([lib[n] for n in self.nominal])
+        state = _State(lib, pool, [lib[n] for n in self.nominal], first, describe_units(dataset.joint))
+        self._forward(prob, state)
+        self._backward(prob, state)
+        enc = self._encoder(state, dataset, validation, raw_est, raw_held)
+        verdict = _residual_verdict(prob, state.fit, validation is not None, state.units)
+        params = _params(state.fit, state.units)
+        if enc["encoder"] is not None:
+            e = enc["encoder"]
+            params["offset_angle_rad"] = (
+                e["hyst_offset_angle_rad"] if enc["hysteresis"] else e["offset_angle_rad"]
+            )
+            if enc["hysteresis"]:
+                params["encoder_hysteresis_rad"] = e["hysteresis_rad"]
+        est = prob.est
+        self.effects_: list[Effect] = list(state.current)
+        self.result_ = CalibrationResult(
+            run=dataset.meta.get("path", dataset.name),
+            validate=None if validation is None else validation.meta.get("path", validation.name),
+            joint=dataset.joint,
+            metric="relative error of the filtered torque (IDIM, parallel Butterworth/decimation filtering), "
+            f"100 ||y - y_hat|| / ||y|| in percent, on {holdout_desc}",
+            held_out=holdout_desc,
+            error_before=first.error_held,
+            error_after=state.fit.error_held,
+            error_before_estimation=first.error_est,
+            error_after_estimation=state.fit.error_est,
+            nominal=self.nominal,
+            effects_added=[
+                s["effect"]
+                for s in state.steps
+                if s["action"] == "added" and s["effect"] not in state.removed
+            ],
+            effects_removed=state.removed,
+            steps=state.steps,
+            parameters=params,
+            uncertainty=_params_std(state.fit, state.units),
+            nonlinear=state.fit.nonlinear,
+            candidates=state.cand_scores,
+            candidates_estimation_error=state.cand_est,
+            encoder_mismatch_before=enc["before"],
+            encoder_mismatch_after=enc["after"],
+            encoder=enc["encoder"],
+            residual_white=verdict["white"],
+            residual_tests=verdict["tests"],
+            unexplained=verdict["unexplained"],
+            residual_note=verdict["note"],
+            look_alike=state.lookalikes,
+            criterion=f"add the best candidate while it lowers the held-out error by >= {100 * MIN_RELATIVE_DROP:.0f} % "
+            "of its value and lowers the BIC on the estimation data; encoder hysteresis when it halves the "
+            "held-out count mismatch",
+            processing={
+                "cutoff_hz": est.cutoff_hz,
+                "decimation": est.decimation,
+                "trim_decimated_samples": est.trim,
+                "zoh_alignment": dataset.zoh,
+            },
+            history=state.history,
+            problem=prob,
+            dataset=dataset,
+        )
+        return self
+
+
+@dataclass
+class _State:
+    """The selection's working state: the model so far and what was tried."""
+
+    lib: dict[str, Effect]
+    pool: list[str]
+    current: list[Effect]
+    fit: Fit
+    units: dict[str, str]
+    steps: list[dict[str, Any]] = field(default_factory=list)
+    removed: list[str] = field(default_factory=list)
+    lookalikes: list[str] = field(default_factory=list)
+    history: list[Fit] = field(default_factory=list)
+    cand_scores: dict[str, list[float | None]] = field(default_factory=dict)
+    cand_est: dict[str, list[float | None]] = field(default_factory=dict)
+
+    def __post_init__(self) -> None:
+        self.history = [self.fit]
+        self.cand_scores = {n: [] for n in self.pool}
+        self.cand_est = {n: [] for n in self.pool}
+
+
+def _choose(fit: Fit, trials: dict[str, Fit], lib: dict[str, Effect]) -> str | None:
+    """The candidate to add, or None.
+
+    Parsimony: of the candidates reaching half the best improvement, those with the
+    fewest parameters come first (Coulomb friction before a Stribeck curve that mimics
+    it; a torque bias before an asymmetric friction whose direction term contains one);
+    then the rest by held-out error. The first that lowers the held-out error by the
+    relative and absolute margins and lowers the BIC is added.
+    """
+    best = min(trials, key=lambda n: trials[n].error_held)
+    gain = fit.error_held - trials[best].error_held
+    near = sorted(
+        (n for n in trials if fit.error_held - trials[n].error_held >= PARSIMONY_SHARE * gain),
+        key=lambda n: (lib[n].n_params, trials[n].error_held),
+    )
+    order = near + sorted((n for n in trials if n not in near), key=lambda n: trials[n].error_held)
+    for n in order:
+        drop = fit.error_held - trials[n].error_held
+        if (
+            drop / fit.error_held >= MIN_RELATIVE_DROP
+            and drop >= MIN_ABSOLUTE_DROP
+            and trials[n].bic < fit.bic
+        ):
+            return n
+    return None
+
+
+def _residual_verdict(prob: Problem, fit: Fit, validated: bool, units: dict[str, str]) -> dict[str, Any]:
+    """Is structure left in the held-out residual that no candidate explains?
+
+    Practical: how much lower the error would be if the residual's part predictable from
+    state and input were modelled. R^2 on held-out data can be negative (the predictor
+    fitted on the estimation residual does worse than zero there); the drop is then 0
+    and the report says so in words, never as a negative percentage.
+    """
     st = structure_test(prob, fit)
     white = bool(st["ljung_box_p_prewhitened"] > 0.01)
-    # Practical: how much lower the error would be if the residual's predictable part
-    # (from state and input) were modelled.
-    r2 = max(st["predictable_r2"], 0.0)
-    st["predictable_drop_pp"] = fit.error_held * (1.0 - math.sqrt(1.0 - min(r2, 1.0)))
+    r2 = st["predictable_r2"]
+    st["predictable_drop_pp"] = fit.error_held * (1.0 - math.sqrt(1.0 - min(max(r2, 0.0), 1.0)))
     structured = st["predictable_drop_pp"] >= MIN_ABSOLUTE_DROP or (
-        not white and st["predictable_r2"] < 0 and validate is not None and fit.error_held > 1.0
+        not white and r2 < 0 and validated and fit.error_held > 1.0
     )
-    unexplained = None
-    note = None
+    unexplained = note = None
     if structured:
         how = (
-            f"{100 * st['predictable_r2']:.1f} % of the held-out residual is predictable from state and input "
+            f"{100 * r2:.1f} % of the held-out residual is predictable from state and input "
             f"(modelling it would lower the error by {st['predictable_drop_pp']:.2f} points)"
-            if st["predictable_r2"] >= 0.0
-            else "the held-out residual is not white, though a linear map of state and input fitted on the estimation "
-            "residual does not predict it (the structure differs between the two data sets)"
+            if r2 >= 0.0
+            else "the held-out residual is not white, though a linear map of state and input fitted on the "
+            "estimation residual does not predict it (the structure differs between the two data sets)"
         )
         unexplained = (
             f"structure remains that no candidate explains: {how} "
@@ -765,270 +449,26 @@ def calibrate(
         )
     elif not white:
         note = (
-            f"the residual is not white (Ljung-Box p = {st['ljung_box_p_prewhitened']:.2g}), but its part predictable "
-            f"from state and input is below the practical floor ({st['predictable_drop_pp']:.3f} of "
+            f"the residual is not white (Ljung-Box p = {st['ljung_box_p_prewhitened']:.2g}), but its part "
+            f"predictable from state and input is below the practical floor ({st['predictable_drop_pp']:.3f} of "
             f"{MIN_ABSOLUTE_DROP} points): consistent with noise at the level that matters"
         )
-    params = _params(fit, units)
-    if enc is not None:
-        params["offset_angle_rad"] = enc["hyst_offset_angle_rad"] if hyst_added else enc["offset_angle_rad"]
-        if hyst_added:
-            params["encoder_hysteresis_rad"] = enc["hysteresis_rad"]
-    report = {
-        "run": str(run),
-        "validate": str(validate) if validate else None,
-        "joint": ds.joint,
-        "metric": "relative error of the filtered torque (IDIM, parallel Butterworth/decimation filtering), "
-        f"100 ||y - y_hat|| / ||y|| in percent, on {holdout_desc}",
-        "held_out": holdout_desc,
-        "error_before": first.error_held,
-        "error_after": fit.error_held,
-        "error_before_estimation": first.error_est,
-        "error_after_estimation": fit.error_est,
-        "nominal": nominal,
-        "effects_added": [
-            s["effect"] for s in steps if s["action"] == "added" and s["effect"] not in removed
-        ],
-        "effects_removed": removed,
-        "steps": steps,
-        "parameters": params,
-        "uncertainty": _params_std(fit, units),
-        "nonlinear": fit.nonlinear,
-        "candidates": cand_scores,
-        "candidates_estimation_error": cand_est,
-        "encoder_mismatch_before": enc_before,
-        "encoder_mismatch_after": enc_after,
-        "encoder": enc,
-        "residual_white": bool(white),
-        "residual_tests": st,
-        "unexplained": unexplained,
-        "residual_note": note,
-        "look_alike": lookalikes,
-        "criterion": f"add the best candidate while it lowers the held-out error by >= {100 * MIN_RELATIVE_DROP:.0f} % "
-        "of its value and lowers the BIC on the estimation data; encoder hysteresis when it halves the "
-        "held-out count mismatch",
-        "processing": {
-            "cutoff_hz": est.cutoff_hz,
-            "decimation": est.decimation,
-            "trim_decimated_samples": est.trim,
-            "zoh_alignment": ds.zoh,
-        },
-        "_history": history,
-        "_problem": prob,
-        "_dataset": ds,
-    }
-    return report
+    return {"white": white, "tests": st, "unexplained": unexplained, "note": note}
 
 
-def _figures(report: dict[str, Any], out: Path) -> list[str]:
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    prob: Problem = report["_problem"]
-    hist: list[Fit] = report["_history"]
-    names = []
-    fig, axes = plt.subplots(2, 1, figsize=(9, 6))
-    t = np.arange(len(hist[0].y_held))
-    axes[0].plot(t, hist[0].y_held, "k", lw=0.6, label="measured torque (filtered)")
-    axes[0].plot(
-        t, hist[0].y_held - hist[0].residual_held, lw=0.6, label=f"nominal model ({hist[0].error_held:.2f} %)"
-    )
-    axes[0].plot(
-        t, hist[-1].y_held - hist[-1].residual_held, lw=0.6, label=f"calibrated ({hist[-1].error_held:.2f} %)"
-    )
-    axes[0].legend(fontsize=8)
-    axes[0].set_title("held-out data")
-    axes[1].plot(t, hist[0].residual_held, lw=0.5, label="residual, nominal")
-    axes[1].plot(t, hist[-1].residual_held, lw=0.5, label="residual, calibrated")
-    axes[1].set_xlabel("decimated sample")
-    axes[1].legend(fontsize=8)
-    p = out / "residual.png"
-    fig.savefig(p, dpi=100, bbox_inches="tight")
-    plt.close(fig)
-    names.append(p.name)
-    # Evidence: residual of the model before each step against the added effect's signature.
-    for k, step in enumerate(report["steps"]):
-        if step["effect"] == "encoder_hysteresis" or step.get("action") == "removed" or k + 1 >= len(hist):
-            continue
-        before = hist[k]
-        e = EFFECTS[step["effect"]]()
-        sig_dec = prob.held.column(f"signature:{e.name}", e.signature(prob.held.sig), cache=True)[
-            prob.held_sel
-        ]
-        fig, axes = plt.subplots(1, 2, figsize=(10, 3.6))
-        axes[0].plot(sig_dec, before.residual_held, ".", ms=1, alpha=0.4)
-        axes[0].set_xlabel(f"signature: {e.doc_signature}")
-        axes[0].set_ylabel("residual before this step")
-        dt = prob.held.sig.dt * prob.held.decimation
-        f, pxx = signal.welch(before.residual_held, fs=1 / dt, nperseg=min(512, len(before.residual_held)))
-        f2, pxx2 = signal.welch(
-            hist[k + 1].residual_held, fs=1 / dt, nperseg=min(512, len(before.residual_held))
-        )
-        axes[1].semilogy(f, pxx, label="before")
-        axes[1].semilogy(f2, pxx2, label="after")
-        axes[1].set_xlabel("Hz")
-        axes[1].legend(fontsize=8)
-        fig.suptitle(
-            f"step {k + 1}: {step['effect']} (held-out error {before.error_held:.3f} % -> {step['held_out_error']:.3f} %)"
-        )
-        p = out / f"step{k + 1}_{step['effect']}.png"
-        fig.savefig(p, dpi=100, bbox_inches="tight")
-        plt.close(fig)
-        names.append(p.name)
-    return names
-
-
-def calibrated_mjcf(report: dict[str, Any]) -> str:
-    """The calibrated model as MJCF, each fitted value marked as calibrated from RUN."""
-    ds: Dataset = report["_dataset"]
-    p = report["parameters"]
-    u = describe_units(ds.joint)
-    src = f"calibrated from {report['run']} by rosdrill calibrate"
-    inertia = p[u["inertia"]]
-    damping = p.get(u["viscous"], 0.0)
-    fc = p.get(u["coulomb"], 0.0)
-    joint_type = "slide" if ds.joint == "slide" else "hinge"
-    axis = "1 0 0" if joint_type == "slide" else "0 0 1"
-    if joint_type == "slide":
-        inertial = f'<inertial pos="0 0 0" mass="{inertia:.9g}" diaginertia="1e-3 1e-3 1e-3"/>'
-    else:
-        inertial = f'<inertial pos="0 0 0" mass="0.05" diaginertia="{max(inertia, 1e-12):.9g} {max(inertia, 1e-12):.9g} {inertia:.9g}"/>'
-    stiff = p.get(f"stiffness_{u['stiffness']}")
-    bias_terms = p.get(f"torque_bias_{u['torque']}", 0.0)
-    extra_attr = ""
-    if stiff is not None:
-        extra_attr = f' stiffness="{stiff:.9g}" springref="{p.get("neutral_" + u["position"], 0.0):.9g}"'
-    unsupported = [
-        e
-        for e in report["effects_added"]
-        if e not in ("torque_bias", "torsional_stiffness", "coulomb_friction", "viscous_damping", "inertia")
-    ]
-    notes = "\n".join(
-        f"       {e}: {json.dumps(s['parameters'])}"
-        for s in report["steps"]
-        for e in [s["effect"]]
-        if e in unsupported
-    )
-    timestep = min(1e-5, ds.dt / 10) if joint_type == "hinge" else ds.dt / 10
-    bias_actuator = ""
-    if bias_terms:
-        # A constant generalized force: an affine-bias actuator whose control does nothing.
-        bias_actuator = (
-            f'\n    <!-- {src} -->\n    <general name="torque_bias" joint="drive" gainprm="0" '
-            f'biastype="affine" biasprm="{-bias_terms:.9g} 0 0"/>'
-        )
-    return f"""<!-- Calibrated model written by `rosdrill calibrate`; {src}.
-     Metric: {report["metric"]}; error before {report["error_before"]:.4g} %, after {report["error_after"]:.4g} %.
-     Effects the MJCF cannot express (kept here for the record, not simulated):
-{notes or "       none"}
--->
-<mujoco model="calibrated">
-  <compiler angle="radian" autolimits="true" inertiafromgeom="false"/>
-  <option timestep="{timestep:.3g}" integrator="RK4" solver="PGS" gravity="0 0 0">
-    <flag contact="disable"/>
-  </option>
-  <worldbody>
-    <body name="rotor">
-      <!-- {src}: inertia {inertia:.9g} -->
-      {inertial}
-      <!-- {src}: damping, frictionloss -->
-      <joint name="drive" type="{joint_type}" axis="{axis}" damping="{damping:.9g}" frictionloss="{max(fc, 0.0):.9g}"
-             solreffriction="{2 * timestep:.3g} 1" solimpfriction="0.9999 0.9999 0.001 0.5 2"{extra_attr}/>
-    </body>
-  </worldbody>
-  <actuator>
-    <!-- torque per volt from the run's sidecar (not fitted) -->
-    <motor name="amplifier" joint="drive" gear="{ds.torque_per_volt:.9g}" ctrlrange="-10 10"/>{bias_actuator}
-  </actuator>
-</mujoco>
-"""
-
-
-def public_report(report: dict[str, Any]) -> dict[str, Any]:
-    return {k: v for k, v in report.items() if not k.startswith("_")}
-
-
-def write_report(report: dict[str, Any], out: Path) -> list[Path]:
-    """report.json, report.md, figures and calibrated.xml into out (atomically per file)."""
-    from rosdrill.io.record import write_files_atomically
-
-    out.mkdir(parents=True, exist_ok=True)
-    tmpdir = out / ".figures.partial"
-    tmpdir.mkdir(exist_ok=True)
-    figs = _figures(report, tmpdir)
-    pub = public_report(report)
-    pub["figures"] = figs
-    md = _markdown(pub)
-    files = {
-        out / "report.json": json.dumps(pub, indent=2, default=float) + "\n",
-        out / "report.md": md,
-        out / "calibrated.xml": calibrated_mjcf(report),
-    }
-    write_files_atomically(files)
-    for f in figs:
-        os.replace(tmpdir / f, out / f)
-    tmpdir.rmdir()
-    return list(files) + [out / f for f in figs]
-
-
-def _markdown(r: dict[str, Any]) -> str:
-    lines = [
-        f"# Calibration of {r['run']}",
-        "",
-        f"Metric: {r['metric']}.",
-        "",
-        f"- error before (nominal: {', '.join(r['nominal'])}): **{r['error_before']:.3f} %** held out, "
-        f"{r['error_before_estimation']:.3f} % on the estimation data",
-        f"- error after: **{r['error_after']:.3f} %** held out, {r['error_after_estimation']:.3f} % on the estimation data",
-        f"- effects added, in order: {', '.join(r['effects_added']) or 'none'}",
-        f"- criterion: {r['criterion']}",
-        "",
-        "## Steps",
-        "",
-        "| step | effect | held-out error | relative drop | parameters |",
-        "|---|---|---|---|---|",
-    ]
-    for i, s in enumerate(r["steps"], 1):
-        ps = ", ".join(f"{k} = {v:.6g}" for k, v in s["parameters"].items())
-        lines.append(
-            f"| {i} | {s['effect']} | {s['held_out_error']:.3f} % | {100 * s['relative_drop']:.1f} % | {ps} |"
-        )
-    lines += ["", "## Final parameters (SI)", "", "| parameter | value | std |", "|---|---|---|"]
-    for k, v in r["parameters"].items():
-        sd = r["uncertainty"].get(k)
-        lines.append(f"| {k} | {v:.6g} | {'' if sd is None else f'{sd:.3g}'} |")
-    lines += [
-        "",
-        "## Candidates (held-out error at each step, %)",
-        "",
-        "| candidate | "
-        + " | ".join(
-            f"step {i + 1}" for i in range(max((len(v) for v in r["candidates"].values()), default=0))
-        )
-        + " |",
-    ]
-    lines.append("|---|" + "---|" * max((len(v) for v in r["candidates"].values()), default=0))
-    for k, v in r["candidates"].items():
-        lines.append(f"| {k} | " + " | ".join("-" if x is None else f"{x:.3f}" for x in v) + " |")
-    lines += [
-        "",
-        "## Residual",
-        "",
-        f"- white: {'yes' if r['residual_white'] else 'no'} (Ljung-Box p = {r['residual_tests']['ljung_box_p_prewhitened']:.3g} "
-        f"after AR prewhitening; {100 * r['residual_tests']['predictable_r2']:.2f} % predictable from state and input)",
-        f"- unexplained: {r['unexplained'] or 'nothing: the residual is consistent with noise'}",
-    ]
-    if r["look_alike"]:
-        lines += ["", "## Effects the data cannot tell apart", ""] + [f"- {x}" for x in r["look_alike"]]
-    if r["encoder_mismatch_before"] is not None:
-        lines += [
-            "",
-            "## Encoder",
-            "",
-            f"- count mismatch before: {100 * r['encoder_mismatch_before']:.3f} %, "
-            f"after: {100 * r['encoder_mismatch_after']:.3f} % (held out)",
-        ]
-    lines += ["", "## Figures", ""] + [f"![{f}]({f})" for f in r.get("figures", [])]
-    return "\n".join(lines) + "\n"
+def calibrate(
+    run: str | Path,
+    validate: str | Path | None = None,
+    nominal: list[str] | None = None,
+    candidates: list[str] | None = None,
+    holdout_fraction: float = 0.3,
+) -> CalibrationResult:
+    """Load the run (and the validation run) and calibrate: `Calibrator(...).fit(...).result_`."""
+    calibrator = Calibrator(nominal, candidates, holdout_fraction)
+    ds = load_dataset(run)
+    ds.meta["path"] = str(run)
+    vds = None
+    if validate is not None:
+        vds = load_dataset(validate)
+        vds.meta["path"] = str(validate)
+    return calibrator.fit(ds, vds).result_

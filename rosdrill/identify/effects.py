@@ -86,6 +86,35 @@ class Effect:
     #: number of parameters (linear coefficients + nonlinear), for parsimony
     n_params: ClassVar[int] = 1
     doc_signature: ClassVar[str] = ""
+    #: the regressor column whose coefficient is this effect's one parameter (its
+    #: standard deviation is the parameter's), or None
+    std_column: ClassVar[str | None] = None
+    #: input effects: order in the regression's command chain (a clip before the hold
+    #: or lag, a delay after; the hold alignment of a held command sits at 1)
+    regression_order: ClassVar[int] = 0
+    #: an input effect whose transform replaces the hold alignment (a lag's exact
+    #: response to the held command)
+    replaces_hold_alignment: ClassVar[bool] = False
+    #: a nonlinear parameter first located from the residual's spectrum (`refine_bounds`)
+    refines_from_residual: ClassVar[bool] = False
+
+    def initial_nonlinear(self, sig: Signals) -> float:
+        """Where the search of the nonlinear parameter starts (the low bound)."""
+        return self.bounds(sig)[0]
+
+    def refine_bounds(
+        self, residual: F64, dt: float, lo: float, hi: float, exclude: list[float]
+    ) -> tuple[float, float, bool]:
+        """Narrower search bounds from the residual of the model without this effect."""
+        return lo, hi, False
+
+    def apply_to_spec(
+        self, spec: Any, joint: Any, params: dict[str, float] | None, units: dict[str, str]
+    ) -> bool:
+        """Write the fitted effect into the MJCF (an `mujoco.MjSpec`); ``params`` None:
+        the fitted model lacks it, so its neutral value is written. False where the MJCF
+        cannot express it (the effect is then kept in the report only)."""
+        return False
 
     def bounds(self, sig: Signals) -> tuple[float, float, bool]:
         """(lo, hi, log-scale) of the nonlinear parameter on this data."""
@@ -219,6 +248,30 @@ class LagStage:
 class Inertia(Effect):
     name = "inertia"
     doc_signature = "acceleration"
+    std_column = "qdd"
+
+    def apply_to_spec(
+        self, spec: Any, joint: Any, params: dict[str, float] | None, units: dict[str, str]
+    ) -> bool:
+        """Every body's mass and inertia and the joint armature scaled by one factor, so
+        the joint-space inertia is the fitted one and the mass distribution keeps its shape."""
+        import mujoco
+
+        model = spec.compile()
+        data = mujoco.MjData(model)
+        mujoco.mj_forward(model, data)
+        full = np.zeros((model.nv, model.nv))
+        mujoco.mj_fullM(model, data, full)
+        dof = int(model.jnt_dofadr[model.joint(joint.name).id])
+        if params is None:
+            return True  # the asset's inertia stands
+        scale = params[units["inertia"]] / full[dof, dof]
+        for body in spec.bodies[1:]:
+            body.mass = body.mass * scale
+            body.inertia = np.asarray(body.inertia) * scale
+        for j in spec.joints:
+            j.armature = j.armature * scale
+        return True
 
     def columns(self, sig: Signals, nl: float | None) -> dict[str, F64]:
         return {"qdd": sig.qdd}
@@ -233,6 +286,14 @@ class Inertia(Effect):
 class ViscousDamping(Effect):
     name = "viscous_damping"
     doc_signature = "velocity"
+    std_column = "qd"
+
+    def apply_to_spec(
+        self, spec: Any, joint: Any, params: dict[str, float] | None, units: dict[str, str]
+    ) -> bool:
+        value = 0.0 if params is None else params[units["viscous"]]
+        joint.damping = [value, 0.0, 0.0]  # MuJoCo 4: (linear, 0, 0)
+        return True
 
     def columns(self, sig: Signals, nl: float | None) -> dict[str, F64]:
         return {"qd": sig.qd}
@@ -247,6 +308,13 @@ class ViscousDamping(Effect):
 class CoulombFriction(Effect):
     name = "coulomb_friction"
     doc_signature = "sign of velocity"
+    std_column = "sign_qd"
+
+    def apply_to_spec(
+        self, spec: Any, joint: Any, params: dict[str, float] | None, units: dict[str, str]
+    ) -> bool:
+        joint.frictionloss = 0.0 if params is None else max(params[units["coulomb"]], 0.0)
+        return True
 
     def columns(self, sig: Signals, nl: float | None) -> dict[str, F64]:
         return {"sign_qd": sig.of_speed(np.sign)}
@@ -263,6 +331,28 @@ class TorqueBias(Effect):
 
     name = "torque_bias"
     doc_signature = "constant (mean of the residual)"
+    std_column = "const"
+
+    def apply_to_spec(
+        self, spec: Any, joint: Any, params: dict[str, float] | None, units: dict[str, str]
+    ) -> bool:
+        """A constant generalized force: an affine-bias actuator whose control does nothing."""
+        import mujoco
+
+        for a in list(spec.actuators):  # the asset's own offset is replaced by the fitted one
+            if a.name in ("torque_bias", "force_offset"):
+                spec.delete(a)
+        if params is None:
+            return True
+        bias = params[f"torque_bias_{units['torque']}"]
+        act = spec.add_actuator()
+        act.name = "torque_bias"
+        act.target = joint.name
+        act.trntype = mujoco.mjtTrn.mjTRN_JOINT
+        act.gainprm[0] = 0.0
+        act.biastype = mujoco.mjtBias.mjBIAS_AFFINE
+        act.biasprm[:3] = [-bias, 0.0, 0.0]
+        return True
 
     def columns(self, sig: Signals, nl: float | None) -> dict[str, F64]:
         return {"const": np.ones_like(sig.t)}
@@ -285,6 +375,14 @@ class TorsionalStiffness(Effect):
     name = "torsional_stiffness"
     n_params = 2
     doc_signature = "position"
+
+    def apply_to_spec(
+        self, spec: Any, joint: Any, params: dict[str, float] | None, units: dict[str, str]
+    ) -> bool:
+        k = 0.0 if params is None else params[f"stiffness_{units['stiffness']}"]
+        joint.stiffness = [k, 0.0, 0.0]  # MuJoCo 4: (linear, 0, 0)
+        joint.springref = 0.0 if params is None else params[f"neutral_{units['position']}"]
+        return True
 
     def columns(self, sig: Signals, nl: float | None) -> dict[str, F64]:
         return {"q": sig.q, "const": np.ones_like(sig.t)}
@@ -373,6 +471,23 @@ class AsymmetricFriction(Effect):
         return np.where(qd > 0, p["coulomb_extra_pos"], 0.0)
 
 
+def _spectral_peak(r: F64, dt: float, f_lo: float, f_hi: float, exclude: list[float] | None = None) -> float:
+    """Frequency of the residual's strongest line in [f_lo, f_hi], away from ``exclude``.
+
+    A "disturbance" exactly on an excitation line cannot be told from a dynamics error
+    at that frequency, so the reference's own lines are excluded (within 2 %).
+    """
+    n = len(r)
+    spec = np.abs(np.fft.rfft((r - r.mean()) * np.hanning(n))) ** 2
+    freqs = np.fft.rfftfreq(n, dt)
+    band = (freqs >= f_lo) & (freqs <= f_hi)
+    for f in exclude or []:
+        band &= np.abs(freqs - f) > 0.02 * f + 2 * freqs[1]
+    if not band.any():
+        return float(0.5 * (f_lo + f_hi))
+    return float(freqs[band][np.argmax(spec[band])])
+
+
 class InputDelay(Effect):
     """Transport delay of the command: the torque follows u(t - tau)."""
 
@@ -382,6 +497,7 @@ class InputDelay(Effect):
     doc_signature = "command lagged by the delay"
     acts_on = "command"
     stage_order = 0
+    regression_order = 2  # commutes with the clip and the lag; applied last
 
     def stage(self, p: dict[str, Any]) -> Any:
         return DelayStage(p["delay"])
@@ -415,6 +531,8 @@ class MotorInductance(Effect):
     doc_signature = "rate of change of the command"
     acts_on = "command"
     stage_order = 2
+    regression_order = 1
+    replaces_hold_alignment = True  # its exact response to the held command
 
     def stage(self, p: dict[str, Any]) -> Any:
         return LagStage(p["electrical_time_constant"])
@@ -446,6 +564,10 @@ class CommandSaturation(Effect):
     doc_signature = "command beyond the clip level"
     acts_on = "command"
     stage_order = 1
+    regression_order = 0
+
+    def initial_nonlinear(self, sig: Signals) -> float:
+        return self.bounds(sig)[1]  # from no clip down
 
     def stage(self, p: dict[str, Any]) -> Any:
         return ClipStage(p["saturation"])
@@ -504,6 +626,16 @@ class PeriodicDisturbance(Effect):
     nonlinear = ("disturbance_frequency", "Hz")
     n_params = 3
     doc_signature = "time (a line in the residual spectrum)"
+
+    refines_from_residual = True
+
+    def refine_bounds(
+        self, residual: F64, dt: float, lo: float, hi: float, exclude: list[float]
+    ) -> tuple[float, float, bool]:
+        """Within 1.5 bins of the residual's strongest line (away from the excitation's)."""
+        f0 = _spectral_peak(residual, dt, lo, hi, exclude=exclude)
+        bin_hz = 1.0 / (len(residual) * dt)
+        return f0 - 1.5 * bin_hz, f0 + 1.5 * bin_hz, False
 
     def bounds(self, sig: Signals) -> tuple[float, float, bool]:
         return 1.0 / (sig.t[-1] - sig.t[0]) * 3, 0.04 / sig.dt, True

@@ -188,7 +188,8 @@ def step_edges(
         if written == 0:
             return counts, (_EMPTY_F, _EMPTY_I, _EMPTY_I, _EMPTY_I)
         if written <= cap:
-            return counts, (bufs[0][:written].copy(), *(b[:written].copy() for b in bufs[1:]))
+            t, after, direction, drill = (b[:written].copy() for b in bufs)
+            return counts, (t, after, direction, drill)  # type: ignore[return-value]
         cap = written
 
 

@@ -1,0 +1,67 @@
+"""The calibrated model: the asset loaded with MjSpec, the fitted values applied.
+
+A rotary run is calibrated onto the Ros-Drill asset (``assets/rosdrill``), a linear
+one onto the EMPS asset (``assets/emps``). Each effect of the final model writes its
+fitted values where the MJCF expresses it (`Effect.apply_to_spec`: inertia, damping,
+friction loss, stiffness, a bias actuator); the drive gain is the run's. The file's
+header comment says where every value came from and lists the effects the MJCF cannot
+express (kept in the report, not simulated).
+"""
+
+from __future__ import annotations
+
+import json
+from typing import TYPE_CHECKING
+
+import mujoco
+
+from rosdrill.identify.effects import EFFECTS, describe_units
+from rosdrill.sim.plant import DEFAULT_MODEL_PATH, asset_path
+
+if TYPE_CHECKING:
+    from rosdrill.identify.calibration import CalibrationResult
+
+__all__ = ["calibrated_mjcf", "calibrated_spec"]
+
+
+def _asset(joint: str) -> mujoco.MjSpec:
+    path = DEFAULT_MODEL_PATH if joint == "hinge" else asset_path("emps/emps.xml")
+    return mujoco.MjSpec.from_file(str(path))
+
+
+def calibrated_spec(result: CalibrationResult) -> mujoco.MjSpec:
+    """The asset with the result's fitted values applied (an `mujoco.MjSpec`)."""
+    ds = result.dataset
+    assert ds is not None
+    spec = _asset(result.joint)
+    amplifier = spec.actuator("amplifier")
+    joint = spec.joint(amplifier.target)
+    units = describe_units(result.joint)
+    applied: list[str] = []
+    kept: list[str] = []
+    in_model = set(result.nominal) | set(result.effects_added)
+    for name, cls in EFFECTS.items():
+        present = name in in_model
+        written = cls().apply_to_spec(spec, joint, result.parameters if present else None, units)
+        if present:
+            (applied if written else kept).append(name)
+    amplifier.gear[0] = ds.torque_per_volt
+    params = {s["effect"]: s["parameters"] for s in result.steps if s["effect"] in kept}
+    spec.comment = "\n".join(
+        [
+            f" Calibrated model written by `rosdrill calibrate`: the asset {'rosdrill' if result.joint == 'hinge' else 'emps'}",
+            f" with the values calibrated from {result.run} by rosdrill calibrate applied (MjSpec).",
+            f" Metric: {result.metric}; error before {result.error_before:.4g} %, after {result.error_after:.4g} %.",
+            f" Fitted and applied: {', '.join(applied)}; drive gain {ds.torque_per_volt:.9g} from the run (not fitted).",
+            " Values: " + json.dumps({k: round(v, 12) for k, v in result.parameters.items()}),
+            " Effects the MJCF cannot express (kept in the report, not simulated): "
+            + (json.dumps(params) if kept else "none"),
+            " ",
+        ]
+    )
+    return spec
+
+
+def calibrated_mjcf(result: CalibrationResult) -> str:
+    """The calibrated model as MJCF text (`calibrated_spec`, then ``to_xml``)."""
+    return str(calibrated_spec(result).to_xml())

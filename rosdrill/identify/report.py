@@ -1,0 +1,168 @@
+"""The calibration report: figures, markdown, JSON and the calibrated model, from a result."""
+
+from __future__ import annotations
+
+import json
+import os
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+from scipy import signal
+
+from rosdrill.identify.calibration import CalibrationResult
+from rosdrill.identify.effects import EFFECTS
+from rosdrill.identify.mjcf import calibrated_mjcf
+
+__all__ = ["public_report", "write_report"]
+
+
+def _figures(result: CalibrationResult, out: Path) -> list[str]:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    prob = result.problem
+    hist = result.history
+    assert prob is not None
+    names = []
+    fig, axes = plt.subplots(2, 1, figsize=(9, 6))
+    t = np.arange(len(hist[0].y_held))
+    axes[0].plot(t, hist[0].y_held, "k", lw=0.6, label="measured torque (filtered)")
+    axes[0].plot(
+        t, hist[0].y_held - hist[0].residual_held, lw=0.6, label=f"nominal model ({hist[0].error_held:.2f} %)"
+    )
+    axes[0].plot(
+        t, hist[-1].y_held - hist[-1].residual_held, lw=0.6, label=f"calibrated ({hist[-1].error_held:.2f} %)"
+    )
+    axes[0].legend(fontsize=8)
+    axes[0].set_title("held-out data")
+    axes[1].plot(t, hist[0].residual_held, lw=0.5, label="residual, nominal")
+    axes[1].plot(t, hist[-1].residual_held, lw=0.5, label="residual, calibrated")
+    axes[1].set_xlabel("decimated sample")
+    axes[1].legend(fontsize=8)
+    p = out / "residual.png"
+    fig.savefig(p, dpi=100, bbox_inches="tight")
+    plt.close(fig)
+    names.append(p.name)
+    # Evidence: residual of the model before each step against the added effect's signature.
+    for k, step in enumerate(result.steps):
+        if step["effect"] == "encoder_hysteresis" or step.get("action") == "removed" or k + 1 >= len(hist):
+            continue
+        before = hist[k]
+        e = EFFECTS[step["effect"]]()
+        sig_dec = prob.held.column(f"signature:{e.name}", e.signature(prob.held.sig), cache=True)[
+            prob.held_sel
+        ]
+        fig, axes = plt.subplots(1, 2, figsize=(10, 3.6))
+        axes[0].plot(sig_dec, before.residual_held, ".", ms=1, alpha=0.4)
+        axes[0].set_xlabel(f"signature: {e.doc_signature}")
+        axes[0].set_ylabel("residual before this step")
+        dt = prob.held.sig.dt * prob.held.decimation
+        f, pxx = signal.welch(before.residual_held, fs=1 / dt, nperseg=min(512, len(before.residual_held)))
+        f2, pxx2 = signal.welch(
+            hist[k + 1].residual_held, fs=1 / dt, nperseg=min(512, len(before.residual_held))
+        )
+        axes[1].semilogy(f, pxx, label="before")
+        axes[1].semilogy(f2, pxx2, label="after")
+        axes[1].set_xlabel("Hz")
+        axes[1].legend(fontsize=8)
+        fig.suptitle(
+            f"step {k + 1}: {step['effect']} (held-out error {before.error_held:.3f} % -> {step['held_out_error']:.3f} %)"
+        )
+        p = out / f"step{k + 1}_{step['effect']}.png"
+        fig.savefig(p, dpi=100, bbox_inches="tight")
+        plt.close(fig)
+        names.append(p.name)
+    return names
+
+
+def public_report(result: CalibrationResult) -> dict[str, Any]:
+    """The JSON report: every figure of the result (not the fits and data behind them)."""
+    return result.public()
+
+
+def write_report(result: CalibrationResult, out: Path) -> list[Path]:
+    """report.json, report.md, figures and calibrated.xml into out (atomically per file)."""
+    from rosdrill.io.record import write_files_atomically
+
+    out.mkdir(parents=True, exist_ok=True)
+    tmpdir = out / ".figures.partial"
+    tmpdir.mkdir(exist_ok=True)
+    figs = _figures(result, tmpdir)
+    pub = public_report(result)
+    pub["figures"] = figs
+    md = _markdown(pub)
+    files = {
+        out / "report.json": json.dumps(pub, indent=2, default=float) + "\n",
+        out / "report.md": md,
+        out / "calibrated.xml": calibrated_mjcf(result),
+    }
+    write_files_atomically(files)
+    for f in figs:
+        os.replace(tmpdir / f, out / f)
+    tmpdir.rmdir()
+    return list(files) + [out / f for f in figs]
+
+
+def _markdown(r: dict[str, Any]) -> str:
+    lines = [
+        f"# Calibration of {r['run']}",
+        "",
+        f"Metric: {r['metric']}.",
+        "",
+        f"- error before (nominal: {', '.join(r['nominal'])}): **{r['error_before']:.3f} %** held out, "
+        f"{r['error_before_estimation']:.3f} % on the estimation data",
+        f"- error after: **{r['error_after']:.3f} %** held out, {r['error_after_estimation']:.3f} % on the estimation data",
+        f"- effects added, in order: {', '.join(r['effects_added']) or 'none'}",
+        f"- criterion: {r['criterion']}",
+        "",
+        "## Steps",
+        "",
+        "| step | effect | held-out torque error | relative drop (of what the step was judged on) | parameters |",
+        "|---|---|---|---|---|",
+    ]
+    for i, s in enumerate(r["steps"], 1):
+        ps = ", ".join(f"{k} = {v:.6g}" for k, v in s["parameters"].items())
+        drop = "-" if s.get("relative_drop") is None else f"{100 * s['relative_drop']:.1f} %"
+        if "judged_on" in s:
+            drop += f" ({s['judged_on']}: {100 * s['encoder_mismatch_before']:.2f} % -> {100 * s['encoder_mismatch']:.2f} %)"
+        lines.append(f"| {i} | {s['effect']} | {s['held_out_error']:.3f} % | {drop} | {ps} |")
+    lines += ["", "## Final parameters (SI)", "", "| parameter | value | std |", "|---|---|---|"]
+    for k, v in r["parameters"].items():
+        sd = r["uncertainty"].get(k)
+        lines.append(f"| {k} | {v:.6g} | {'' if sd is None else f'{sd:.3g}'} |")
+    lines += [
+        "",
+        "## Candidates (held-out error at each step, %)",
+        "",
+        "| candidate | "
+        + " | ".join(
+            f"step {i + 1}" for i in range(max((len(v) for v in r["candidates"].values()), default=0))
+        )
+        + " |",
+    ]
+    lines.append("|---|" + "---|" * max((len(v) for v in r["candidates"].values()), default=0))
+    for k, v in r["candidates"].items():
+        lines.append(f"| {k} | " + " | ".join("-" if x is None else f"{x:.3f}" for x in v) + " |")
+    lines += [
+        "",
+        "## Residual",
+        "",
+        f"- white: {'yes' if r['residual_white'] else 'no'} (Ljung-Box p = {r['residual_tests']['ljung_box_p_prewhitened']:.3g} "
+        f"after AR prewhitening; {100 * r['residual_tests']['predictable_r2']:.2f} % predictable from state and input)",
+        f"- unexplained: {r['unexplained'] or 'nothing: the residual is consistent with noise'}",
+    ]
+    if r["look_alike"]:
+        lines += ["", "## Effects the data cannot tell apart", ""] + [f"- {x}" for x in r["look_alike"]]
+    if r["encoder_mismatch_before"] is not None:
+        lines += [
+            "",
+            "## Encoder",
+            "",
+            f"- count mismatch before: {100 * r['encoder_mismatch_before']:.3f} %, "
+            f"after: {100 * r['encoder_mismatch_after']:.3f} % (held out)",
+        ]
+    lines += ["", "## Figures", ""] + [f"![{f}]({f})" for f in r.get("figures", [])]
+    return "\n".join(lines) + "\n"
