@@ -327,7 +327,7 @@ def cmd_sweep(args: argparse.Namespace) -> int:
 
 def cmd_calibrate(args: argparse.Namespace) -> int:
     from rosdrill.identify.calibration import calibrate
-    from rosdrill.identify.effects import EFFECTS
+    from rosdrill.identify.library import EFFECTS
     from rosdrill.identify.report import write_report
 
     nominal = None

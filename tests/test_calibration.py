@@ -14,7 +14,7 @@ import pytest
 
 from rosdrill.identify.bench import bench_run, draw_hidden
 from rosdrill.identify.calibration import calibrate
-from rosdrill.identify.effects import EFFECTS
+from rosdrill.identify.library import EFFECTS
 from rosdrill.identify.report import public_report, write_report
 from rosdrill.sim.encoder import Encoder
 

@@ -20,7 +20,7 @@ from typing import Any
 import mujoco
 import numpy as np
 
-from rosdrill.identify.effects import EFFECTS
+from rosdrill.identify.library import EFFECTS
 from rosdrill.io.errors import InputError
 from rosdrill.io.record import RunRecord
 from rosdrill.sim.blocks import EffectHook

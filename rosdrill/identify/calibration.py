@@ -31,8 +31,9 @@ from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Any
 
-from rosdrill.identify.effects import EFFECTS, NOMINAL, Effect, describe_units, library
+from rosdrill.identify.effects import Effect, describe_units
 from rosdrill.identify.encoder_fit import fit_encoder
+from rosdrill.identify.library import EFFECTS, NOMINAL, library
 from rosdrill.identify.problem import Fit, Problem
 from rosdrill.identify.residual import structure_test
 from rosdrill.identify.signals import Dataset, Processed, load_dataset

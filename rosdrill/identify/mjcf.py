@@ -15,7 +15,8 @@ from typing import TYPE_CHECKING
 
 import mujoco
 
-from rosdrill.identify.effects import EFFECTS, describe_units
+from rosdrill.identify.effects import describe_units
+from rosdrill.identify.library import EFFECTS
 from rosdrill.sim.plant import DEFAULT_MODEL_PATH, asset_path
 
 if TYPE_CHECKING:

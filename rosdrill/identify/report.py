@@ -11,7 +11,7 @@ import numpy as np
 from scipy import signal
 
 from rosdrill.identify.calibration import CalibrationResult
-from rosdrill.identify.effects import EFFECTS
+from rosdrill.identify.library import EFFECTS
 from rosdrill.identify.mjcf import calibrated_mjcf
 
 __all__ = ["public_report", "write_report"]

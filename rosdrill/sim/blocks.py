@@ -17,13 +17,14 @@ The blocks themselves live with the effects they simulate
 
 from __future__ import annotations
 
+import math
 from typing import Any, Protocol
 
 import mujoco
 import numpy as np
 from numpy.typing import NDArray
 
-__all__ = ["CommandStage", "EffectHook", "JointTerm"]
+__all__ = ["ClipStage", "CommandStage", "DelayStage", "EffectHook", "JointTerm", "LagStage"]
 
 F64 = NDArray[np.float64]
 
@@ -79,3 +80,64 @@ class EffectHook:
             level = level + term.friction_level(qd, sl)
         d.qfrc_applied[drive.dof] = torque
         m.dof_frictionloss[drive.dof] = self._coulomb[sl.start] + level
+
+
+def _per_drill(value: Any, n: int) -> NDArray[np.float64]:
+    return np.array(np.broadcast_to(np.asarray(value, dtype=np.float64), (n,)))
+
+
+class DelayStage:
+    """u(t - tau), tau a whole number of physics steps (a ring buffer per drill)."""
+
+    def __init__(self, delay_s: Any) -> None:
+        self.delay_s = delay_s
+
+    def reset(self, n: int, timestep_s: float) -> None:
+        self.steps = np.round(_per_drill(self.delay_s, n) / timestep_s).astype(np.int64)
+        self.buffer = np.zeros((n, int(self.steps.max()) + 1))
+        self.position: dict[int, int] = {}
+
+    def apply(self, command_V: Any, sl: slice) -> Any:
+        length = self.buffer.shape[1]
+        p = self.position.get(sl.start, 0)
+        self.buffer[sl, p] = command_V
+        rows = np.arange(sl.start, sl.stop)
+        self.position[sl.start] = (p + 1) % length
+        return self.buffer[rows, (p - self.steps[sl]) % length]
+
+
+class ClipStage:
+    """The amplifier's clip at +-level."""
+
+    def __init__(self, level_V: Any) -> None:
+        self.level_V = level_V
+
+    def reset(self, n: int, timestep_s: float) -> None:
+        self.level = _per_drill(self.level_V, n)
+
+    def apply(self, command_V: Any, sl: slice) -> Any:
+        level = self.level[sl]
+        return np.minimum(np.maximum(command_V, -level), level)
+
+
+class LagStage:
+    """First-order lag tau x' + x = u, exact over each held physics step.
+
+    The amplifier sees the lag's mean over the step (what a held control must be), and
+    the state moves to the lag's end value.
+    """
+
+    def __init__(self, time_constant_s: Any) -> None:
+        self.time_constant_s = time_constant_s
+
+    def reset(self, n: int, timestep_s: float) -> None:
+        self.tau = _per_drill(self.time_constant_s, n)
+        self.h = timestep_s
+        self.decay = np.array([math.exp(-timestep_s / x) for x in self.tau])
+        self.state = np.zeros(n)
+
+    def apply(self, command_V: Any, sl: slice) -> Any:
+        state, decay, tau = self.state[sl], self.decay[sl], self.tau[sl]
+        mean = command_V + (state - command_V) * tau / self.h * (1.0 - decay)
+        self.state[sl] = command_V + (state - command_V) * decay
+        return mean

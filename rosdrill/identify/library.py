@@ -1,0 +1,465 @@
+"""The library of candidate effects, one small class each (see `rosdrill.identify.effects`)."""
+
+from __future__ import annotations
+
+import math
+from typing import Any
+
+import numpy as np
+
+from rosdrill.identify.effects import F64, Effect, Signals
+from rosdrill.sim.blocks import ClipStage, DelayStage, LagStage
+
+__all__ = ["EFFECTS", "NOMINAL", "library"]
+
+
+class Inertia(Effect):
+    name = "inertia"
+    doc_signature = "acceleration"
+    std_column = "qdd"
+
+    def apply_to_spec(
+        self, spec: Any, joint: Any, params: dict[str, float] | None, units: dict[str, str]
+    ) -> bool:
+        """Every body's mass and inertia and the joint armature scaled by one factor, so
+        the joint-space inertia is the fitted one and the mass distribution keeps its shape."""
+        import mujoco
+
+        model = spec.compile()
+        data = mujoco.MjData(model)
+        mujoco.mj_forward(model, data)
+        full = np.zeros((model.nv, model.nv))
+        mujoco.mj_fullM(model, data, full)
+        dof = int(model.jnt_dofadr[model.joint(joint.name).id])
+        if params is None:
+            return True  # the asset's inertia stands
+        scale = params[units["inertia"]] / full[dof, dof]
+        for body in spec.bodies[1:]:
+            body.mass = body.mass * scale
+            body.inertia = np.asarray(body.inertia) * scale
+        for j in spec.joints:
+            j.armature = j.armature * scale
+        return True
+
+    def columns(self, sig: Signals, nl: float | None) -> dict[str, F64]:
+        return {"qdd": sig.qdd}
+
+    def parameters(self, coef: dict[str, float], nl: float | None, units: dict[str, str]) -> dict[str, float]:
+        return {units["inertia"]: coef["qdd"]}
+
+    def signature(self, sig: Signals) -> F64:
+        return sig.qdd
+
+
+class ViscousDamping(Effect):
+    name = "viscous_damping"
+    doc_signature = "velocity"
+    std_column = "qd"
+
+    def apply_to_spec(
+        self, spec: Any, joint: Any, params: dict[str, float] | None, units: dict[str, str]
+    ) -> bool:
+        value = 0.0 if params is None else params[units["viscous"]]
+        joint.damping = [value, 0.0, 0.0]  # MuJoCo 4: (linear, 0, 0)
+        return True
+
+    def columns(self, sig: Signals, nl: float | None) -> dict[str, F64]:
+        return {"qd": sig.qd}
+
+    def parameters(self, coef: dict[str, float], nl: float | None, units: dict[str, str]) -> dict[str, float]:
+        return {units["viscous"]: coef["qd"]}
+
+    def signature(self, sig: Signals) -> F64:
+        return sig.qd
+
+
+class CoulombFriction(Effect):
+    name = "coulomb_friction"
+    doc_signature = "sign of velocity"
+    std_column = "sign_qd"
+
+    def apply_to_spec(
+        self, spec: Any, joint: Any, params: dict[str, float] | None, units: dict[str, str]
+    ) -> bool:
+        joint.frictionloss = 0.0 if params is None else max(params[units["coulomb"]], 0.0)
+        return True
+
+    def columns(self, sig: Signals, nl: float | None) -> dict[str, F64]:
+        return {"sign_qd": sig.of_speed(np.sign)}
+
+    def parameters(self, coef: dict[str, float], nl: float | None, units: dict[str, str]) -> dict[str, float]:
+        return {units["coulomb"]: coef["sign_qd"]}
+
+    def signature(self, sig: Signals) -> F64:
+        return np.sign(sig.qd)
+
+
+class TorqueBias(Effect):
+    """A constant torque (gravity imbalance, amplifier offset)."""
+
+    name = "torque_bias"
+    doc_signature = "constant (mean of the residual)"
+    std_column = "const"
+
+    def apply_to_spec(
+        self, spec: Any, joint: Any, params: dict[str, float] | None, units: dict[str, str]
+    ) -> bool:
+        """A constant generalized force: an affine-bias actuator whose control does nothing."""
+        import mujoco
+
+        for a in list(spec.actuators):  # the asset's own offset is replaced by the fitted one
+            if a.name in ("torque_bias", "force_offset"):
+                spec.delete(a)
+        if params is None:
+            return True
+        bias = params[f"torque_bias_{units['torque']}"]
+        act = spec.add_actuator()
+        act.name = "torque_bias"
+        act.target = joint.name
+        act.trntype = mujoco.mjtTrn.mjTRN_JOINT
+        act.gainprm[0] = 0.0
+        act.biastype = mujoco.mjtBias.mjBIAS_AFFINE
+        act.biasprm[:3] = [-bias, 0.0, 0.0]
+        return True
+
+    def columns(self, sig: Signals, nl: float | None) -> dict[str, F64]:
+        return {"const": np.ones_like(sig.t)}
+
+    def parameters(self, coef: dict[str, float], nl: float | None, units: dict[str, str]) -> dict[str, float]:
+        return {f"torque_bias_{units['torque']}": coef["const"]}
+
+    def signature(self, sig: Signals) -> F64:
+        return np.ones_like(sig.t)
+
+    acts_on = "joint"
+
+    def torque(self, q: Any, qd: Any, t: float, p: dict[str, Any]) -> Any:
+        return -p["torque_bias"]  # the motor must supply it: the joint sees -bias
+
+
+class TorsionalStiffness(Effect):
+    """A spring to a neutral angle: k (q - q0)."""
+
+    name = "torsional_stiffness"
+    n_params = 2
+    doc_signature = "position"
+
+    def apply_to_spec(
+        self, spec: Any, joint: Any, params: dict[str, float] | None, units: dict[str, str]
+    ) -> bool:
+        k = 0.0 if params is None else params[f"stiffness_{units['stiffness']}"]
+        joint.stiffness = [k, 0.0, 0.0]  # MuJoCo 4: (linear, 0, 0)
+        joint.springref = 0.0 if params is None else params[f"neutral_{units['position']}"]
+        return True
+
+    def columns(self, sig: Signals, nl: float | None) -> dict[str, F64]:
+        return {"q": sig.q, "const": np.ones_like(sig.t)}
+
+    def parameters(self, coef: dict[str, float], nl: float | None, units: dict[str, str]) -> dict[str, float]:
+        k = coef["q"]
+        return {
+            f"stiffness_{units['stiffness']}": k,
+            f"neutral_{units['position']}": -coef["const"] / k if k else 0.0,
+        }
+
+    def signature(self, sig: Signals) -> F64:
+        return sig.q
+
+    acts_on = "joint"
+
+    def torque(self, q: Any, qd: Any, t: float, p: dict[str, Any]) -> Any:
+        return -p["stiffness"] * (q - p.get("neutral", 0.0))
+
+
+class StribeckFriction(Effect):
+    """Friction above Coulomb near rest: (Fs - Fc) exp(-(q'/vs)^2) sign(q')."""
+
+    name = "stribeck_friction"
+    nonlinear = ("stribeck_velocity", "speed")
+    requires = ("coulomb_friction",)
+    n_params = 2
+    doc_signature = "sign of velocity, weighted to low speed"
+
+    def bounds(self, sig: Signals) -> tuple[float, float, bool]:
+        return 0.01 * sig.speed_scale, 1.0 * sig.speed_scale, True
+
+    def columns(self, sig: Signals, nl: float | None) -> dict[str, F64]:
+        assert nl is not None
+        return {"stribeck": sig.of_speed(lambda v: np.exp(-((v / nl) ** 2)) * np.sign(v))}
+
+    def parameters(self, coef: dict[str, float], nl: float | None, units: dict[str, str]) -> dict[str, float]:
+        return {
+            f"stribeck_{units['torque']}": coef["stribeck"],
+            f"stribeck_velocity_{units['speed']}": float(nl or 0.0),
+        }
+
+    def signature(self, sig: Signals) -> F64:
+        return np.exp(-((sig.qd / (0.1 * sig.speed_scale)) ** 2)) * np.sign(sig.qd)
+
+    acts_on = "joint"
+
+    def friction_level(self, qd: Any, p: dict[str, Any]) -> Any:
+        return p["stribeck"] * np.exp(-((qd / p["stribeck_velocity"]) ** 2))
+
+
+class AsymmetricFriction(Effect):
+    """Direction-dependent friction: extra Coulomb and viscous terms while q' > 0."""
+
+    name = "asymmetric_friction"
+    requires = ("coulomb_friction", "viscous_damping")
+    n_params = 2
+    doc_signature = "velocity positive / negative"
+
+    def columns(self, sig: Signals, nl: float | None) -> dict[str, F64]:
+        pos = sig.of_speed(lambda v: (v > 0).astype(np.float64))
+        return {"pos": pos, "qd_pos": sig.of_speed(lambda v: v * (v > 0))}
+
+    def parameters(self, coef: dict[str, float], nl: float | None, units: dict[str, str]) -> dict[str, float]:
+        # torque = Fc sign(q') + p 1(q' > 0) + (Fv + pv 1(q' > 0)) q' (+ bias):
+        # moving up Fc+ = Fc + p, moving down Fc- = Fc; likewise for the viscous term.
+        fc, fv = coef.get("sign_qd", 0.0), coef.get("qd", 0.0)
+        c = units["coulomb"].split("_", 1)[1]
+        v = units["viscous"].split("_", 1)[1]
+        return {
+            f"coulomb_pos_{c}": fc + coef["pos"],
+            f"coulomb_neg_{c}": fc,
+            f"viscous_pos_{v}": fv + coef["qd_pos"],
+            f"viscous_neg_{v}": fv,
+        }
+
+    def signature(self, sig: Signals) -> F64:
+        return (sig.qd > 0).astype(np.float64) - 0.5
+
+    acts_on = "joint"
+
+    def torque(self, q: Any, qd: Any, t: float, p: dict[str, Any]) -> Any:
+        return np.where(qd > 0, -p.get("viscous_extra_pos", 0.0) * qd, 0.0)
+
+    def friction_level(self, qd: Any, p: dict[str, Any]) -> Any:
+        return np.where(qd > 0, p["coulomb_extra_pos"], 0.0)
+
+
+def _spectral_peak(r: F64, dt: float, f_lo: float, f_hi: float, exclude: list[float] | None = None) -> float:
+    """Frequency of the residual's strongest line in [f_lo, f_hi], away from ``exclude``.
+
+    A "disturbance" exactly on an excitation line cannot be told from a dynamics error
+    at that frequency, so the reference's own lines are excluded (within 2 %).
+    """
+    n = len(r)
+    spec = np.abs(np.fft.rfft((r - r.mean()) * np.hanning(n))) ** 2
+    freqs = np.fft.rfftfreq(n, dt)
+    band = (freqs >= f_lo) & (freqs <= f_hi)
+    for f in exclude or []:
+        band &= np.abs(freqs - f) > 0.02 * f + 2 * freqs[1]
+    if not band.any():
+        return float(0.5 * (f_lo + f_hi))
+    return float(freqs[band][np.argmax(spec[band])])
+
+
+class InputDelay(Effect):
+    """Transport delay of the command: the torque follows u(t - tau)."""
+
+    name = "input_delay"
+    kind = "input"
+    nonlinear = ("delay", "s")
+    doc_signature = "command lagged by the delay"
+    acts_on = "command"
+    stage_order = 0
+    regression_order = 2  # commutes with the clip and the lag; applied last
+
+    def stage(self, p: dict[str, Any]) -> Any:
+        return DelayStage(p["delay"])
+
+    def bounds(self, sig: Signals) -> tuple[float, float, bool]:
+        return 0.0, 8.0 * sig.dt, False
+
+    def apply_input(self, u: F64, sig: Signals, nl: float) -> F64:
+        # u is the held command, value u[k] on [t_k, t_k+1): delayed staircase at t_k.
+        shift = nl / sig.dt
+        k = np.arange(len(u)) - shift
+        i0 = np.floor(k).astype(int)
+        frac = k - i0
+        i0c = np.clip(i0, 0, len(u) - 1)
+        i1c = np.clip(i0 + 1, 0, len(u) - 1)
+        return (1 - frac) * u[i0c] + frac * u[i1c]
+
+    def parameters(self, coef: dict[str, float], nl: float | None, units: dict[str, str]) -> dict[str, float]:
+        return {"input_delay_s": float(nl or 0.0)}
+
+    def signature(self, sig: Signals) -> F64:
+        return np.gradient(sig.u, sig.dt) * sig.dt
+
+
+class MotorInductance(Effect):
+    """First-order lag of torque behind the command: tau_e T' + T = kt u (L/R)."""
+
+    name = "motor_inductance"
+    kind = "input"
+    nonlinear = ("electrical_time_constant", "s")
+    doc_signature = "rate of change of the command"
+    acts_on = "command"
+    stage_order = 2
+    regression_order = 1
+    replaces_hold_alignment = True  # its exact response to the held command
+
+    def stage(self, p: dict[str, Any]) -> Any:
+        return LagStage(p["electrical_time_constant"])
+
+    def bounds(self, sig: Signals) -> tuple[float, float, bool]:
+        return 0.05 * sig.dt, 10.0 * sig.dt, True
+
+    def apply_input(self, u: F64, sig: Signals, nl: float) -> F64:
+        from scipy.signal import lfilter
+
+        a = math.exp(-sig.dt / nl)
+        # Exact response of the lag to the held input, sampled at t_k.
+        x = lfilter([0.0, 1 - a], [1.0, -a], u)
+        return x
+
+    def parameters(self, coef: dict[str, float], nl: float | None, units: dict[str, str]) -> dict[str, float]:
+        return {"electrical_time_constant_s": float(nl or 0.0)}
+
+    def signature(self, sig: Signals) -> F64:
+        return np.gradient(sig.u, sig.dt) * sig.dt
+
+
+class CommandSaturation(Effect):
+    """The amplifier clips at +-u_sat below the logged command."""
+
+    name = "command_saturation"
+    kind = "input"
+    nonlinear = ("saturation", "V")
+    doc_signature = "command beyond the clip level"
+    acts_on = "command"
+    stage_order = 1
+    regression_order = 0
+
+    def initial_nonlinear(self, sig: Signals) -> float:
+        return self.bounds(sig)[1]  # from no clip down
+
+    def stage(self, p: dict[str, Any]) -> Any:
+        return ClipStage(p["saturation"])
+
+    def bounds(self, sig: Signals) -> tuple[float, float, bool]:
+        top = float(np.max(np.abs(sig.u)))
+        return 0.3 * top, 0.999 * top, False
+
+    def apply_input(self, u: F64, sig: Signals, nl: float) -> F64:
+        return np.clip(u, -nl, nl)
+
+    def parameters(self, coef: dict[str, float], nl: float | None, units: dict[str, str]) -> dict[str, float]:
+        return {"saturation_V": float(nl or 0.0)}
+
+    def signature(self, sig: Signals) -> F64:
+        top = float(np.max(np.abs(sig.u)))
+        return np.sign(sig.u) * np.maximum(np.abs(sig.u) - 0.8 * top, 0.0)
+
+
+class CoggingTorque(Effect):
+    """Position-periodic torque A sin(2 pi q / P + phi) (slot cogging, screw pitch)."""
+
+    name = "cogging_torque"
+    nonlinear = ("cogging_period", "position")
+    n_params = 3
+    doc_signature = "position, modulo the period"
+
+    def bounds(self, sig: Signals) -> tuple[float, float, bool]:
+        return max(sig.stroke / 8.0, 1e-12), 4.0 * sig.stroke, True
+
+    def columns(self, sig: Signals, nl: float | None) -> dict[str, F64]:
+        assert nl is not None
+        ph = 2 * np.pi * sig.q / nl
+        return {"cog_sin": np.sin(ph), "cog_cos": np.cos(ph)}
+
+    def parameters(self, coef: dict[str, float], nl: float | None, units: dict[str, str]) -> dict[str, float]:
+        return {
+            f"cogging_{units['torque']}": math.hypot(coef["cog_sin"], coef["cog_cos"]),
+            "cogging_phase_rad": math.atan2(coef["cog_cos"], coef["cog_sin"]),
+            f"cogging_period_{units['position']}": float(nl or 0.0),
+        }
+
+    def signature(self, sig: Signals) -> F64:
+        return sig.q
+
+    acts_on = "joint"
+
+    def torque(self, q: Any, qd: Any, t: float, p: dict[str, Any]) -> Any:
+        return -p["cogging"] * np.sin(2 * math.pi * q / p["cogging_period"] + p.get("cogging_phase", 0.0))
+
+
+class PeriodicDisturbance(Effect):
+    """A torque line at a frequency of its own: A sin(2 pi f t + phi)."""
+
+    name = "periodic_disturbance"
+    nonlinear = ("disturbance_frequency", "Hz")
+    n_params = 3
+    doc_signature = "time (a line in the residual spectrum)"
+
+    refines_from_residual = True
+
+    def refine_bounds(
+        self, residual: F64, dt: float, lo: float, hi: float, exclude: list[float]
+    ) -> tuple[float, float, bool]:
+        """Within 1.5 bins of the residual's strongest line (away from the excitation's)."""
+        f0 = _spectral_peak(residual, dt, lo, hi, exclude=exclude)
+        bin_hz = 1.0 / (len(residual) * dt)
+        return f0 - 1.5 * bin_hz, f0 + 1.5 * bin_hz, False
+
+    def bounds(self, sig: Signals) -> tuple[float, float, bool]:
+        return 1.0 / (sig.t[-1] - sig.t[0]) * 3, 0.04 / sig.dt, True
+
+    def columns(self, sig: Signals, nl: float | None) -> dict[str, F64]:
+        assert nl is not None
+        w = 2 * np.pi * nl
+        return {"dist_sin": np.sin(w * sig.t), "dist_cos": np.cos(w * sig.t)}
+
+    def parameters(self, coef: dict[str, float], nl: float | None, units: dict[str, str]) -> dict[str, float]:
+        return {
+            f"disturbance_{units['torque']}": math.hypot(coef["dist_sin"], coef["dist_cos"]),
+            "disturbance_frequency_hz": float(nl or 0.0),
+        }
+
+    def signature(self, sig: Signals) -> F64:
+        return sig.t
+
+    acts_on = "joint"
+
+    def torque(self, q: Any, qd: Any, t: float, p: dict[str, Any]) -> Any:
+        return -p["disturbance"] * np.sin(
+            2 * math.pi * p["disturbance_frequency"] * t + p.get("disturbance_phase", 0.0)
+        )
+
+
+class EncoderHysteresis(Effect):
+    """Counts change at kDelta - a + h/2 going up and kDelta - a - h/2 going down."""
+
+    name = "encoder_hysteresis"
+    kind = "encoder"
+    nonlinear = ("hysteresis", "position")
+    doc_signature = "encoder mismatch against direction of motion"
+    acts_on = "encoder"  # the encoder's hysteresis_rad (`rosdrill.sim.encoder.Encoder`)
+
+
+EFFECTS: dict[str, type[Effect]] = {
+    cls.name: cls
+    for cls in (
+        Inertia,
+        ViscousDamping,
+        CoulombFriction,
+        TorqueBias,
+        TorsionalStiffness,
+        StribeckFriction,
+        AsymmetricFriction,
+        InputDelay,
+        MotorInductance,
+        CommandSaturation,
+        CoggingTorque,
+        PeriodicDisturbance,
+        EncoderHysteresis,
+    )
+}
+NOMINAL = ("inertia", "viscous_damping", "coulomb_friction")
+
+
+def library() -> dict[str, Effect]:
+    return {name: cls() for name, cls in EFFECTS.items()}
