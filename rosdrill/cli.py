@@ -88,6 +88,7 @@ def cmd_simulate(args: argparse.Namespace) -> int:
         raise
     wall = time.perf_counter() - wall0
     try:
+        summary = experiment.summary(record)  # judged before anything is written
         paths = record.save(out / args.name)
     except InputError:
         if sink is not None:
@@ -95,7 +96,6 @@ def cmd_simulate(args: argparse.Namespace) -> int:
         raise
     if sink is not None:
         sink.close()
-    summary = experiment.summary(record)
     summary["wall_time_s"] = wall
     summary["simulated_s"] = float(record.time_s[-1] + record.sample_period_s)
     print(

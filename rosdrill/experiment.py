@@ -62,7 +62,13 @@ class Experiment:
         )
 
     def summary(self, record: RunRecord) -> dict[str, Any]:
-        ss = judge(record, self.config.frequency_hz, case.JUDGE_CYCLES)
+        ss = judge(
+            record,
+            self.config.frequency_hz,
+            case.JUDGE_CYCLES,
+            frequency_field="reference.frequency_hz",
+            duration_field="loop.duration_s",
+        )
         return {
             "offset_angle_deg": rad_to_deg(self.encoder.offset_angle_rad),
             "offset_angle_over_resolution": self.encoder.offset_angle_rad / self.encoder.resolution_rad,

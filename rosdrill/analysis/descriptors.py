@@ -199,114 +199,144 @@ def _mean_counts_from_edges(
     return area / (t1 - t0)
 
 
+def _frequency(record: RunRecord, frequency_hz: float | None, field: str) -> tuple[float, str]:
+    """The oscillation frequency: given, else estimated from the reference, else the counts."""
+    t, dt = record.time_s, record.sample_period_s
+    if frequency_hz is not None:
+        if not (math.isfinite(frequency_hz) and frequency_hz > 0):
+            raise InputError(field, "> 0", frequency_hz)
+        freq, source = float(frequency_hz), "given"
+    elif record.reference_rad is not None and np.ptp(record.reference_rad) > 0:
+        freq, source = estimate_frequency(t, record.reference_rad), "reference"
+    else:
+        freq, source = estimate_frequency(t, record.encoder_counts.astype(np.float64)), "encoder"
+    if freq * dt >= 0.5:
+        raise InputError(field, f"below the Nyquist frequency {0.5 / dt:g} Hz of the run", freq)
+    return freq, source
+
+
+def _cycle_starts(t: NDArray[np.float64], counts: NDArray[np.int64], omega: float) -> NDArray[np.float64]:
+    """Cycle k starts where omega t + phi = 2 pi k, phi the phase of the reading's fundamental."""
+    y = counts - counts.mean()
+    phi = math.atan2(float(np.dot(y, np.cos(omega * t))), float(np.dot(y, np.sin(omega * t))))
+    k0 = math.ceil((omega * t[0] + phi) / (2 * math.pi))
+    k1 = math.floor((omega * t[-1] + phi) / (2 * math.pi))
+    return np.asarray((2 * math.pi * np.arange(k0, k1 + 1) - phi) / omega, dtype=np.float64)
+
+
+def _reading_values(
+    record: RunRecord, sl: slice, c_t0: float, c_t1: float, freq: float, edges: EdgeEvents | None
+) -> dict[str, Any]:
+    """What the reading alone says of one cycle: extremes, dwell times, eq. (4), E_b, c0."""
+    t, dt, delta = record.time_s, record.sample_period_s, record.resolution_rad
+    c = record.encoder_counts[sl]
+    c_max, c_min = int(c.max()), int(c.min())
+    if edges is not None:
+        sel = (edges.time_s >= c_t0) & (edges.time_s < c_t1)
+        if sel.any():
+            c_max = max(c_max, int(edges.counts_after[sel].max()))
+            c_min = min(c_min, int(edges.counts_after[sel].min()))
+    m = c_max - c_min
+    w1s = _longest_run(c == c_max) * dt / 2
+    w2s = _longest_run(c == c_min) * dt / 2
+    w1, w2 = _dwells_from_edges(edges, c_t0, c_t1, c_max, c_min) if edges is not None else (w1s, w2s)
+    a12_rec = float(analysis.reconstruct_a12(w1, w2, freq, m, delta)) if m >= 2 else math.nan
+    eb_rec = (
+        float(analysis.reconstruct_bias_error(w1, w2, freq, a12_rec, c_max + c_min, delta))
+        if m >= 2
+        else math.nan
+    )
+    c0 = float(delta * c.mean())
+    if edges is not None:
+        c0 = delta * _mean_counts_from_edges(edges, c_t0, c_t1, float(t[sl.start]), int(c[0]))
+    return {
+        "counts_max": c_max,
+        "counts_min": c_min,
+        "a_enc_counts": m,
+        "a_enc_rad": m * delta,
+        "n_steps": m / 2,
+        "symmetric": c_max == -c_min,
+        "w1_s": w1,
+        "w2_s": w2,
+        "w1_samples_s": w1s,
+        "w2_samples_s": w2s,
+        "a12_reconstructed_rad": a12_rec,
+        "bias_error_rad": eb_rec,
+        "c0_measured_rad": c0,
+    }
+
+
+def _motion_values(record: RunRecord, sl: slice, v: dict[str, Any]) -> dict[str, Any]:
+    """What the true (or bench) angle and the offset angle add: eq. (2), Prop. 1, eq. (20)."""
+    out: dict[str, Any] = {}
+    delta = record.resolution_rad
+    true_angle = record.angle_true_rad if record.angle_true_rad is not None else record.angle_ref_rad
+    if true_angle is not None:
+        th, tt = true_angle[sl], record.time_s[sl]
+        a1 = _refined_extreme(tt, th, int(np.argmax(th)), +1.0)
+        a2 = -_refined_extreme(tt, th, int(np.argmin(th)), -1.0)
+        out["a12_true_rad"] = a1 + a2
+        out["bias_true_rad"] = (a1 - a2) / 2
+    a = record.offset_angle_rad
+    if a is None:
+        return out
+    ideal = float(analysis.ideal_bias(delta, a))
+    out["ideal_bias_rad"] = ideal
+    if true_angle is not None:
+        eps = float(analysis.epsilon(out["a12_true_rad"], delta))
+        out["epsilon_rad"] = eps
+        out["bias_error_true_rad"] = out["bias_true_rad"] - ideal
+        out["in_prop1_interval"] = bool(abs(out["bias_error_true_rad"]) < eps / 2)
+        m = v["a_enc_counts"]
+        if v["symmetric"] and m >= 2:
+            out["c0_eq20_rad"] = float(
+                analysis.c0_eq20(out["bias_error_true_rad"], out["a12_true_rad"], delta, n=m // 2)
+            )
+    return out
+
+
 def describe(
     record: RunRecord,
     frequency_hz: float | None = None,
     *,
     use_edges: bool = True,
+    frequency_field: str = "--frequency-hz",
+    duration_field: str = "run",
 ) -> RunDescriptors:
-    """Per-cycle descriptors of a run (see the module docstring)."""
-    t = record.time_s
-    dt = record.sample_period_s
-    counts = record.encoder_counts
-    delta = record.resolution_rad
-    if frequency_hz is not None:
-        if not (math.isfinite(frequency_hz) and frequency_hz > 0):
-            raise InputError("--frequency-hz", "> 0", frequency_hz)
-        freq, source = float(frequency_hz), "given"
-    elif record.reference_rad is not None and np.ptp(record.reference_rad) > 0:
-        freq, source = estimate_frequency(t, record.reference_rad), "reference"
-    else:
-        freq, source = estimate_frequency(t, counts.astype(np.float64)), "encoder"
-    if freq * dt >= 0.5:
-        raise InputError("--frequency-hz", f"below the Nyquist frequency {0.5 / dt:g} Hz of the run", freq)
-    omega = 2 * math.pi * freq
+    """Per-cycle descriptors of a run (see the module docstring).
+
+    ``frequency_field``, ``duration_field``: the names a bad frequency or a run too short
+    is reported under (the caller's: a flag, a config key).
+    """
+    t, dt = record.time_s, record.sample_period_s
+    freq, source = _frequency(record, frequency_hz, frequency_field)
     samples_per_cycle = 1.0 / (freq * dt)
     if len(t) < 2 * samples_per_cycle:
         raise InputError(
-            "run", f"at least two cycles at {freq:g} Hz ({int(2 * samples_per_cycle)} samples)", len(t)
+            duration_field,
+            f"at least two cycles at {freq:g} Hz ({int(2 * samples_per_cycle)} samples)",
+            len(t),
         )
-    # Phase of the reading's fundamental: cycle k starts where omega t + phi = 2 pi k.
-    y = counts - counts.mean()
-    phi = math.atan2(float(np.dot(y, np.cos(omega * t))), float(np.dot(y, np.sin(omega * t))))
-    k0 = math.ceil((omega * t[0] + phi) / (2 * math.pi))
-    k1 = math.floor((omega * t[-1] + phi) / (2 * math.pi))
-    starts = (2 * math.pi * np.arange(k0, k1 + 1) - phi) / omega
+    starts = _cycle_starts(t, record.encoder_counts, 2 * math.pi * freq)
     edges = record.edges if (use_edges and record.edges is not None and len(record.edges)) else None
-    true_angle = record.angle_true_rad if record.angle_true_rad is not None else record.angle_ref_rad
-    a = record.offset_angle_rad
     cycles: list[CycleDescriptors] = []
     for idx, (c_t0, c_t1) in enumerate(zip(starts[:-1], starts[1:], strict=True)):
         i0 = int(math.ceil((c_t0 - t[0]) / dt - 1e-9))
         i1 = int(math.ceil((c_t1 - t[0]) / dt - 1e-9))
-        sl = slice(i0, i1)
-        c = counts[sl]
-        if len(c) < 2:
+        if i1 - i0 < 2:
             continue
-        c_max, c_min = int(c.max()), int(c.min())
-        if edges is not None:
-            sel = (edges.time_s >= c_t0) & (edges.time_s < c_t1)
-            if sel.any():
-                c_max = max(c_max, int(edges.counts_after[sel].max()))
-                c_min = min(c_min, int(edges.counts_after[sel].min()))
-        m = c_max - c_min
-        w1s = _longest_run(c == c_max) * dt / 2
-        w2s = _longest_run(c == c_min) * dt / 2
-        if edges is not None:
-            w1, w2 = _dwells_from_edges(edges, c_t0, c_t1, c_max, c_min)
-        else:
-            w1, w2 = w1s, w2s
-        a12_rec = float(analysis.reconstruct_a12(w1, w2, freq, m, delta)) if m >= 2 else math.nan
-        eb_rec = (
-            float(analysis.reconstruct_bias_error(w1, w2, freq, a12_rec, c_max + c_min, delta))
-            if m >= 2
-            else math.nan
-        )
-        v: dict[str, Any] = {
-            "counts_max": c_max,
-            "counts_min": c_min,
-            "a_enc_counts": m,
-            "a_enc_rad": m * delta,
-            "n_steps": m / 2,
-            "symmetric": c_max == -c_min,
-            "w1_s": w1,
-            "w2_s": w2,
-            "w1_samples_s": w1s,
-            "w2_samples_s": w2s,
-            "a12_reconstructed_rad": a12_rec,
-            "bias_error_rad": eb_rec,
-            "c0_measured_rad": float(delta * c.mean()),
-        }
-        if edges is not None:
-            v["c0_measured_rad"] = delta * _mean_counts_from_edges(edges, c_t0, c_t1, float(t[i0]), int(c[0]))
-        if true_angle is not None:
-            th = true_angle[sl]
-            tt = t[sl]
-            i_max, i_min = int(np.argmax(th)), int(np.argmin(th))
-            a1 = _refined_extreme(tt, th, i_max, +1.0)
-            a2 = -_refined_extreme(tt, th, i_min, -1.0)
-            v["a12_true_rad"] = a1 + a2
-            v["bias_true_rad"] = (a1 - a2) / 2
-        if a is not None:
-            ideal = float(analysis.ideal_bias(delta, a))
-            v["ideal_bias_rad"] = ideal
-            if true_angle is not None:
-                eps = float(analysis.epsilon(v["a12_true_rad"], delta))
-                v["epsilon_rad"] = eps
-                v["bias_error_true_rad"] = v["bias_true_rad"] - ideal
-                v["in_prop1_interval"] = bool(abs(v["bias_error_true_rad"]) < eps / 2)
-                if v["symmetric"] and m >= 2:
-                    v["c0_eq20_rad"] = float(
-                        analysis.c0_eq20(v["bias_error_true_rad"], v["a12_true_rad"], delta, n=m // 2)
-                    )
+        v = _reading_values(record, slice(i0, i1), c_t0, c_t1, freq, edges)
+        v.update(_motion_values(record, slice(i0, i1), v))
         for key, value in list(v.items()):
             if isinstance(value, float) and not math.isfinite(value):
                 v[key] = None
         cycles.append(CycleDescriptors(idx, float(c_t0), float(c_t1), v))
     if not cycles:
-        raise InputError("run", "at least one whole cycle")
+        raise InputError(duration_field, "at least one whole cycle")
     # Settled: from the cycle after the last one whose (max, min) reading differs from the final one.
     sig = [(c.values["counts_max"], c.values["counts_min"]) for c in cycles]
     changed = [i for i, s in enumerate(sig) if s != sig[-1]]
     settled = changed[-1] + 1 if changed else 0
-    return RunDescriptors(freq, source, "edges" if edges is not None else "samples", delta, cycles, settled)
+    return RunDescriptors(
+        freq, source, "edges" if edges is not None else "samples", record.resolution_rad, cycles, settled
+    )

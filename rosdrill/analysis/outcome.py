@@ -90,6 +90,8 @@ def judge(
     n_steps: int = 2,
     settle_band: float = 0.02,
     tail_only: bool = False,
+    frequency_field: str = "--frequency-hz",
+    duration_field: str = "run",
 ) -> Outcome:
     """Judge the last ``cycles`` whole cycles of a one-drill run.
 
@@ -103,7 +105,7 @@ def judge(
         samples_per_cycle = 1.0 / (frequency_hz * record.sample_period_s)
         keep = int(min(len(record.time_s), round((cycles + 1.5) * samples_per_cycle)))
         rec = _tail(record, keep)
-    d = describe(rec, frequency_hz)
+    d = describe(rec, frequency_hz, frequency_field=frequency_field, duration_field=duration_field)
     judged = d.cycles[-use_n:]
     a12 = _values(judged, "a12_true_rad")
     bias = _values(judged, "bias_true_rad")

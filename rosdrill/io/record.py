@@ -27,6 +27,7 @@ import json
 import math
 import os
 import secrets
+import warnings
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -295,10 +296,14 @@ def _read_csv(path: Path) -> tuple[list[str], NDArray[np.float64]]:
         with path.open(encoding="utf-8") as fh:
             header = fh.readline().strip()
             names = [h.strip() for h in header.split(",")]
-            try:
-                data = np.loadtxt(fh, delimiter=",", ndmin=2, dtype=np.float64)
-            except ValueError as exc:
-                raise InputError(f"{path.name}", f"numeric CSV rows ({exc})") from None
+            with warnings.catch_warnings():
+                warnings.simplefilter("ignore", UserWarning)  # "input contained no data": 0 rows
+                try:
+                    data = np.loadtxt(fh, delimiter=",", ndmin=2, dtype=np.float64)
+                except ValueError as exc:
+                    raise InputError(f"{path.name}", f"numeric CSV rows ({exc})") from None
+    except UnicodeDecodeError:
+        raise InputError(f"{path.name}", "a UTF-8 text file") from None
     except OSError as exc:
         raise InputError("run", f"a readable run file ({exc.strerror})", str(path)) from None
     if data.size and data.shape[1] != len(names):
@@ -306,13 +311,7 @@ def _read_csv(path: Path) -> tuple[list[str], NDArray[np.float64]]:
     return names, data
 
 
-def load_run(path: str | Path, *, check_steps: bool = True) -> RunRecord:
-    """Load a run file (NAME.csv with NAME.json beside it) and validate it.
-
-    Raises `InputError` naming the problem for a missing column or sidecar field,
-    non-uniform time, NaN, counts that jump by more than one step between samples
-    (``check_steps``), or a sidecar that disagrees with the data.
-    """
+def _run_paths(path: str | Path) -> tuple[Path, Path]:
     path = Path(path)
     if path.suffix == ".json":
         path = path.with_suffix(".csv")
@@ -323,21 +322,36 @@ def load_run(path: str | Path, *, check_steps: bool = True) -> RunRecord:
         raise InputError("run", "an existing NAME.csv run file", str(path))
     if not json_path.is_file():
         raise InputError("run", f"a sidecar {json_path.name} beside the CSV", str(json_path))
+    return path, json_path
+
+
+def _read_sidecar(json_path: Path) -> dict[str, Any]:
     try:
         side = json.loads(json_path.read_text(encoding="utf-8"))
-    except (OSError, json.JSONDecodeError) as exc:
-        raise InputError(json_path.name, f"valid JSON ({exc})") from None
+    except (OSError, UnicodeDecodeError, json.JSONDecodeError) as exc:
+        raise InputError(json_path.name, f"valid UTF-8 JSON ({exc})") from None
+    if not isinstance(side, dict):
+        raise InputError(json_path.name, "a JSON object")
     for key, kind in REQUIRED_SIDECAR.items():
         if key not in side:
             raise InputError(f"{json_path.name}: {key}", f"present ({kind.__name__})")
         ok = isinstance(side[key], kind) or (kind is float and isinstance(side[key], int))
         if not ok or isinstance(side[key], bool):
-            raise InputError(f"{json_path.name}: {key}", f"a {kind.__name__}", side[key])
+            article = "an" if kind.__name__[0] in "aeiou" else "a"
+            raise InputError(f"{json_path.name}: {key}", f"{article} {kind.__name__}", side[key])
     if side["format"] != FORMAT:
         raise InputError(f"{json_path.name}: format", repr(FORMAT), side["format"])
     if side["counts_per_rev"] <= 0:
         raise InputError(f"{json_path.name}: counts_per_rev", "a positive integer", side["counts_per_rev"])
+    offset = side.get("offset_angle_rad")
+    delta = 2 * math.pi / side["counts_per_rev"]
+    if offset is not None:
+        if isinstance(offset, bool) or not isinstance(offset, (int, float)) or not 0 < offset < delta:
+            raise InputError(f"{json_path.name}: offset_angle_rad", f"a number in (0, {delta:.6g})", offset)
+    return side
 
+
+def _read_channels(path: Path, check_steps: bool) -> dict[str, NDArray[np.float64]]:
     names, data = _read_csv(path)
     for col in REQUIRED_COLUMNS:
         if col not in names:
@@ -362,10 +376,9 @@ def load_run(path: str | Path, *, check_steps: bool = True) -> RunRecord:
     period = (t[-1] - t[0]) / (len(t) - 1)
     if not period > 0 or np.max(np.abs(dt - period)) > 1e-6 * period + 1e-12:
         raise InputError(f"{path.name}: column time_s", "uniformly sampled and increasing")
-    counts_f = cols["encoder_counts"]
-    if np.any(counts_f != np.round(counts_f)):
+    counts = cols["encoder_counts"]
+    if np.any(counts != np.round(counts)):
         raise InputError(f"{path.name}: column encoder_counts", "integers")
-    counts = counts_f.astype(np.int64)
     if check_steps and len(counts) > 1:
         jumps = np.abs(np.diff(counts))
         if np.any(jumps > 1):
@@ -375,43 +388,65 @@ def load_run(path: str | Path, *, check_steps: bool = True) -> RunRecord:
                 "changing by at most one count between samples",
                 f"a jump of {int(jumps.max())} at row {row}",
             )
+    return cols
+
+
+def _check_consistent(json_path: Path, side: dict[str, Any], cols: dict[str, NDArray[np.float64]]) -> None:
+    """A wrong counts_per_rev or offset disagrees on most samples; an encoder effect the
+    sidecar does not declare (hysteresis) on some: only the first is refused."""
     offset = side.get("offset_angle_rad")
+    if offset is None or "angle_true_rad" not in cols:
+        return
     delta = 2 * math.pi / side["counts_per_rev"]
-    if offset is not None and not (0 < offset < delta):
-        raise InputError(f"{json_path.name}: offset_angle_rad", f"in (0, {delta:.6g})", offset)
-    if offset is not None and "angle_true_rad" in cols:
-        expected = np.floor((cols["angle_true_rad"] + offset) / delta)
-        mismatch = float(np.mean(expected != counts))
-        # A wrong counts_per_rev or offset disagrees on most samples; an encoder effect
-        # the sidecar does not declare (hysteresis) on some: only the first is refused.
-        if mismatch > 0.3:
-            raise InputError(
-                f"{json_path.name}",
-                "consistent with the CSV (counts_per_rev and offset_angle_rad reproduce encoder_counts from angle_true_rad)",
-                f"{100 * mismatch:.1f} % of samples disagree",
-            )
-    edges = None
-    if "edges_file" in side:
-        e_names, e_data = _read_csv(path.with_name(side["edges_file"]))
-        if e_names != ["time_s", "counts_after", "direction"]:
-            raise InputError(side["edges_file"], "columns time_s,counts_after,direction")
-        edges = EdgeEvents(
-            e_data[:, 0].copy() if e_data.size else np.zeros(0),
-            e_data[:, 1].astype(np.int64) if e_data.size else np.zeros(0, dtype=np.int64),
-            e_data[:, 2].astype(np.int64) if e_data.size else np.zeros(0, dtype=np.int64),
+    expected = np.floor((cols["angle_true_rad"] + offset) / delta)
+    mismatch = float(np.mean(expected != cols["encoder_counts"]))
+    if mismatch > 0.3:
+        raise InputError(
+            f"{json_path.name}",
+            "consistent with the CSV (counts_per_rev and offset_angle_rad reproduce encoder_counts "
+            "from angle_true_rad)",
+            f"{100 * mismatch:.1f} % of samples disagree",
         )
+
+
+def _read_edges(path: Path, side: dict[str, Any]) -> EdgeEvents | None:
+    if "edges_file" not in side:
+        return None
+    if not isinstance(side["edges_file"], str) or "/" in side["edges_file"]:
+        raise InputError(
+            f"{path.with_suffix('.json').name}: edges_file", "a file name beside the run", side["edges_file"]
+        )
+    e_names, e_data = _read_csv(path.with_name(side["edges_file"]))
+    if e_names != ["time_s", "counts_after", "direction"]:
+        raise InputError(side["edges_file"], "columns time_s,counts_after,direction")
+    if not e_data.size:
+        return EdgeEvents()
+    return EdgeEvents(e_data[:, 0].copy(), e_data[:, 1].astype(np.int64), e_data[:, 2].astype(np.int64))
+
+
+def load_run(path: str | Path, *, check_steps: bool = True) -> RunRecord:
+    """Load a run file (NAME.csv with NAME.json beside it) and validate it.
+
+    Raises `InputError` naming the problem for a missing column or sidecar field,
+    non-uniform time, NaN, counts that jump by more than one step between samples
+    (``check_steps``), or a sidecar that disagrees with the data.
+    """
+    csv_path, json_path = _run_paths(path)
+    side = _read_sidecar(json_path)
+    cols = _read_channels(csv_path, check_steps)
+    _check_consistent(json_path, side, cols)
     return RunRecord(
-        time_s=t.copy(),
+        time_s=cols["time_s"].copy(),
         command_V=cols["command_V"].copy(),
-        encoder_counts=counts,
+        encoder_counts=cols["encoder_counts"].astype(np.int64),
         counts_per_rev=int(side["counts_per_rev"]),
         torque_per_volt_Nm_per_V=float(side["torque_per_volt_Nm_per_V"]),
         description=str(side["description"]),
         angle_true_rad=cols.get("angle_true_rad"),
         reference_rad=cols.get("reference_rad"),
         angle_ref_rad=cols.get("angle_ref_rad"),
-        edges=edges,
-        offset_angle_rad=offset,
+        edges=_read_edges(csv_path, side),
+        offset_angle_rad=side.get("offset_angle_rad"),
         model=side.get("model"),
         metadata=side.get("metadata", {}),
     )
