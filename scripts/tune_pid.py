@@ -15,6 +15,7 @@ import numpy as np
 
 from controllers.pid import PID
 from rosdrill.analysis.outcome import judge
+from rosdrill.sim.control import controller_defaults
 from rosdrill.sim.encoder import Encoder
 from rosdrill.sim.loop import SinusoidReference, run_closed_loop
 from rosdrill.sim.plant import MujocoPlant
@@ -40,10 +41,11 @@ def loop_gain(
 
 def main() -> None:
     ap = argparse.ArgumentParser()
-    ap.add_argument("--kp", type=float, default=300.0)
-    ap.add_argument("--ki", type=float, default=3e4)
-    ap.add_argument("--kd", type=float, default=0.25)
-    ap.add_argument("--tf", type=float, default=5e-5)
+    gains = controller_defaults("pid")  # the one source of the default gains (controllers/pid.py)
+    ap.add_argument("--kp", type=float, default=gains["kp_V_per_rad"])
+    ap.add_argument("--ki", type=float, default=gains["ki_V_per_rad_s"])
+    ap.add_argument("--kd", type=float, default=gains["kd_V_s_per_rad"])
+    ap.add_argument("--tf", type=float, default=gains["derivative_filter_s"])
     ap.add_argument("--rate-hz", type=float, default=20_000.0)
     a = ap.parse_args()
     par = MujocoPlant().parameters

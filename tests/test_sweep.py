@@ -160,6 +160,14 @@ def test_bench_cli_reports_consistent_ratios(tmp_path: Path) -> None:
     )
     assert res.returncode == 0, res.stderr
     r = json.loads(out.read_text())
+    for key in (
+        "scalar_steps_per_s",
+        "batched_steps_per_s",
+        "physics_limit_steps_per_s",
+        "scipy_steps_per_s",
+    ):
+        assert math.isfinite(r[key]) and r[key] > 0, key  # every loop ran and was timed
+    assert r["n"] == 64 and 1 <= r["threads"] <= 64
     assert r["batched_over_scalar"] == pytest.approx(r["batched_steps_per_s"] / r["scalar_steps_per_s"])
     assert r["batched_over_limit"] == pytest.approx(r["batched_steps_per_s"] / r["physics_limit_steps_per_s"])
     assert r["batched_over_scipy"] == pytest.approx(r["batched_steps_per_s"] / r["scipy_steps_per_s"])

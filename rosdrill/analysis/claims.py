@@ -91,10 +91,8 @@ def claim_fig3(out_dir: Path, quick: bool) -> dict[str, Any]:
         up = theta[np.argmax(r > 0)]
         down = theta[np.nonzero(r < 0)[0][-1]]
         firsts[f"{frac:.1f}"] = {"first_up_deg": up * DEG, "first_down_deg": down * DEG}
-        grid = theta[1] - theta[0]
-        worst = max(
-            worst, abs(up - (DELTA - enc.offset_angle_rad)), abs(down - (-enc.offset_angle_rad)) - grid
-        )
+        # Both steps lie within one grid spacing of the closed form, on either side.
+        worst = max(worst, abs(up - (DELTA - enc.offset_angle_rad)), abs(down - (-enc.offset_angle_rad)))
     ax.set_xlabel("θ (deg)")
     ax.set_ylabel("θ_enc (deg)")
     ax.set_title("Fig. 3: encoder vs quantizer (Δ = 0.09°)")

@@ -245,7 +245,7 @@ def _plant_overrides(rows: list[dict[str, Any]]) -> dict[str, np.ndarray]:
 
 
 def run_task(
-    rows: list[dict[str, Any]], duration_s: float, judge_cycles: int, threads: int = 1
+    rows: list[dict[str, Any]], duration_s: float, judge_cycles: int, threads: int = 1, seed: int = 0
 ) -> list[dict[str, Any]]:
     """Simulate one task (runs sharing reference and controller) and judge each run."""
     from rosdrill.analysis.outcome import judge
@@ -274,6 +274,14 @@ def run_task(
         duration_s=duration_s,
     )
     plant.close()
+    versions = res.metadata["versions"]
+    provenance = {
+        "sweep_seed": seed,
+        "model_file": res.metadata["model_file"],
+        "mujoco_version": versions["mujoco"],
+        "rosdrill_version": versions["rosdrill"],
+        "numpy_version": versions["numpy"],
+    }
     out = []
     for i, (r, rec) in enumerate(zip(rows, res.drills(), strict=True)):
         outcome = judge(rec, freq, judge_cycles, tail_only=True)
@@ -292,13 +300,14 @@ def run_task(
                 "a_enc_counts": outcome.a_enc_counts,
                 "symmetric_fraction": outcome.symmetric_fraction,
                 "command_peak_V": outcome.command_peak_V,
+                **provenance,
             }
         )
         out.append(row)
     return out
 
 
-def _task_entry(args: tuple[list[dict[str, Any]], float, int]) -> list[dict[str, Any]]:
+def _task_entry(args: tuple[list[dict[str, Any]], float, int, int, int]) -> list[dict[str, Any]]:
     return run_task(*args)
 
 
@@ -371,7 +380,7 @@ def run_sweep(
         if on_task_done is not None:
             on_task_done(i)
 
-    args = [(tasks[i], spec.duration_s, spec.judge_cycles) for i in todo]
+    args = [(tasks[i], spec.duration_s, spec.judge_cycles, 1, spec.seed) for i in todo]
     if scheduler:
         from distributed import Client
 
