@@ -34,7 +34,7 @@ from numpy.typing import NDArray
 
 F64 = NDArray[np.float64]
 
-__all__ = ["Effect", "JointTermOf", "Signals", "describe_units"]
+__all__ = ["Effect", "InputEffect", "JointTermOf", "OneColumn", "Signals", "describe_units"]
 
 
 @dataclass
@@ -160,6 +160,46 @@ class Effect:
         if self.acts_on == "joint":
             return JointTermOf(self, p)
         raise ValueError(f"{self.name} is not simulated as a loop block")
+
+
+class OneColumn(Effect):
+    """An effect that is one regressor column times one coefficient (its parameter).
+
+    ``std_column`` names the column; ``parameter`` is the parameter's name, a template
+    filled from the joint's units (`describe_units`).
+    """
+
+    parameter: ClassVar[str] = ""
+
+    def values(self, sig: Signals) -> F64:
+        raise NotImplementedError
+
+    def columns(self, sig: Signals, nl: float | None) -> dict[str, F64]:
+        assert self.std_column is not None
+        return {self.std_column: self.values(sig)}
+
+    def parameters(self, coef: dict[str, float], nl: float | None, units: dict[str, str]) -> dict[str, float]:
+        assert self.std_column is not None
+        return {self.parameter.format(**units): coef[self.std_column]}
+
+    def signature(self, sig: Signals) -> F64:
+        return self.values(sig)
+
+
+class InputEffect(Effect):
+    """An effect on the command (a delay, a lag, a clip): one nonlinear parameter, no
+    regressor column; simulated as a command stage. ``parameter`` names the parameter."""
+
+    kind = "input"
+    acts_on = "command"
+    parameter: ClassVar[str] = ""
+
+    def parameters(self, coef: dict[str, float], nl: float | None, units: dict[str, str]) -> dict[str, float]:
+        return {self.parameter: float(nl or 0.0)}
+
+    def signature(self, sig: Signals) -> F64:
+        """The command's rate of change: what a delay or a lag leaves in the residual."""
+        return np.gradient(sig.u, sig.dt) * sig.dt
 
 
 class JointTermOf:

@@ -7,16 +7,20 @@ from typing import Any
 
 import numpy as np
 
-from rosdrill.identify.effects import F64, Effect, Signals
+from rosdrill.identify.effects import F64, Effect, InputEffect, OneColumn, Signals
 from rosdrill.sim.blocks import ClipStage, DelayStage, LagStage
 
 __all__ = ["EFFECTS", "NOMINAL", "library"]
 
 
-class Inertia(Effect):
+class Inertia(OneColumn):
     name = "inertia"
     doc_signature = "acceleration"
     std_column = "qdd"
+    parameter = "{inertia}"
+
+    def values(self, sig: Signals) -> F64:
+        return sig.qdd
 
     def apply_to_spec(
         self, spec: Any, joint: Any, params: dict[str, float] | None, units: dict[str, str]
@@ -41,20 +45,15 @@ class Inertia(Effect):
             j.armature = j.armature * scale
         return True
 
-    def columns(self, sig: Signals, nl: float | None) -> dict[str, F64]:
-        return {"qdd": sig.qdd}
 
-    def parameters(self, coef: dict[str, float], nl: float | None, units: dict[str, str]) -> dict[str, float]:
-        return {units["inertia"]: coef["qdd"]}
-
-    def signature(self, sig: Signals) -> F64:
-        return sig.qdd
-
-
-class ViscousDamping(Effect):
+class ViscousDamping(OneColumn):
     name = "viscous_damping"
     doc_signature = "velocity"
     std_column = "qd"
+    parameter = "{viscous}"
+
+    def values(self, sig: Signals) -> F64:
+        return sig.qd
 
     def apply_to_spec(
         self, spec: Any, joint: Any, params: dict[str, float] | None, units: dict[str, str]
@@ -63,20 +62,15 @@ class ViscousDamping(Effect):
         joint.damping = [value, 0.0, 0.0]  # MuJoCo 4: (linear, 0, 0)
         return True
 
-    def columns(self, sig: Signals, nl: float | None) -> dict[str, F64]:
-        return {"qd": sig.qd}
 
-    def parameters(self, coef: dict[str, float], nl: float | None, units: dict[str, str]) -> dict[str, float]:
-        return {units["viscous"]: coef["qd"]}
-
-    def signature(self, sig: Signals) -> F64:
-        return sig.qd
-
-
-class CoulombFriction(Effect):
+class CoulombFriction(OneColumn):
     name = "coulomb_friction"
     doc_signature = "sign of velocity"
     std_column = "sign_qd"
+    parameter = "{coulomb}"
+
+    def values(self, sig: Signals) -> F64:
+        return sig.of_speed(np.sign)
 
     def apply_to_spec(
         self, spec: Any, joint: Any, params: dict[str, float] | None, units: dict[str, str]
@@ -84,22 +78,20 @@ class CoulombFriction(Effect):
         joint.frictionloss = 0.0 if params is None else max(params[units["coulomb"]], 0.0)
         return True
 
-    def columns(self, sig: Signals, nl: float | None) -> dict[str, F64]:
-        return {"sign_qd": sig.of_speed(np.sign)}
-
-    def parameters(self, coef: dict[str, float], nl: float | None, units: dict[str, str]) -> dict[str, float]:
-        return {units["coulomb"]: coef["sign_qd"]}
-
     def signature(self, sig: Signals) -> F64:
         return np.sign(sig.qd)
 
 
-class TorqueBias(Effect):
+class TorqueBias(OneColumn):
     """A constant torque (gravity imbalance, amplifier offset)."""
 
     name = "torque_bias"
     doc_signature = "constant (mean of the residual)"
     std_column = "const"
+    parameter = "torque_bias_{torque}"
+
+    def values(self, sig: Signals) -> F64:
+        return np.ones_like(sig.t)
 
     def apply_to_spec(
         self, spec: Any, joint: Any, params: dict[str, float] | None, units: dict[str, str]
@@ -121,15 +113,6 @@ class TorqueBias(Effect):
         act.biastype = mujoco.mjtBias.mjBIAS_AFFINE
         act.biasprm[:3] = [-bias, 0.0, 0.0]
         return True
-
-    def columns(self, sig: Signals, nl: float | None) -> dict[str, F64]:
-        return {"const": np.ones_like(sig.t)}
-
-    def parameters(self, coef: dict[str, float], nl: float | None, units: dict[str, str]) -> dict[str, float]:
-        return {f"torque_bias_{units['torque']}": coef["const"]}
-
-    def signature(self, sig: Signals) -> F64:
-        return np.ones_like(sig.t)
 
     acts_on = "joint"
 
@@ -256,14 +239,13 @@ def _spectral_peak(r: F64, dt: float, f_lo: float, f_hi: float, exclude: list[fl
     return float(freqs[band][np.argmax(spec[band])])
 
 
-class InputDelay(Effect):
+class InputDelay(InputEffect):
     """Transport delay of the command: the torque follows u(t - tau)."""
 
     name = "input_delay"
-    kind = "input"
     nonlinear = ("delay", "s")
+    parameter = "input_delay_s"
     doc_signature = "command lagged by the delay"
-    acts_on = "command"
     stage_order = 0
     regression_order = 2  # commutes with the clip and the lag; applied last
 
@@ -283,21 +265,14 @@ class InputDelay(Effect):
         i1c = np.clip(i0 + 1, 0, len(u) - 1)
         return (1 - frac) * u[i0c] + frac * u[i1c]
 
-    def parameters(self, coef: dict[str, float], nl: float | None, units: dict[str, str]) -> dict[str, float]:
-        return {"input_delay_s": float(nl or 0.0)}
 
-    def signature(self, sig: Signals) -> F64:
-        return np.gradient(sig.u, sig.dt) * sig.dt
-
-
-class MotorInductance(Effect):
+class MotorInductance(InputEffect):
     """First-order lag of torque behind the command: tau_e T' + T = kt u (L/R)."""
 
     name = "motor_inductance"
-    kind = "input"
     nonlinear = ("electrical_time_constant", "s")
+    parameter = "electrical_time_constant_s"
     doc_signature = "rate of change of the command"
-    acts_on = "command"
     stage_order = 2
     regression_order = 1
     replaces_hold_alignment = True  # its exact response to the held command
@@ -316,21 +291,14 @@ class MotorInductance(Effect):
         x = lfilter([0.0, 1 - a], [1.0, -a], u)
         return x
 
-    def parameters(self, coef: dict[str, float], nl: float | None, units: dict[str, str]) -> dict[str, float]:
-        return {"electrical_time_constant_s": float(nl or 0.0)}
 
-    def signature(self, sig: Signals) -> F64:
-        return np.gradient(sig.u, sig.dt) * sig.dt
-
-
-class CommandSaturation(Effect):
+class CommandSaturation(InputEffect):
     """The amplifier clips at +-u_sat below the logged command."""
 
     name = "command_saturation"
-    kind = "input"
     nonlinear = ("saturation", "V")
+    parameter = "saturation_V"
     doc_signature = "command beyond the clip level"
-    acts_on = "command"
     stage_order = 1
     regression_order = 0
 
@@ -346,9 +314,6 @@ class CommandSaturation(Effect):
 
     def apply_input(self, u: F64, sig: Signals, nl: float) -> F64:
         return np.clip(u, -nl, nl)
-
-    def parameters(self, coef: dict[str, float], nl: float | None, units: dict[str, str]) -> dict[str, float]:
-        return {"saturation_V": float(nl or 0.0)}
 
     def signature(self, sig: Signals) -> F64:
         top = float(np.max(np.abs(sig.u)))
