@@ -108,11 +108,13 @@ def cmd_simulate(args: argparse.Namespace) -> int:
     )
     print(
         f"  A_enc            = {summary['a_enc_counts']} counts "
-        f"(reading {summary['counts_range'][0]:+d} .. {summary['counts_range'][1]:+d}), last {summary['cycles']} cycles, "
+        f"(reading {summary['counts_range'][0]:+d} .. {summary['counts_range'][1]:+d}), last "
+        f"{summary['cycles']} cycles, "
         f"symmetric in {100 * summary['symmetric_fraction']:.0f} %"
     )
     print(
-        f"  stroke A12       = {summary['a12_deg']:.4f} deg, mean per cycle (desired {summary['desired_a12_deg']:.4f})"
+        f"  stroke A12       = {summary['a12_deg']:.4f} deg, mean per cycle (desired "
+        f"{summary['desired_a12_deg']:.4f})"
     )
     lo, hi = summary["bias_range_deg"]
     print(
@@ -172,7 +174,8 @@ def cmd_descriptors(args: argparse.Namespace) -> int:
         ("bias true deg", "bias_true_rad", "deg"),
     ]
     print(
-        f"{args.run}: {len(result.cycles)} cycles at {result.frequency_hz:.4f} Hz ({result.frequency_source}), "
+        f"{args.run}: {len(result.cycles)} cycles at {result.frequency_hz:.4f} Hz "
+        f"({result.frequency_source}), "
         f"dwell times from {result.dwell_source}, settled from cycle {result.settled_from_cycle}"
     )
     print("  ".join(f"{name:>13}" for name, _, _ in columns))
@@ -212,7 +215,8 @@ def cmd_reproduce(args: argparse.Namespace) -> int:
     for label, paper, ours in rows:
         print(f"{label:<{w0}}  {paper:<{w1}}  {ours}")
     print(
-        f"wrote {out / 'reproduce.json'} and the figures in {out} ({wall:.1f} s{', quick' if args.quick else ''})"
+        f"wrote {out / 'reproduce.json'} and the figures in {out} ({wall:.1f} "
+        f"s{', quick' if args.quick else ''})"
     )
     return 0
 
@@ -268,11 +272,14 @@ def cmd_montecarlo(args: argparse.Namespace) -> int:
         f"|A12-b| p95 {result['bias_abs_p95_rad'] * 180 / 3.141592653589793:.4f} deg"
     )
     print(
-        f"  symmetric {2 * settings.n_steps}-step reading in all judged cycles: {100 * result['symmetric_fraction']:.1f} % of runs"
+        f"  symmetric {2 * settings.n_steps}-step reading in all judged cycles: "
+        f"{100 * result['symmetric_fraction']:.1f} % of runs"
     )
     print(
-        f"  settling time (5-cycle mean within ±{100 * settings.settle_band:.0f} % of the final stroke): median {1e3 * result['settling_time_s']:.1f} ms, "
-        f"p95 {1e3 * result['settling_time_p95_s']:.1f} ms, unsettled {100 * result['unsettled_fraction']:.1f} %"
+        f"  settling time (5-cycle mean within ±{100 * settings.settle_band:.0f} % of the final "
+        f"stroke): median {1e3 * result['settling_time_s']:.1f} ms, "
+        f"p95 {1e3 * result['settling_time_p95_s']:.1f} ms, unsettled "
+        f"{100 * result['unsettled_fraction']:.1f} %"
     )
     print(f"  wall time {result['wall_time_s']:.1f} s on {result['workers']} processes")
     if args.json:
@@ -285,7 +292,8 @@ def cmd_bench(args: argparse.Namespace) -> int:
 
     r = run_bench(n=args.n, threads=args.threads, quick=args.quick)
     print(
-        f"rosdrill bench: rotor-steps (1e-5 s each) per second, N = {r['n']} batched on {r['threads']} threads, "
+        f"rosdrill bench: rotor-steps (1e-5 s each) per second, N = {r['n']} batched on "
+        f"{r['threads']} threads, "
         f"{r['machine']['cpu_count']} cores"
     )
     print(f"  scalar closed loop (N = 1)        {r['scalar_steps_per_s']:12.3e}")
@@ -366,10 +374,12 @@ def cmd_calibrate(args: argparse.Namespace) -> int:
         print(f"  removed again: {', '.join(report['effects_removed'])}")
     if report["encoder_mismatch_before"] is not None:
         print(
-            f"  encoder mismatch: {100 * report['encoder_mismatch_before']:.3f} % -> {100 * report['encoder_mismatch_after']:.3f} %"
+            f"  encoder mismatch: {100 * report['encoder_mismatch_before']:.3f} % -> "
+            f"{100 * report['encoder_mismatch_after']:.3f} %"
         )
     print(
-        f"  residual white: {'yes' if report['residual_white'] else 'no'}; unexplained: {report['unexplained'] or 'none'}"
+        f"  residual white: {'yes' if report['residual_white'] else 'no'}; unexplained: "
+        f"{report['unexplained'] or 'none'}"
     )
     for note in report["look_alike"]:
         print(f"  note: {note}")

@@ -85,8 +85,10 @@ def main() -> None:
         )
         ss = judge(rec, 500.0)
         print(
-            f"a = {frac:.1f} delta: reading {ss.counts_min:+d}..{ss.counts_max:+d}, A12 = {math.degrees(ss.a12_rad):.4f} deg, "
-            f"bias {math.degrees(ss.bias_rad):+.4f} deg (ideal {math.degrees((delta - 2 * frac * delta) / 2):+.4f}), "
+            f"a = {frac:.1f} delta: reading {ss.counts_min:+d}..{ss.counts_max:+d}, A12 = "
+            f"{math.degrees(ss.a12_rad):.4f} deg, "
+            f"bias {math.degrees(ss.bias_rad):+.4f} deg (ideal "
+            f"{math.degrees((delta - 2 * frac * delta) / 2):+.4f}), "
             f"peak command {np.abs(rec.command_V).max():.2f} V"
         )
 

@@ -56,7 +56,8 @@ def run(controller, a_frac: float, duration_s: float = 0.2):  # type: ignore[no-
 
 def test_turnaround_tracker_reads_dwell_times() -> None:
     tr = TurnaroundTracker()
-    # up 0->1 at 1, 1->2 at 2, down 2->1 at 4 (top dwell 2), 1->0, 0->-1 at 7, -1->-2 at 8, up at 11 (bottom 3)
+    # up 0->1 at 1, 1->2 at 2, down 2->1 at 4 (top dwell 2), 1->0, 0->-1 at 7, -1->-2 at 8,
+    # up at 11 (bottom dwell 3)
     ev = EdgeEvents(
         np.array([1.0, 2, 4, 6, 7, 8, 11, 12]),
         np.array([1, 2, 1, 0, -1, -2, -1, 0]),

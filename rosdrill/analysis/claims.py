@@ -472,7 +472,8 @@ def _lookup(results: dict[str, Any], key: str) -> str:
         e = results["eq4_rel_error"]
         return " / ".join(f"{100 * e[k]:.2f} %" for k in ("samples_10kHz", "samples_20kHz", "samples_100kHz"))
     if key == "prop2":
-        return f"{100 * results['prop2_sign_agreement']:.0f} % / {100 * results['prop2_sign_agreement_4cycle_mean']:.0f} %"
+        per_cycle, four = results["prop2_sign_agreement"], results["prop2_sign_agreement_4cycle_mean"]
+        return f"{100 * per_cycle:.0f} % / {100 * four:.0f} %"
     if "." in key:
         head, tail = key.split(".", 1)
         return f"{results[head][tail]:.2e}"

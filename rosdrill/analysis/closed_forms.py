@@ -121,8 +121,9 @@ def c0_eq20(bias_error_rad: ArrayLike, a12_rad: ArrayLike, resolution_rad: float
     eb = np.asarray(bias_error_rad, dtype=np.float64)
     a12 = np.asarray(a12_rad, dtype=np.float64)
     total = np.zeros(np.broadcast(eb, a12).shape)
-    for j in range(1, n + 1):
-        lam = 2 * j - 1
-        total = total + np.arcsin((lam * resolution_rad + 2 * eb) / a12)
-        total = total + np.arcsin((-lam * resolution_rad + 2 * eb) / a12)
+    with np.errstate(invalid="ignore"):  # NaN where no such reading exists (|x| > 1)
+        for j in range(1, n + 1):
+            lam = 2 * j - 1
+            total = total + np.arcsin((lam * resolution_rad + 2 * eb) / a12)
+            total = total + np.arcsin((-lam * resolution_rad + 2 * eb) / a12)
     return resolution_rad / math.pi * total

@@ -1,15 +1,16 @@
 """Simulated bench runs with an effect the model does not declare (for calibration tests).
 
 A bench run is the real closed loop (`rosdrill.sim.loop`, the default PID) on the
-Ros-Drill model following a
-calibration trajectory, a sum of sines at 7, 37, 130, 500 and 710 Hz (amplitudes 1.5,
-0.8, 0.3, 0.2 and 0.05 deg; the 710 Hz line is what separates a lag from a delay), with the reference angle recorded by a high-resolution bench sensor
-(white noise, 2 microrad by default) beside the command and the encoder counts.
-Hidden effects act in the simulation as the library describes them
-(`rosdrill.identify.effects`), each as a block on the loop (`rosdrill.sim.blocks`):
+Ros-Drill model following a calibration trajectory, a sum of sines at 7, 37, 130, 500
+and 710 Hz (amplitudes 1.5, 0.8, 0.3, 0.2 and 0.05 deg; the 710 Hz line is what
+separates a lag from a delay), with the reference angle recorded by a high-resolution
+bench sensor (white noise, 2 microrad by default) beside the command and the encoder
+counts. Hidden effects act in the simulation as the library describes them
+(`rosdrill.identify.library`), each as a block on the loop (`rosdrill.sim.blocks`):
 torques and friction levels on the joint each physics step, command stages (delay,
-clip, lag) between controller and amplifier, and hysteresis in the encoder. ``second_mode`` adds what the library lacks: the pipette
-as a second body on a torsional spring (a second mode near 310 Hz).
+clip, lag) between controller and amplifier, and hysteresis in the encoder.
+``second_mode`` adds what the library lacks: the pipette as a second body on a
+torsional spring (a second mode near 310 Hz).
 """
 
 from __future__ import annotations

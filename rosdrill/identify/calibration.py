@@ -201,7 +201,8 @@ class Calibrator:
         close = [n for n in trials if n != best and (fit.error_held - trials[n].error_held) > 0.8 * gain_b]
         if close:
             state.lookalikes.append(
-                f"{best} and {', '.join(close)} explain the residual about as well at step {len(state.steps) + 1} "
+                f"{best} and {', '.join(close)} explain the residual about as well at step "
+                f"{len(state.steps) + 1} "
                 f"(held-out {bt.error_held:.3f} % vs "
                 + ", ".join(f"{trials[n].error_held:.3f} %" for n in close)
                 + "): the data cannot tell them apart well"
@@ -352,7 +353,8 @@ class Calibrator:
             unexplained=verdict["unexplained"],
             residual_note=verdict["note"],
             look_alike=state.lookalikes,
-            criterion=f"add the best candidate while it lowers the held-out error by >= {100 * MIN_RELATIVE_DROP:.0f} % "
+            criterion="add the best candidate while it lowers the held-out error by >= "
+            f"{100 * MIN_RELATIVE_DROP:.0f} % "
             "of its value and lowers the BIC on the estimation data; encoder hysteresis when it halves the "
             "held-out count mismatch",
             processing={
@@ -446,12 +448,14 @@ def _residual_verdict(prob: Problem, fit: Fit, validated: bool, units: dict[str,
             f"(Ljung-Box p = {st['ljung_box_p_prewhitened']:.2g} after prewhitening); "
             f"most residual power in {st['band_hz'][0]:.3g}-{st['band_hz'][1]:.3g} Hz "
             f"({100 * st['band_share']:.0f} % of it), largest mean residual at velocities "
-            f"{st['velocity_range'][0]:.3g} to {st['velocity_range'][1]:.3g} {units['speed'].replace('_', '/')}"
+            f"{st['velocity_range'][0]:.3g} to {st['velocity_range'][1]:.3g} "
+            f"{units['speed'].replace('_', '/')}"
         )
     elif not white:
         note = (
             f"the residual is not white (Ljung-Box p = {st['ljung_box_p_prewhitened']:.2g}), but its part "
-            f"predictable from state and input is below the practical floor ({st['predictable_drop_pp']:.3f} of "
+            "predictable from state and input is below the practical floor "
+            f"({st['predictable_drop_pp']:.3f} of "
             f"{MIN_ABSOLUTE_DROP} points): consistent with noise at the level that matters"
         )
     return {"white": white, "tests": st, "unexplained": unexplained, "note": note}

@@ -50,10 +50,13 @@ def calibrated_spec(result: CalibrationResult) -> mujoco.MjSpec:
     params = {s["effect"]: s["parameters"] for s in result.steps if s["effect"] in kept}
     spec.comment = "\n".join(
         [
-            f" Calibrated model written by `rosdrill calibrate`: the asset {'rosdrill' if result.joint == 'hinge' else 'emps'}",
+            " Calibrated model written by `rosdrill calibrate`: the asset "
+            f"{'rosdrill' if result.joint == 'hinge' else 'emps'}",
             f" with the values calibrated from {result.run} by rosdrill calibrate applied (MjSpec).",
-            f" Metric: {result.metric}; error before {result.error_before:.4g} %, after {result.error_after:.4g} %.",
-            f" Fitted and applied: {', '.join(applied)}; drive gain {ds.torque_per_volt:.9g} from the run (not fitted).",
+            f" Metric: {result.metric}; error before {result.error_before:.4g} %, after "
+            f"{result.error_after:.4g} %.",
+            f" Fitted and applied: {', '.join(applied)}; drive gain {ds.torque_per_volt:.9g} from "
+            "the run (not fitted).",
             " Values: " + json.dumps({k: round(v, 12) for k, v in result.parameters.items()}),
             " Effects the MJCF cannot express (kept in the report, not simulated): "
             + (json.dumps(params) if kept else "none"),

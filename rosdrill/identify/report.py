@@ -69,7 +69,8 @@ def _figures(result: CalibrationResult, out: Path) -> list[str]:
         axes[1].set_xlabel("Hz")
         axes[1].legend(fontsize=8)
         fig.suptitle(
-            f"step {k + 1}: {step['effect']} (held-out error {before.error_held:.3f} % -> {step['held_out_error']:.3f} %)"
+            f"step {k + 1}: {step['effect']} (held-out error {before.error_held:.3f} % -> "
+            f"{step['held_out_error']:.3f} %)"
         )
         p = out / f"step{k + 1}_{step['effect']}.png"
         fig.savefig(p, dpi=100, bbox_inches="tight")
@@ -114,20 +115,23 @@ def _markdown(r: dict[str, Any]) -> str:
         "",
         f"- error before (nominal: {', '.join(r['nominal'])}): **{r['error_before']:.3f} %** held out, "
         f"{r['error_before_estimation']:.3f} % on the estimation data",
-        f"- error after: **{r['error_after']:.3f} %** held out, {r['error_after_estimation']:.3f} % on the estimation data",
+        f"- error after: **{r['error_after']:.3f} %** held out, {r['error_after_estimation']:.3f} % "
+        "on the estimation data",
         f"- effects added, in order: {', '.join(r['effects_added']) or 'none'}",
         f"- criterion: {r['criterion']}",
         "",
         "## Steps",
         "",
-        "| step | effect | held-out torque error | relative drop (of what the step was judged on) | parameters |",
+        "| step | effect | held-out torque error | relative drop (of what the step was judged on) | "
+        "parameters |",
         "|---|---|---|---|---|",
     ]
     for i, s in enumerate(r["steps"], 1):
         ps = ", ".join(f"{k} = {v:.6g}" for k, v in s["parameters"].items())
         drop = "-" if s.get("relative_drop") is None else f"{100 * s['relative_drop']:.1f} %"
         if "judged_on" in s:
-            drop += f" ({s['judged_on']}: {100 * s['encoder_mismatch_before']:.2f} % -> {100 * s['encoder_mismatch']:.2f} %)"
+            before, after = 100 * s["encoder_mismatch_before"], 100 * s["encoder_mismatch"]
+            drop += f" ({s['judged_on']}: {before:.2f} % -> {after:.2f} %)"
         lines.append(f"| {i} | {s['effect']} | {s['held_out_error']:.3f} % | {drop} | {ps} |")
     lines += ["", "## Final parameters (SI)", "", "| parameter | value | std |", "|---|---|---|"]
     for k, v in r["parameters"].items():
@@ -150,8 +154,10 @@ def _markdown(r: dict[str, Any]) -> str:
         "",
         "## Residual",
         "",
-        f"- white: {'yes' if r['residual_white'] else 'no'} (Ljung-Box p = {r['residual_tests']['ljung_box_p_prewhitened']:.3g} "
-        f"after AR prewhitening; {100 * r['residual_tests']['predictable_r2']:.2f} % predictable from state and input)",
+        f"- white: {'yes' if r['residual_white'] else 'no'} (Ljung-Box p = "
+        f"{r['residual_tests']['ljung_box_p_prewhitened']:.3g} "
+        f"after AR prewhitening; {100 * r['residual_tests']['predictable_r2']:.2f} % predictable "
+        "from state and input)",
         f"- unexplained: {r['unexplained'] or 'nothing: the residual is consistent with noise'}",
     ]
     if r["look_alike"]:

@@ -82,7 +82,8 @@ def load_dataset(path: str | Path) -> Dataset:
         if rec.angle_ref_rad is None:
             raise InputError(
                 f"{path.name}: column angle_ref_rad",
-                "present: calibration needs the bench reference angle (encoder-only runs are not supported yet)",
+                "present: calibration needs the bench reference angle (encoder-only runs are not "
+                "supported yet)",
             )
         ds = Dataset(
             path.name,
@@ -139,7 +140,8 @@ class Processed:
         if n_dec < 100:
             raise InputError(
                 f"{ds.name}",
-                f"a run long enough to fit and hold out (at least {(100 + 2 * self.trim) * decimation} samples)",
+                "a run long enough to fit and hold out (at least "
+                f"{(100 + 2 * self.trim) * decimation} samples)",
                 len(ds.time_s),
             )
         b, a = signal.butter(4, self.cutoff_hz / (fs / 2))

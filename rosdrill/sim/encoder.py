@@ -83,7 +83,8 @@ class Encoder:
         low_ok = arr > 0.0 if strict_low else arr >= 0.0
         if arr.ndim > 1 or not np.all(low_ok & (arr < self.resolution_rad)):
             bad = value if arr.ndim == 0 else "an entry out of range"
-            interval = f"{'(' if strict_low else '['}0, {self.resolution_rad:.6g}) rad, i.e. {'(' if strict_low else '['}0, resolution)"
+            low = "(" if strict_low else "["
+            interval = f"{low}0, {self.resolution_rad:.6g}) rad, i.e. {low}0, resolution)"
             raise InputError(field, f"in {interval}{'' if arr.ndim == 0 else ' for every drill'}", bad)
         return arr
 
