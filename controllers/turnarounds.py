@@ -1,16 +1,16 @@
-"""Dwell times at the reading's turning points, from capture-timer edge events.
+"""Dwell cycles from capture-timer edge events, as a controller receives them.
 
-A turnaround is two consecutive edges of opposite direction: the reading entered a
-count and left it back the way it came. Going up then down marks a top dwell at that
-count; down then up a bottom dwell. Each top dwell followed by a bottom dwell closes
-one cycle with (c_top, 2 w1, c_bot, 2 w2): exactly what the generalised eq. (4)
-needs (`rosdrill.analysis.reconstruct_a12`).
+A turnaround (`rosdrill.analysis.dwell`) is two consecutive edges of opposite
+direction. Each top turnaround followed by a bottom one closes one cycle with
+(c_top, w1, c_bot, w2): exactly what the generalised eq. (4) needs
+(`rosdrill.analysis.closed_forms.reconstruct_a12`).
 """
 
 from __future__ import annotations
 
 from dataclasses import dataclass
 
+from rosdrill.analysis.dwell import turnarounds
 from rosdrill.io.record import EdgeEvents
 
 __all__ = ["DwellCycle", "TurnaroundTracker"]
@@ -32,29 +32,37 @@ class DwellCycle:
 
 
 class TurnaroundTracker:
-    """Feeds on edge events, returns completed dwell cycles."""
+    """Feeds on edge events as they come, returns completed dwell cycles.
+
+    The turnarounds are `rosdrill.analysis.dwell.turnarounds` (the descriptors' own
+    definition); the last edge of one call is kept, so a turnaround across two control
+    periods is found.
+    """
 
     def __init__(self) -> None:
         self.reset()
 
     def reset(self) -> None:
-        self._last_time: float | None = None
-        self._last_after = 0
-        self._last_dir = 0
+        self._last: EdgeEvents | None = None
         self._top: tuple[int, float] | None = None
 
     def update(self, edges: EdgeEvents) -> list[DwellCycle]:
+        if not len(edges):
+            return []
+        seq = edges if self._last is None else EdgeEvents.concatenate([self._last, edges])
+        self._last = EdgeEvents(seq.time_s[-1:], seq.counts_after[-1:], seq.direction[-1:])
+        turns = turnarounds(seq)
         done: list[DwellCycle] = []
-        for t, after, direction in zip(
-            edges.time_s.tolist(), edges.counts_after.tolist(), edges.direction.tolist(), strict=True
+        for t, level, half, top in zip(
+            turns.time_s.tolist(),
+            turns.level.tolist(),
+            turns.half_dwell_s.tolist(),
+            turns.top.tolist(),
+            strict=True,
         ):
-            if self._last_time is not None and direction != self._last_dir:
-                level = self._last_after
-                half = (t - self._last_time) / 2.0
-                if self._last_dir > 0:  # up into `level`, now down out of it: top
-                    self._top = (level, half)
-                elif self._top is not None:  # down into `level`, now up: bottom closes a cycle
-                    done.append(DwellCycle(t, self._top[0], level, self._top[1], half))
-                    self._top = None
-            self._last_time, self._last_after, self._last_dir = t, int(after), int(direction)
+            if top:
+                self._top = (level, half)
+            elif self._top is not None:  # a bottom after a top closes a cycle
+                done.append(DwellCycle(t, self._top[0], level, self._top[1], half))
+                self._top = None
         return done

@@ -36,6 +36,7 @@ from numpy.typing import NDArray
 from scipy.optimize import minimize_scalar
 
 from rosdrill.analysis import closed_forms as analysis
+from rosdrill.analysis.dwell import turnarounds
 from rosdrill.io.errors import InputError
 from rosdrill.io.record import EdgeEvents, RunRecord
 
@@ -161,23 +162,15 @@ class RunDescriptors:
 def _dwells_from_edges(
     edges: EdgeEvents, t0: float, t1: float, c_max: int, c_min: int
 ) -> tuple[float, float]:
+    """Half dwell times at the cycle's top and bottom counts: its turnarounds there
+    (`rosdrill.analysis.dwell`; the longest, should the reading turn there twice)."""
     sel = (edges.time_s >= t0) & (edges.time_s < t1)
-    t, after, direction = edges.time_s[sel], edges.counts_after[sel], edges.direction[sel]
-    top_in = t[(direction > 0) & (after == c_max)]
-    top_out = t[(direction < 0) & (after == c_max - 1)]
-    bot_in = t[(direction < 0) & (after == c_min)]
-    bot_out = t[(direction > 0) & (after == c_min + 1)]
-    w1 = (
-        (top_out[-1] - top_in[0]) / 2
-        if len(top_in) and len(top_out) and top_out[-1] > top_in[0]
-        else math.nan
-    )
-    w2 = (
-        (bot_out[-1] - bot_in[0]) / 2
-        if len(bot_in) and len(bot_out) and bot_out[-1] > bot_in[0]
-        else math.nan
-    )
-    return float(w1), float(w2)
+    turns = turnarounds(EdgeEvents(edges.time_s[sel], edges.counts_after[sel], edges.direction[sel]))
+    top = turns.half_dwell_s[turns.top & (turns.level == c_max)]
+    bottom = turns.half_dwell_s[~turns.top & (turns.level == c_min)]
+    w1 = float(top.max()) if len(top) else math.nan
+    w2 = float(bottom.max()) if len(bottom) else math.nan
+    return w1, w2
 
 
 def _mean_counts_from_edges(
