@@ -41,7 +41,7 @@ from pathlib import Path
 from typing import Any
 
 from rosdrill.io.errors import InputError
-from rosdrill.sim.plant import OVERRIDABLE
+from rosdrill.sim.plant import OVERRIDABLE, check_plant_parameters
 
 __all__ = ["ExperimentConfig", "load_config", "parse_config"]
 
@@ -77,29 +77,44 @@ class ExperimentConfig:
         }
 
 
-def _number(section: str, key: str, value: Any, *, positive: bool = False, nonneg: bool = False) -> float:
-    if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value):
-        raise InputError(f"{section}.{key}", "a finite number", value)
-    if positive and not value > 0:
-        raise InputError(f"{section}.{key}", "> 0", value)
-    if nonneg and not value >= 0:
-        raise InputError(f"{section}.{key}", ">= 0", value)
-    return float(value)
-
-
-_SECTIONS = {
-    "run": {"seed", "description"},
-    "reference": {"amplitude_deg", "frequency_hz"},
-    "encoder": {"counts_per_rev", "offset_angle_deg", "quantizer"},
-    "loop": {"control_rate_hz", "duration_s"},
-    "plant": {"model", *OVERRIDABLE},
-    "controller": {"name", "params"},
+_CHECKS: dict[str, tuple[str, Any]] = {
+    "int>=0": ("an integer >= 0", lambda v: isinstance(v, int) and not isinstance(v, bool) and v >= 0),
+    "int>0": ("a positive integer", lambda v: isinstance(v, int) and not isinstance(v, bool) and v > 0),
+    "float": ("a finite number", lambda v: _is_number(v)),
+    "float>=0": ("a finite number >= 0", lambda v: _is_number(v) and v >= 0),
+    "float>0": ("a finite number > 0", lambda v: _is_number(v) and v > 0),
+    "bool": ("true or false", lambda v: isinstance(v, bool)),
+    "str": ("a string", lambda v: isinstance(v, str)),
+    "table": ("a table", lambda v: isinstance(v, dict)),
 }
 
+#: (section, key) -> (ExperimentConfig attribute, kind of value). The plant's physical
+#: parameters are checked by the plant's own validator (`check_plant_parameters`).
+SCHEMA: dict[tuple[str, str], tuple[str, str]] = {
+    ("run", "seed"): ("seed", "int>=0"),
+    ("run", "description"): ("description", "str"),
+    ("reference", "amplitude_deg"): ("amplitude_deg", "float>=0"),
+    ("reference", "frequency_hz"): ("frequency_hz", "float>0"),
+    ("encoder", "counts_per_rev"): ("counts_per_rev", "int>0"),
+    ("encoder", "offset_angle_deg"): ("offset_angle_deg", "float"),
+    ("encoder", "quantizer"): ("quantizer", "bool"),
+    ("loop", "control_rate_hz"): ("control_rate_hz", "float>0"),
+    ("loop", "duration_s"): ("duration_s", "float>0"),
+    ("plant", "model"): ("model", "str"),
+    ("controller", "name"): ("controller", "str"),
+    ("controller", "params"): ("controller_params", "table"),
+}
+_SECTIONS: dict[str, set[str]] = {}
+for _section, _key in SCHEMA:
+    _SECTIONS.setdefault(_section, set()).add(_key)
+_SECTIONS["plant"] |= set(OVERRIDABLE)
 
-def parse_config(raw: dict[str, Any], base_dir: Path | None = None) -> ExperimentConfig:
-    """Check a parsed TOML table and build the configuration."""
-    cfg = ExperimentConfig()
+
+def _is_number(value: Any) -> bool:
+    return isinstance(value, (int, float)) and not isinstance(value, bool) and math.isfinite(value)
+
+
+def _check_keys(raw: dict[str, Any]) -> None:
     for section, table in raw.items():
         if section not in _SECTIONS:
             raise InputError(section, f"a known section: {', '.join(_SECTIONS)}")
@@ -110,67 +125,36 @@ def parse_config(raw: dict[str, Any], base_dir: Path | None = None) -> Experimen
                 raise InputError(
                     f"{section}.{key}", f"a known key of [{section}]: {', '.join(sorted(_SECTIONS[section]))}"
                 )
-    run = raw.get("run", {})
-    if "seed" in run:
-        if isinstance(run["seed"], bool) or not isinstance(run["seed"], int) or run["seed"] < 0:
-            raise InputError("run.seed", "an integer >= 0", run["seed"])
-        cfg.seed = run["seed"]
-    if "description" in run:
-        cfg.description = str(run["description"])
-    ref = raw.get("reference", {})
-    if "amplitude_deg" in ref:
-        cfg.amplitude_deg = _number("reference", "amplitude_deg", ref["amplitude_deg"], nonneg=True)
-    if "frequency_hz" in ref:
-        cfg.frequency_hz = _number("reference", "frequency_hz", ref["frequency_hz"], positive=True)
-    enc = raw.get("encoder", {})
-    if "counts_per_rev" in enc:
-        c = enc["counts_per_rev"]
-        if isinstance(c, bool) or not isinstance(c, int) or c <= 0:
-            raise InputError("encoder.counts_per_rev", "a positive integer", c)
-        cfg.counts_per_rev = c
-    if "quantizer" in enc:
-        if not isinstance(enc["quantizer"], bool):
-            raise InputError("encoder.quantizer", "true or false", enc["quantizer"])
-        cfg.quantizer = enc["quantizer"]
-    if "offset_angle_deg" in enc:
-        a = _number("encoder", "offset_angle_deg", enc["offset_angle_deg"])
+
+
+def parse_config(raw: dict[str, Any], base_dir: Path | None = None) -> ExperimentConfig:
+    """Check a parsed TOML table key by key (`SCHEMA`) and build the configuration."""
+    _check_keys(raw)
+    cfg = ExperimentConfig()
+    for (section, key), (attr, kind) in SCHEMA.items():
+        if key not in raw.get(section, {}):
+            continue
+        value = raw[section][key]
+        allowed, ok = _CHECKS[kind]
+        if not ok(value):
+            raise InputError(f"{section}.{key}", allowed, value)
+        setattr(cfg, attr, float(value) if kind.startswith("float") else value)
+    cfg.controller_params = dict(cfg.controller_params)
+    if cfg.offset_angle_deg is not None:
         res_deg = 360.0 / cfg.counts_per_rev
-        if not 0.0 < a < res_deg:
-            raise InputError("encoder.offset_angle_deg", f"in (0, {res_deg:g}) deg, i.e. (0, resolution)", a)
+        if not 0.0 < cfg.offset_angle_deg < res_deg:
+            raise InputError(
+                "encoder.offset_angle_deg",
+                f"in (0, {res_deg:g}) deg, i.e. (0, resolution)",
+                cfg.offset_angle_deg,
+            )
         if cfg.quantizer:
             raise InputError("encoder.offset_angle_deg", "absent when encoder.quantizer = true")
-        cfg.offset_angle_deg = a
-    loop = raw.get("loop", {})
-    if "control_rate_hz" in loop:
-        cfg.control_rate_hz = _number("loop", "control_rate_hz", loop["control_rate_hz"], positive=True)
-    if "duration_s" in loop:
-        cfg.duration_s = _number("loop", "duration_s", loop["duration_s"], positive=True)
-    plant = raw.get("plant", {})
-    if "model" in plant:
-        if not isinstance(plant["model"], str):
-            raise InputError("plant.model", "a path string", plant["model"])
-        p = Path(plant["model"])
-        if not p.is_absolute() and base_dir is not None:
-            p = base_dir / p
-        cfg.model = p
-    for key in OVERRIDABLE:
-        if key in plant:
-            cfg.plant_overrides[key] = _number(
-                "plant",
-                key,
-                plant[key],
-                nonneg=True,
-                positive=key in ("inertia_kg_m2", "torque_per_volt_Nm_per_V"),
-            )
-    ctl = raw.get("controller", {})
-    if "name" in ctl:
-        if not isinstance(ctl["name"], str):
-            raise InputError("controller.name", "a string", ctl["name"])
-        cfg.controller = ctl["name"]
-    if "params" in ctl:
-        if not isinstance(ctl["params"], dict):
-            raise InputError("controller.params", "a table")
-        cfg.controller_params = dict(ctl["params"])
+    if cfg.model is not None:
+        path = Path(cfg.model)
+        cfg.model = base_dir / path if not path.is_absolute() and base_dir is not None else path
+    plant = {k: v for k, v in raw.get("plant", {}).items() if k in OVERRIDABLE}
+    cfg.plant_overrides = {k: float(v) for k, v in check_plant_parameters(plant).items()}
     return cfg
 
 
@@ -180,6 +164,8 @@ def load_config(path: str | Path) -> ExperimentConfig:
         raw = tomllib.loads(path.read_text(encoding="utf-8"))
     except OSError as exc:
         raise InputError("--config", f"a readable TOML file ({exc.strerror})", str(path)) from None
+    except UnicodeDecodeError:
+        raise InputError("--config", "a UTF-8 text file", str(path)) from None
     except tomllib.TOMLDecodeError as exc:
         raise InputError("--config", f"valid TOML ({exc})", str(path)) from None
     return parse_config(raw, base_dir=path.parent)
