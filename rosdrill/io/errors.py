@@ -19,3 +19,7 @@ class InputError(ValueError):
         self.got = got
         got_text = "" if got is None else f" (got {got!r})"
         super().__init__(f"{field}: must be {allowed}{got_text}")
+
+    def __reduce__(self) -> tuple[type[InputError], tuple[str, str, Any]]:
+        """Pickled whole, so an error raised in a worker process reaches the parent intact."""
+        return (type(self), (self.field, self.allowed, self.got))
