@@ -157,8 +157,9 @@ def _fmt(value: Any, unit: str) -> str:
 def cmd_descriptors(args: argparse.Namespace) -> int:
     from rosdrill.analysis.descriptors import PER_CYCLE_KEYS, describe
     from rosdrill.io.record import load_run
+    from rosdrill.sim.encoder import check_record
 
-    record = load_run(args.run)
+    record = check_record(load_run(args.run), f"{Path(args.run).stem}.json")
     result = describe(record, args.frequency_hz)
     data = result.as_dict()
     data["run"] = str(args.run)

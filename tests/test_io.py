@@ -17,6 +17,7 @@ from rosdrill.io.errors import InputError
 from rosdrill.io.record import load_run
 from rosdrill.io.rerun_log import RerunSink
 from rosdrill.sim.control import available, make_controller
+from rosdrill.sim.encoder import check_record
 
 
 @pytest.fixture(scope="module")
@@ -70,11 +71,6 @@ SIDE = {
             {k: v for k, v in SIDE.items() if k != "format"},
             "format",
         ),
-        (
-            "time_s,command_V,encoder_counts,angle_true_rad\n0,0,0,0\n1,0,1,0\n2,0,1,0\n",
-            {**SIDE, "offset_angle_rad": 1e-4},
-            "disagree",
-        ),
     ],
 )
 def test_bad_run_files_are_refused_with_the_problem_named(
@@ -82,6 +78,13 @@ def test_bad_run_files_are_refused_with_the_problem_named(
 ) -> None:  # type: ignore[type-arg]
     with pytest.raises(InputError, match=match):
         load_run(_write(tmp_path, csv, side))
+
+
+def test_a_sidecar_that_disagrees_with_the_counts_is_refused_by_the_encoder(tmp_path: Path) -> None:
+    csv = "time_s,command_V,encoder_counts,angle_true_rad\n0,0,0,0\n1,0,1,0\n2,0,1,0\n"
+    rec = load_run(_write(tmp_path, csv, {**SIDE, "offset_angle_rad": 1e-4}))
+    with pytest.raises(InputError, match="x.json: must be consistent.*disagree"):
+        check_record(rec, "x.json")
 
 
 def test_a_foreign_run_file_loads(tmp_path: Path) -> None:

@@ -67,9 +67,9 @@ def sampled_reading_extremes(
     for i in range(0, len(a12), chunk):
         sl = slice(i, i + chunk)
         theta = bias[sl, None] + 0.5 * a12[sl, None] * s
-        counts = np.floor((theta + a[sl, None]) / DELTA)
-        top[sl] = counts.max(axis=1)
-        bottom[sl] = counts.min(axis=1)
+        counts = Encoder(CPR, a[sl]).counts(theta.T)  # (phase, draw): one encoder per draw
+        top[sl] = counts.max(axis=0)
+        bottom[sl] = counts.min(axis=0)
     return top, bottom
 
 
@@ -210,7 +210,7 @@ def claim_c0(out_dir: Path, quick: bool) -> dict[str, Any]:
         eb = np.linspace(-0.49 * eps, 0.49 * eps, n_grid)
         a_eq = DELTA / 2 + eb  # eq. (14): E_b = (2 a_eq - Delta) / 2
         theta = 0.5 * a12 * s[None, :]
-        reading = DELTA * np.floor((theta + a_eq[:, None]) / DELTA)
+        reading = Encoder(CPR, a_eq).reading(theta.T).T  # one encoder per E_b
         c0_num = reading.mean(axis=1)
         c0_cf = analysis.c0_eq20(eb, a12, DELTA)
         max_err = max(max_err, float(np.max(np.abs(c0_num - c0_cf))))

@@ -18,6 +18,7 @@ from scipy import signal
 
 from rosdrill.identify.effects import Effect, Signals
 from rosdrill.io.errors import InputError
+from rosdrill.sim.encoder import check_record
 
 F64 = NDArray[np.float64]
 
@@ -78,7 +79,7 @@ def load_dataset(path: str | Path) -> Dataset:
     else:
         from rosdrill.io.record import load_run
 
-        rec = load_run(path)
+        rec = check_record(load_run(path), f"{path.stem}.json")
         if rec.angle_ref_rad is None:
             raise InputError(
                 f"{path.name}: column angle_ref_rad",

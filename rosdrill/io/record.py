@@ -391,24 +391,6 @@ def _read_channels(path: Path, check_steps: bool) -> dict[str, NDArray[np.float6
     return cols
 
 
-def _check_consistent(json_path: Path, side: dict[str, Any], cols: dict[str, NDArray[np.float64]]) -> None:
-    """A wrong counts_per_rev or offset disagrees on most samples; an encoder effect the
-    sidecar does not declare (hysteresis) on some: only the first is refused."""
-    offset = side.get("offset_angle_rad")
-    if offset is None or "angle_true_rad" not in cols:
-        return
-    delta = 2 * math.pi / side["counts_per_rev"]
-    expected = np.floor((cols["angle_true_rad"] + offset) / delta)
-    mismatch = float(np.mean(expected != cols["encoder_counts"]))
-    if mismatch > 0.3:
-        raise InputError(
-            f"{json_path.name}",
-            "consistent with the CSV (counts_per_rev and offset_angle_rad reproduce encoder_counts "
-            "from angle_true_rad)",
-            f"{100 * mismatch:.1f} % of samples disagree",
-        )
-
-
 def _read_edges(path: Path, side: dict[str, Any]) -> EdgeEvents | None:
     if "edges_file" not in side:
         return None
@@ -428,13 +410,13 @@ def load_run(path: str | Path, *, check_steps: bool = True) -> RunRecord:
     """Load a run file (NAME.csv with NAME.json beside it) and validate it.
 
     Raises `InputError` naming the problem for a missing column or sidecar field,
-    non-uniform time, NaN, counts that jump by more than one step between samples
-    (``check_steps``), or a sidecar that disagrees with the data.
+    non-uniform time, NaN, or counts that jump by more than one step between samples
+    (``check_steps``). Whether the counts follow the encoder law the sidecar declares is
+    the encoder's to say (`rosdrill.sim.encoder.check_record`).
     """
     csv_path, json_path = _run_paths(path)
     side = _read_sidecar(json_path)
     cols = _read_channels(csv_path, check_steps)
-    _check_consistent(json_path, side, cols)
     return RunRecord(
         time_s=cols["time_s"].copy(),
         command_V=cols["command_V"].copy(),

@@ -31,10 +31,10 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from rosdrill.io.errors import InputError
-from rosdrill.io.record import NO_EDGES, EdgeEvents
+from rosdrill.io.record import NO_EDGES, EdgeEvents, RunRecord
 from rosdrill.sim.edges import step_edges
 
-__all__ = ["Encoder"]
+__all__ = ["Encoder", "check_record"]
 
 F64 = NDArray[np.float64]
 I64 = NDArray[np.int64]
@@ -193,3 +193,26 @@ class Encoder:
         omega = np.array([[omega0_rad_s], [omega1_rad_s]], dtype=np.float64)
         _, ev = self.advance(t0_s, t1_s - t0_s, theta, omega, self.counts(theta[0]))
         return EdgeEvents(ev.time_s, ev.counts_after, ev.direction)
+
+
+def check_record(record: RunRecord, name: str = "run") -> RunRecord:
+    """Refuse a run whose sidecar disagrees with its counts; return it otherwise.
+
+    Where the run carries the true angle and the offset angle, the counts its sidecar
+    declares (counts_per_rev, offset_angle_rad) must reproduce the recorded counts. A
+    wrong counts_per_rev or offset disagrees on most samples; an encoder effect the
+    sidecar does not declare (hysteresis) on some: only the first is refused (more than
+    30 % of samples).
+    """
+    if record.offset_angle_rad is None or record.angle_true_rad is None or record.n_drills is not None:
+        return record
+    expected = Encoder(record.counts_per_rev, record.offset_angle_rad).counts(record.angle_true_rad)
+    mismatch = float(np.mean(expected != record.encoder_counts))
+    if mismatch > 0.3:
+        raise InputError(
+            name,
+            "consistent with the CSV (counts_per_rev and offset_angle_rad reproduce encoder_counts "
+            "from angle_true_rad)",
+            f"{100 * mismatch:.1f} % of samples disagree",
+        )
+    return record
