@@ -89,21 +89,17 @@ def _follow(c: int, theta: float, a: float, half: float, delta: float) -> int:
 
 @numba.njit(cache=True)
 def _kernel(
-    t0: float,
-    h: float,
-    theta: NDArray[np.float64],
-    omega: NDArray[np.float64],
-    count0: NDArray[np.int64],
-    a: NDArray[np.float64],
-    half: NDArray[np.float64],
-    delta: float,
-    want_edges: bool,
-    counts: NDArray[np.int64],
-    e_time: NDArray[np.float64],
-    e_after: NDArray[np.int64],
-    e_dir: NDArray[np.int64],
-    e_drill: NDArray[np.int64],
+    t0, h, theta, omega, count0, a, half, delta, want_edges, counts, e_time, e_after, e_dir, e_drill
 ) -> int:
+    """Follow every drill through the steps; write the final counts and the edges.
+
+    t0, h: time of the first step end and the step (s); theta, omega: (k + 1, n) float
+    arrays; count0: (n,) int counts at t0; a, half: (n,) offset angles and half
+    hystereses; delta: the resolution; want_edges: time the edges (a capture timer);
+    counts: (n,) int out; e_time, e_after, e_dir, e_drill: edge buffers out. Returns
+    the number of edges, which may exceed the buffers' length (then call again with
+    larger ones).
+    """
     steps, drills = theta.shape[0] - 1, theta.shape[1]
     cap = e_time.shape[0]
     written = 0
@@ -155,9 +151,7 @@ def step_edges(
     theta: NDArray[np.float64],
     omega: NDArray[np.float64],
     count0: NDArray[np.int64],
-    offset_rad: NDArray[np.float64],
-    half_hysteresis_rad: NDArray[np.float64],
-    resolution_rad: float,
+    encoder: tuple[NDArray[np.float64], NDArray[np.float64], float],
     want_edges: bool,
 ) -> tuple[
     NDArray[np.int64], tuple[NDArray[np.float64], NDArray[np.int64], NDArray[np.int64], NDArray[np.int64]]
@@ -166,25 +160,14 @@ def step_edges(
     count after, direction, drill), ordered by drill and time.
 
     ``theta``, ``omega``: (k + 1, n) angles and speeds at the step ends; ``count0``:
-    (n,) counts at the first.
+    (n,) counts at the first; ``encoder``: (offset angles (n,), half hystereses (n,),
+    resolution).
     """
     counts = np.empty(theta.shape[1], dtype=np.int64)
     cap = 8 * theta.shape[1] + 16
     while True:
         bufs = _buffers(cap)
-        written = _kernel(
-            t0_s,
-            h_s,
-            theta,
-            omega,
-            count0,
-            offset_rad,
-            half_hysteresis_rad,
-            resolution_rad,
-            want_edges,
-            counts,
-            *bufs,
-        )
+        written = _kernel(t0_s, h_s, theta, omega, count0, *encoder, want_edges, counts, *bufs)
         if written == 0:
             return counts, (_EMPTY_F, _EMPTY_I, _EMPTY_I, _EMPTY_I)
         if written <= cap:

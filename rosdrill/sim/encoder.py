@@ -172,8 +172,9 @@ class Encoder:
             )
             self._per_drill = (a, half)
         a, half = self._per_drill
+        count0 = np.asarray(count0, dtype=np.int64)
         counts, (t, after, direction, drill) = step_edges(
-            t0_s, h_s, theta, omega, np.asarray(count0, dtype=np.int64), a, half, self.resolution_rad, edges
+            t0_s, h_s, theta, omega, count0, (a, half, self.resolution_rad), edges
         )
         if not len(t):
             return counts, NO_EDGES
