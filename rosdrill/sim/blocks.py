@@ -50,15 +50,20 @@ class EffectHook:
         self.stages = list(stages or [])
         self.terms = list(terms or [])
         self._coulomb: dict[int, F64] = {}
+        self._plant: Any = None
 
     def reset(self, plant: Any) -> None:
+        """Before a run: fresh stage states, and the joints' own Coulomb levels (those of
+        an earlier run on the same plant are put back first: the terms move them)."""
         h = float(plant.model.opt.timestep)
         for stage in self.stages:
             stage.reset(plant.n, h)
-        self._coulomb = {
-            sl.start: m.dof_frictionloss[drv.dof].copy()
-            for m, sl, drv in zip(plant.models, plant.slices, plant.drives, strict=True)
-        }
+        chunks = list(zip(plant.models, plant.slices, plant.drives, strict=True))
+        if self._plant is plant:
+            for m, sl, drv in chunks:
+                m.dof_frictionloss[drv.dof] = self._coulomb[sl.start]
+        self._plant = plant
+        self._coulomb = {sl.start: m.dof_frictionloss[drv.dof].copy() for m, sl, drv in chunks}
 
     def before_step(
         self, m: mujoco.MjModel, d: mujoco.MjData, sl: slice, drive: Any, time_s: float, command_V: F64

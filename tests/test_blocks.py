@@ -1,0 +1,73 @@
+"""Effect blocks on the loop: command stages against exact references, joint terms reset."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from scipy.integrate import quad
+
+from rosdrill.identify.bench import effect_hook
+from rosdrill.sim.blocks import ClipStage, DelayStage, LagStage
+from rosdrill.sim.control import make_controller
+from rosdrill.sim.encoder import Encoder
+from rosdrill.sim.loop import run_closed_loop
+from rosdrill.sim.plant import Plant
+from rosdrill.sim.reference import SinusoidReference
+
+DELTA = 2 * math.pi / 4000
+
+
+def test_delay_stage_is_a_whole_step_shift_per_drill() -> None:
+    stage = DelayStage(np.array([0.0, 3e-5, 5e-5]))
+    stage.reset(3, 1e-5)
+    u = np.random.default_rng(0).normal(size=(40, 3))
+    out = np.array([stage.apply(row, slice(0, 3)) for row in u])
+    for i, steps in enumerate((0, 3, 5)):
+        expected = np.concatenate([np.zeros(steps), u[: len(u) - steps, i]])
+        np.testing.assert_array_equal(out[:, i], expected)
+
+
+def test_clip_stage_clips_symmetrically() -> None:
+    stage = ClipStage(3.2)
+    stage.reset(2, 1e-5)
+    np.testing.assert_array_equal(stage.apply(np.array([5.0, -4.0]), slice(0, 2)), [3.2, -3.2])
+    np.testing.assert_array_equal(stage.apply(np.array([1.0, -0.5]), slice(0, 2)), [1.0, -0.5])
+
+
+def test_lag_stage_gives_the_exact_mean_of_the_lag_over_each_step() -> None:
+    """tau x' + x = u held over each step: the stage returns the mean of x over the step
+    (checked by quadrature of the exact response) and carries its end value."""
+    tau, h = 5e-5, 1e-5
+    stage = LagStage(tau)
+    stage.reset(1, h)
+    x = 0.0
+    for u in (1.0, 1.0, -2.0, 0.5):
+        mean = float(stage.apply(np.array([u]), slice(0, 1))[0])
+
+        def response(t: float, x0: float = x, u: float = u) -> float:
+            return u + (x0 - u) * math.exp(-t / tau)
+
+        exact, _ = quad(response, 0.0, h, epsabs=1e-15)
+        assert abs(mean - exact / h) < 1e-12
+        x = response(h)
+    assert abs(float(stage.state[0]) - x) < 1e-12
+
+
+def test_a_hook_reused_on_the_same_plant_gives_the_same_run() -> None:
+    """The joint terms move the joint's friction level each step; a new run on the same
+    plant starts from the joint's own level again."""
+    hook = effect_hook(
+        {
+            "stribeck_friction": {"stribeck": 3e-3, "stribeck_velocity": 3.0},
+            "input_delay": {"delay": 3e-5},
+        }
+    )
+    plant = Plant()
+    ref = SinusoidReference(math.radians(0.2), 500.0)
+    enc = Encoder(4000, 0.3 * DELTA)
+    pid = make_controller("pid")
+    runs = [run_closed_loop(plant, enc, pid, ref, duration_s=0.02, hook=hook) for _ in range(2)]
+    assert runs[0].angle_true_rad is not None and runs[1].angle_true_rad is not None
+    np.testing.assert_array_equal(runs[0].angle_true_rad, runs[1].angle_true_rad)
+    assert float(plant.model.dof_frictionloss[0]) > 0
