@@ -9,7 +9,9 @@ from __future__ import annotations
 import argparse
 import json
 import os
+import signal
 import sys
+import threading
 import time
 from collections.abc import Callable, Sequence
 from pathlib import Path
@@ -23,6 +25,15 @@ __all__ = ["main"]
 class _Parser(argparse.ArgumentParser):
     def error(self, message: str) -> NoReturn:  # one line, exit 2
         self.exit(2, f"{self.prog}: error: {message} (see {self.prog} --help)\n")
+
+
+def _version() -> str:
+    from importlib.metadata import PackageNotFoundError, version
+
+    try:
+        return version("rosdrill")
+    except PackageNotFoundError:  # running from a checkout that was not installed
+        return "unknown (not installed)"
 
 
 def _fail(exc: InputError) -> int:
@@ -39,11 +50,26 @@ def _check_out_dir(out: Path) -> None:
         raise InputError("--out", "a writable directory", str(out))
 
 
-def _write_json(path: str, data: Any, indent: str = "") -> None:
-    """Write --json output atomically and say so."""
+def _check_out_file(path: str | None, flag: str) -> None:
+    """An output file's path, checked before any work: not a directory, in a directory
+    that exists and is writable (nothing is created on the way)."""
+    if path is None:
+        return
+    p = Path(path)
+    if p.is_dir():
+        raise InputError(flag, "a file path, not a directory", path)
+    parent = p.resolve().parent
+    if not parent.is_dir():
+        raise InputError(flag, "a path in an existing directory", path)
+    if not os.access(parent, os.W_OK) or (p.exists() and not os.access(p, os.W_OK)):
+        raise InputError(flag, "a path in a writable directory", path)
+
+
+def _write_json(path: str, data: Any, indent: str = "", flag: str = "--json") -> None:
+    """Write JSON output atomically and say so."""
     from rosdrill.io.record import write_files_atomically
 
-    write_files_atomically({Path(path): json.dumps(data, indent=2) + "\n"})
+    write_files_atomically({Path(path): json.dumps(data, indent=2) + "\n"}, field=flag)
     print(f"{indent}wrote {path}")
 
 
@@ -68,19 +94,22 @@ def cmd_simulate(args: argparse.Namespace) -> int:
         raise InputError("--name", "a plain file name without '/'", args.name)
     rerun_mode = args.rerun if args.rerun is not None else f"save:{out / (args.name + '.rrd')}"
     if rerun_mode != "none":
-        parse_mode(rerun_mode)
+        kind, target = parse_mode(rerun_mode)
+        if kind == "save" and args.rerun is not None:
+            _check_out_file(target, "--rerun")
+    _check_out_file(args.summary_json, "--summary-json")
     experiment = Experiment(config, seed=args.seed)
     _check_out_dir(out)
     sink = None
-    if rerun_mode != "none":
-        sink = RerunSink(
-            rerun_mode,
-            fallback_path=out / (args.name + ".rrd"),
-            resolution_rad=experiment.encoder.resolution_rad,
-            notify=lambda msg: print(msg, file=sys.stderr),
-        )
     wall0 = time.perf_counter()
     try:
+        if rerun_mode != "none":
+            sink = RerunSink(
+                rerun_mode,
+                fallback_path=out / (args.name + ".rrd"),
+                resolution_rad=experiment.encoder.resolution_rad,
+                notify=lambda msg: print(msg, file=sys.stderr),
+            )
         record = experiment.run(sink=sink)
     except BaseException:
         if sink is not None:
@@ -129,7 +158,7 @@ def cmd_simulate(args: argparse.Namespace) -> int:
     if sink is not None and sink.kind == "save":
         print(f"  recording {sink.path} (open with: rerun {sink.path})")
     if args.summary_json:
-        _write_json(args.summary_json, summary, "  ")
+        _write_json(args.summary_json, summary, "  ", flag="--summary-json")
     if sink is not None and sink.kind == "serve":
         print("  serving the recording; press Ctrl-C to stop", flush=True)
         try:
@@ -159,6 +188,7 @@ def cmd_descriptors(args: argparse.Namespace) -> int:
     from rosdrill.io.record import load_run
     from rosdrill.sim.encoder import check_record
 
+    _check_out_file(args.json, "--json")
     record = check_record(load_run(args.run), f"{Path(args.run).stem}.json")
     result = describe(record, args.frequency_hz)
     data = result.as_dict()
@@ -248,10 +278,7 @@ def cmd_montecarlo(args: argparse.Namespace) -> int:
         except json.JSONDecodeError:
             params[key] = text
     settings = MonteCarloSettings(args.controller, tuple(sorted(params.items())), duration_s=args.duration_s)
-    if args.json:
-        parent = Path(args.json).resolve().parent
-        if not parent.is_dir() or not os.access(parent, os.W_OK):
-            raise InputError("--json", "a path in a writable directory", args.json)
+    _check_out_file(args.json, "--json")
 
     def progress(done: int, total: int) -> None:
         if done == total or done % max(1, total // 20) == 0:
@@ -291,6 +318,7 @@ def cmd_montecarlo(args: argparse.Namespace) -> int:
 def cmd_bench(args: argparse.Namespace) -> int:
     from rosdrill.scale.throughput import run_bench
 
+    _check_out_file(args.json, "--json")
     r = run_bench(n=args.n, threads=args.threads, quick=args.quick)
     print(
         f"rosdrill bench: rotor-steps (1e-5 s each) per second, N = {r['n']} batched on "
@@ -405,6 +433,7 @@ def build_parser() -> argparse.ArgumentParser:
     parser = _Parser(
         prog="rosdrill", description="Physics-simulated testbed for the Ros-Drill micro-injector."
     )
+    parser.add_argument("--version", action="version", version=f"rosdrill {_version()}")
     sub = parser.add_subparsers(dest="command", parser_class=_Parser, required=True)
 
     sim = sub.add_parser("simulate", help="run one closed-loop experiment and write the run file")
@@ -494,9 +523,16 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
+def _terminated(signum: int, frame: Any) -> None:
+    """SIGTERM unwinds like an interrupt, so partial output is removed on the way out."""
+    raise SystemExit(128 + signum)
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     parser = build_parser()
     args = parser.parse_args(argv)
+    if threading.current_thread() is threading.main_thread():
+        signal.signal(signal.SIGTERM, _terminated)
     try:
         return int(args.func(args))
     except InputError as exc:

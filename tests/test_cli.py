@@ -92,3 +92,67 @@ def test_failed_run_loses_nothing_already_written(tmp_path: Path) -> None:
     assert rosdrill("simulate", "--config", "bad.toml", "--out", "out", cwd=tmp_path).returncode == 2
     after = {p.name: hashlib.sha256(p.read_bytes()).hexdigest() for p in out.iterdir()}
     assert after == before
+
+
+def _tree(root: Path) -> dict[str, str]:
+    """Every file under root with its content hash: to prove nothing changed."""
+    return {
+        str(p.relative_to(root)): hashlib.sha256(p.read_bytes()).hexdigest()
+        for p in sorted(root.rglob("*"))
+        if p.is_file()
+    }
+
+
+@pytest.mark.parametrize(
+    ("args", "field"),
+    [
+        (("simulate", "--summary-json", "nowhere/s.json"), "--summary-json"),
+        (("simulate", "--summary-json", "runs"), "--summary-json"),
+        (("simulate", "--rerun", "save:runs"), "--rerun"),
+        (("simulate", "--rerun", "save:nowhere/deeper/x.rrd"), "--rerun"),
+        (("montecarlo", "--trials", "1", "--json", "."), "--json"),
+        (("descriptors", "runs/run.csv", "--json", "runs"), "--json"),
+        (("simulate", "--config", "short.toml"), "loop.duration_s"),
+    ],
+)
+def test_output_paths_and_short_runs_are_refused_before_any_work(
+    tmp_path: Path, args: tuple[str, ...], field: str
+) -> None:
+    """One line naming the flag, exit 2, the earlier run byte-identical, nothing created."""
+    assert rosdrill("simulate", "--rerun", "none", cwd=tmp_path).returncode == 0
+    (tmp_path / "short.toml").write_text("[loop]\nduration_s = 0.001\n")
+    before = _tree(tmp_path)
+    res = rosdrill(*args, cwd=tmp_path)
+    assert res.returncode == 2
+    lines = res.stderr.strip().splitlines()
+    assert len(lines) == 1 and lines[0].startswith(f"rosdrill: error: {field}: must be"), res.stderr
+    assert "Traceback" not in res.stderr
+    assert _tree(tmp_path) == before
+    assert not (tmp_path / "nowhere").exists()
+
+
+def test_version_is_printed(tmp_path: Path) -> None:
+    res = rosdrill("--version", cwd=tmp_path)
+    assert res.returncode == 0 and res.stdout.startswith("rosdrill ")
+
+
+def test_sigterm_during_simulate_leaves_no_partial_file(tmp_path: Path) -> None:
+    import signal
+    import time
+
+    (tmp_path / "long.toml").write_text("[loop]\nduration_s = 5.0\n")
+    proc = subprocess.Popen(
+        [sys.executable, "-m", "rosdrill", "simulate", "--config", "long.toml"],
+        cwd=tmp_path,
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+    )
+    deadline = time.monotonic() + 60
+    while not list((tmp_path / "runs").glob(".*.partial")) and time.monotonic() < deadline:
+        time.sleep(0.05)  # the recording has started
+    proc.send_signal(signal.SIGTERM)
+    _, err = proc.communicate(timeout=60)
+    assert proc.returncode == 128 + signal.SIGTERM, err
+    assert "Traceback" not in err
+    assert [p.name for p in (tmp_path / "runs").iterdir()] == []

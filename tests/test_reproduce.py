@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import json
 import math
+import os
 import subprocess
 import sys
 from pathlib import Path
@@ -32,7 +33,11 @@ def test_every_claim_writes_its_figure(reproduced: tuple[Path, dict[str, Any]]) 
     for claim in r["claims"].values():
         png = out / claim["figure"]
         assert png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+        umask = os.umask(0)
+        os.umask(umask)
+        assert png.stat().st_mode & 0o777 == 0o666 & ~umask  # like every other output file
     assert (out / "fig6.rrd").stat().st_size > 0
+    assert not [p.name for p in out.iterdir() if p.name.startswith(".")]
 
 
 def test_fig3_steps_at_delta_minus_a_and_minus_a(reproduced: tuple[Path, dict[str, Any]]) -> None:

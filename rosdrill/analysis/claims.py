@@ -10,7 +10,6 @@ from __future__ import annotations
 import json
 import math
 import os
-import tempfile
 from collections.abc import Callable
 from pathlib import Path
 from typing import Any
@@ -20,7 +19,7 @@ from numpy.typing import NDArray
 
 from rosdrill.analysis import closed_forms as analysis
 from rosdrill.analysis.descriptors import describe
-from rosdrill.io.record import EdgeEvents, RunRecord, write_files_atomically
+from rosdrill.io.record import EdgeEvents, RunRecord, temporary_sibling, write_files_atomically
 from rosdrill.sim.encoder import Encoder
 
 __all__ = ["CLAIMS", "reproduce_all"]
@@ -43,11 +42,16 @@ def _figure() -> Any:
 
 def _save(fig: Any, path: Path) -> str:
     """Save a figure atomically (temporary sibling, then rename)."""
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".png", dir=path.parent)
-    os.close(fd)
-    fig.savefig(tmp, dpi=110, bbox_inches="tight")
-    os.replace(tmp, path)
-    _figure().close(fig)
+    fd, tmp = temporary_sibling(path)  # mode 0666 less the umask, like every output
+    try:
+        with os.fdopen(fd, "wb") as fh:
+            fig.savefig(fh, format="png", dpi=110, bbox_inches="tight")
+        os.replace(tmp, path)
+    except BaseException:
+        tmp.unlink(missing_ok=True)
+        raise
+    finally:
+        _figure().close(fig)
     return path.name
 
 

@@ -268,7 +268,7 @@ def temporary_sibling(path: Path) -> tuple[int, Path]:
             continue
 
 
-def write_files_atomically(files: dict[Path, str]) -> None:
+def write_files_atomically(files: dict[Path, str], field: str = "--out") -> None:
     """Write every file to a temporary sibling first, then rename them all.
 
     Nothing is replaced unless every file was written in full; an existing file is
@@ -288,7 +288,7 @@ def write_files_atomically(files: dict[Path, str]) -> None:
         for tmp, _ in temps:
             tmp.unlink(missing_ok=True)
         target = next(iter(files)).parent if files else Path(".")
-        raise InputError("--out", f"a writable directory ({exc.strerror})", str(target)) from None
+        raise InputError(field, f"a writable directory ({exc.strerror})", str(target)) from None
 
 
 def _read_csv(path: Path) -> tuple[list[str], NDArray[np.float64]]:

@@ -96,17 +96,14 @@ class RerunSink:
             assert arg is not None
             self.path = Path(arg)
             parent = self.path.parent
-            if not parent.exists():
-                try:
-                    parent.mkdir(parents=True, exist_ok=True)
-                except OSError as exc:
-                    raise InputError(
-                        "--rerun", f"save:PATH with a writable directory ({exc.strerror})", str(self.path)
-                    ) from None
+            if self.path.is_dir():
+                raise InputError("--rerun", "save:PATH with PATH a file, not a directory", str(self.path))
+            if not parent.is_dir():
+                raise InputError("--rerun", "save:PATH in an existing directory", str(self.path))
             if not os.access(parent, os.W_OK):
                 raise InputError("--rerun", "save:PATH with a writable directory", str(self.path))
             # Written beside the target and renamed on close: no partial .rrd is left.
-            self._tmp = parent / f".{self.path.name}.partial"
+            self._tmp = parent / f".{self.path.name}.{os.getpid()}.partial"
             self.rec.save(str(self._tmp))
         elif kind == "spawn":
             self.rec.spawn()
@@ -114,7 +111,11 @@ class RerunSink:
             port = int(arg) if arg else None
             self.url = self.rec.serve_grpc(grpc_port=port) if port else self.rec.serve_grpc()
             notify(f"rerun: serving at {self.url} (connect with: rerun --connect {self.url})")
-        self._log_static()
+        try:
+            self._log_static()
+        except BaseException:  # interrupted while starting: leave no partial recording
+            self.abort()
+            raise
 
     def _log_static(self) -> None:
         rr = self._rr

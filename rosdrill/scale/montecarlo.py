@@ -12,7 +12,6 @@ from __future__ import annotations
 import math
 import os
 import time
-from concurrent.futures import ProcessPoolExecutor
 from dataclasses import dataclass
 from typing import Any
 
@@ -20,6 +19,7 @@ import numpy as np
 
 from rosdrill.analysis.outcome import judge
 from rosdrill.io.errors import InputError
+from rosdrill.scale.workers import process_pool
 from rosdrill.sim.control import make_controller
 from rosdrill.sim.encoder import Encoder
 from rosdrill.sim.loop import run_closed_loop
@@ -148,7 +148,7 @@ def run_montecarlo(
             if progress:
                 progress(len(runs), trials)
     else:
-        with ProcessPoolExecutor(max_workers=workers) as pool:
+        with process_pool(workers) as pool:
             for r in pool.map(_trial_star, jobs, chunksize=max(1, trials // (8 * workers))):
                 runs.append(r)
                 if progress:

@@ -44,7 +44,7 @@ import math
 import os
 import tomllib
 from collections.abc import Callable
-from concurrent.futures import ProcessPoolExecutor, as_completed
+from concurrent.futures import as_completed
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -52,6 +52,7 @@ from typing import Any
 import numpy as np
 
 from rosdrill.io.errors import InputError
+from rosdrill.scale.workers import process_pool
 
 __all__ = ["SweepSpec", "load_sweep", "run_sweep", "run_task"]
 
@@ -404,7 +405,7 @@ def run_sweep(
             for i, a in zip(todo, args, strict=True):
                 done(i, _task_entry(a))
         else:
-            with ProcessPoolExecutor(max_workers=min(nproc, len(todo))) as pool:
+            with process_pool(min(nproc, len(todo))) as pool:
                 futs = {pool.submit(_task_entry, a): i for i, a in zip(todo, args, strict=True)}
                 for f in as_completed(futs):
                     done(futs[f], f.result())
