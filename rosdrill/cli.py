@@ -41,6 +41,19 @@ def _fail(exc: InputError) -> int:
     return 2
 
 
+def _check_out_dir_creatable(out: Path) -> None:
+    """An output directory that exists and is writable, or can be made (checked, not made)."""
+    if out.exists():
+        if not out.is_dir() or not os.access(out, os.W_OK):
+            raise InputError("--out", "a writable directory", str(out))
+        return
+    parent = out.resolve().parent
+    while not parent.exists():
+        parent = parent.parent
+    if not parent.is_dir() or not os.access(parent, os.W_OK):
+        raise InputError("--out", "a directory that can be created (its parent is not writable)", str(out))
+
+
 def _check_out_dir(out: Path) -> None:
     try:
         out.mkdir(parents=True, exist_ok=True)
@@ -347,7 +360,7 @@ def cmd_sweep(args: argparse.Namespace) -> int:
 
     spec = load_sweep(args.sweep)
     out = Path(args.out)
-    _check_out_dir(out)
+    _check_out_dir_creatable(out)  # made by the sweep once every run has been checked
     t0 = time.perf_counter()
     summary = run_sweep(
         spec, out, scheduler=args.scheduler, workers=args.workers, progress=not args.no_progress

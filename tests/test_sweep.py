@@ -171,3 +171,53 @@ def test_bench_cli_reports_consistent_ratios(tmp_path: Path) -> None:
     assert r["batched_over_scalar"] == pytest.approx(r["batched_steps_per_s"] / r["scalar_steps_per_s"])
     assert r["batched_over_limit"] == pytest.approx(r["batched_steps_per_s"] / r["physics_limit_steps_per_s"])
     assert r["batched_over_scipy"] == pytest.approx(r["batched_steps_per_s"] / r["scipy_steps_per_s"])
+
+
+BAD_SWEEPS = {
+    "negative inertia": ("[fixed]\ninertia_kg_m2 = -1e-6\n", "fixed.inertia_kg_m2"),
+    "zero counts": ("[fixed]\ncounts_per_rev = 0\n", "fixed.counts_per_rev"),
+    "string amplitude": ('[fixed]\namplitude_deg = "0.2"\n', "fixed.amplitude_deg"),
+    "uniform of a string": (
+        '[vary]\noffset_over_resolution = {uniform = ["a", 1]}\n',
+        "vary.offset_over_resolution",
+    ),
+    "uniform of one value": (
+        "[vary]\noffset_over_resolution = {uniform = [0.1]}\n",
+        "vary.offset_over_resolution",
+    ),
+    "infinite duration": ("[sweep]\nduration_s = inf\n", "sweep.duration_s"),
+    "string gain": ('[fixed]\n"param.kp_V_per_rad" = "big"\n', "fixed.param.kp_V_per_rad"),
+    "unknown controller": ('[fixed]\ncontroller = "nope"\n', "fixed.controller"),
+}
+
+
+@pytest.mark.parametrize("case", sorted(BAD_SWEEPS))
+def test_a_bad_sweep_is_refused_before_anything_is_written(tmp_path: Path, case: str) -> None:
+    body, field = BAD_SWEEPS[case]
+    design = "random" if "{uniform" in body else "grid"
+    head = f'[sweep]\ndesign = "{design}"\nruns = 4\n' if "[sweep]" not in body else ""
+    (tmp_path / "s.toml").write_text(head + body.replace("[sweep]\n", f'[sweep]\ndesign = "{design}"\n'))
+    res = subprocess.run(
+        [sys.executable, "-m", "rosdrill", "sweep", "s.toml", "--out", "out", "--no-progress"],
+        cwd=tmp_path,
+        capture_output=True,
+        text=True,
+        timeout=120,
+    )
+    assert res.returncode == 2, res.stderr
+    lines = res.stderr.strip().splitlines()
+    assert len(lines) == 1 and lines[0].startswith(f"rosdrill: error: {field}: must be"), res.stderr
+    assert not (tmp_path / "out").exists()
+
+
+def test_a_bogus_scheduler_is_refused(tmp_path: Path) -> None:
+    (tmp_path / "s.toml").write_text('[sweep]\ndesign = "grid"\n[vary]\noffset_over_resolution = [0.5]\n')
+    res = subprocess.run(
+        [sys.executable, "-m", "rosdrill", "sweep", "s.toml", "--out", "out", "--scheduler", "bogus"],
+        cwd=tmp_path,
+        capture_output=True,
+        text=True,
+        timeout=120,
+    )
+    assert res.returncode == 2 and res.stderr.startswith("rosdrill: error: --scheduler: must be"), res.stderr
+    assert not (tmp_path / "out").exists()

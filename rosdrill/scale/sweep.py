@@ -42,6 +42,7 @@ import itertools
 import json
 import math
 import os
+import re
 import tomllib
 from collections.abc import Callable
 from concurrent.futures import as_completed
@@ -140,8 +141,8 @@ def load_sweep(path: str | Path) -> SweepSpec:
     if design == "random" and ints["runs"] < 1:
         raise InputError("sweep.runs", "an integer >= 1 for a random design", ints["runs"])
     duration = sw.get("duration_s", 0.2)
-    if isinstance(duration, bool) or not isinstance(duration, (int, float)) or not duration > 0:
-        raise InputError("sweep.duration_s", "> 0", duration)
+    if not _is_number(duration) or not duration > 0:
+        raise InputError("sweep.duration_s", "a finite number > 0", duration)
     fixed = dict(raw.get("fixed", {}))
     vary = dict(raw.get("vary", {}))
     for key in fixed:
@@ -163,6 +164,7 @@ def load_sweep(path: str | Path) -> SweepSpec:
             raise InputError(
                 f"vary.{key}", "{uniform = [lo, hi]}, {loguniform = [lo, hi]} or {choice = [...]}"
             )
+        _check_vary(design, key, spec)
     return SweepSpec(
         design,
         ints["runs"],
@@ -176,11 +178,87 @@ def load_sweep(path: str | Path) -> SweepSpec:
     )
 
 
+def _is_number(x: Any) -> bool:
+    return isinstance(x, (int, float)) and not isinstance(x, bool) and math.isfinite(x)
+
+
+def _check_vary(design: str, key: str, spec: Any) -> None:
+    """The form of one [vary] entry: the numbers it needs, in a usable order."""
+    field = f"vary.{key}"
+    if isinstance(spec, dict) and set(spec) == {"linspace"}:
+        arg = spec["linspace"]
+        ok = isinstance(arg, list) and len(arg) == 3 and all(_is_number(x) for x in arg[:2])
+        if not ok or isinstance(arg[2], bool) or not isinstance(arg[2], int) or arg[2] < 1:
+            raise InputError(field, "{linspace = [lo, hi, n]} with finite lo, hi and an integer n >= 1", arg)
+        return
+    if design == "grid":
+        return
+    kind, arg = next(iter(spec.items()))
+    if kind == "choice":
+        if not isinstance(arg, list) or not arg:
+            raise InputError(field, "{choice = [...]} with at least one value", arg)
+        return
+    ok = isinstance(arg, list) and len(arg) == 2 and all(_is_number(x) for x in arg) and arg[0] < arg[1]
+    if not ok or (kind == "loguniform" and not arg[0] > 0):
+        low = "0 < lo < hi" if kind == "loguniform" else "lo < hi"
+        raise InputError(field, f"{{{kind} = [lo, hi]}} with finite numbers, {low}", arg)
+
+
 def _values(key: str, spec: Any) -> list[Any]:
     if isinstance(spec, dict):
         lo, hi, num = spec["linspace"]
         return list(np.linspace(float(lo), float(hi), int(num)))
     return list(spec)
+
+
+_RUN_CHECKS: dict[str, tuple[str, Any]] = {
+    "amplitude_deg": ("a finite number >= 0", lambda v: _is_number(v) and v >= 0),
+    "frequency_hz": ("a finite number > 0", lambda v: _is_number(v) and v > 0),
+    "counts_per_rev": (
+        "a positive integer",
+        lambda v: isinstance(v, int) and not isinstance(v, bool) and v > 0,
+    ),
+    "offset_over_resolution": ("a number in (0, 1)", lambda v: _is_number(v) and 0 < v < 1),
+    "controller": ("a controller name (a string)", lambda v: isinstance(v, str)),
+    **{f"{k}_factor": ("a finite number > 0", lambda v: _is_number(v) and v > 0) for k in PLANT_KEYS},
+}
+
+
+def validate_rows(spec: SweepSpec, rows: list[dict[str, Any]]) -> None:
+    """Every run's parameters checked before anything runs or is written.
+
+    A value is named by where it came from (``fixed.KEY`` or ``vary.KEY``); plant
+    values go through the plant's own validator, controller names and parameters
+    through the controller registry (one controller built per distinct parameter set).
+    """
+    from rosdrill.sim.control import make_controller
+    from rosdrill.sim.plant import check_plant_parameters
+
+    def where(key: str) -> str:
+        return f"vary.{key}" if key in spec.vary else f"fixed.{key}" if key in spec.fixed else key
+
+    seen: set[str] = set()
+    for row in rows:
+        for key, (allowed, ok) in _RUN_CHECKS.items():
+            if key in row and not ok(row[key]):
+                raise InputError(where(key), allowed, row[key])
+        plant = {k: row[k] for k in PLANT_KEYS if k in row}
+        try:
+            check_plant_parameters(plant)
+        except InputError as exc:
+            key = exc.field.split(".", 1)[1]
+            raise InputError(where(key), exc.allowed, exc.got) from None
+        params = {k[6:]: v for k, v in row.items() if k.startswith("param.")}
+        signature = repr((row["controller"], sorted(params.items())))
+        if signature not in seen:
+            seen.add(signature)
+            try:
+                make_controller(str(row["controller"]), **params)
+            except InputError as exc:
+                key = exc.field.removeprefix("controller.params.")
+                raise InputError(
+                    where(f"param.{key}") if key != exc.field else where("controller"), exc.allowed, exc.got
+                ) from None
 
 
 def expand_design(spec: SweepSpec) -> list[dict[str, Any]]:
@@ -210,9 +288,7 @@ def expand_design(spec: SweepSpec) -> list[dict[str, Any]]:
         if "offset_over_resolution" not in row:
             # Offsets drawn per run from its own seeded generator when not a swept parameter.
             row["offset_over_resolution"] = float(np.random.default_rng([spec.seed, i]).uniform(0.0, 1.0))
-        f = row["offset_over_resolution"]
-        if not 0.0 < float(f) < 1.0:
-            raise InputError("offset_over_resolution", "in (0, 1) for every run", f)
+    validate_rows(spec, rows)
     return rows
 
 
@@ -322,6 +398,20 @@ def _write_parquet(rows: Any, path: Path) -> None:
     os.replace(tmp, path)
 
 
+def _connect(scheduler: str) -> Any:
+    """A client of the running Dask scheduler at ``scheduler`` (tcp://HOST:PORT)."""
+    if not re.fullmatch(r"(tcp|tls|inproc|ucx)://[^\s/]+(:\d+)?", scheduler):
+        raise InputError("--scheduler", "the address of a running Dask scheduler, tcp://HOST:PORT", scheduler)
+    from distributed import Client
+
+    try:
+        return Client(scheduler, timeout="10s")
+    except (OSError, ValueError, TimeoutError) as exc:
+        raise InputError(
+            "--scheduler", f"the address of a running Dask scheduler ({exc})", scheduler
+        ) from None
+
+
 def run_sweep(
     spec: SweepSpec,
     out_dir: Path,
@@ -334,9 +424,6 @@ def run_sweep(
     """Run the missing tasks of the sweep into out_dir; return a summary."""
     import pandas as pd
 
-    out_dir.mkdir(parents=True, exist_ok=True)
-    parts = out_dir / "parts"
-    parts.mkdir(exist_ok=True)
     manifest = out_dir / "sweep.json"
     if manifest.exists():
         old = json.loads(manifest.read_text())
@@ -346,8 +433,12 @@ def run_sweep(
                 "an empty directory or one holding this same sweep (its sweep.json differs)",
                 str(out_dir),
             )
-    rows = expand_design(spec)
+    rows = expand_design(spec)  # every run checked before anything is written
     tasks = make_tasks(rows, spec.batch_size)
+    client = _connect(scheduler) if scheduler else None
+    out_dir.mkdir(parents=True, exist_ok=True)
+    parts = out_dir / "parts"
+    parts.mkdir(exist_ok=True)
     from rosdrill.io.record import write_files_atomically
 
     write_files_atomically(
@@ -382,15 +473,7 @@ def run_sweep(
             on_task_done(i)
 
     args = [(tasks[i], spec.duration_s, spec.judge_cycles, 1, spec.seed) for i in todo]
-    if scheduler:
-        from distributed import Client
-
-        try:
-            client = Client(scheduler, timeout="10s")
-        except OSError as exc:
-            raise InputError(
-                "--scheduler", f"the address of a running Dask scheduler ({exc})", scheduler
-            ) from None
+    if client is not None:
         try:
             futures = {client.submit(_task_entry, a, pure=False): i for i, a in zip(todo, args, strict=True)}
             from distributed import as_completed as dask_completed
