@@ -60,19 +60,24 @@ def load_dataset(path: str | Path) -> Dataset:
             d = loadmat(str(path))
         except Exception as exc:  # scipy raises several types on a bad file
             raise InputError("RUN", f"a readable MATLAB file ({exc})", str(path)) from None
-        for key in ("t", "qm", "vir", "gtau"):
-            if key not in d:
-                raise InputError(f"{path.name}: {key}", "present (EMPS signals t, qm, vir, gtau)")
-        t = np.ravel(d["t"]).astype(float)
+        signals = {key: _mat_signal(path, d, key) for key in ("t", "qm", "vir", "gtau")}
+        t = signals["t"]
+        for key in ("qm", "vir"):
+            if len(signals[key]) != len(t):
+                raise InputError(f"{path.name}: {key}", f"as long as t ({len(t)} samples)", len(signals[key]))
+        gtau = signals["gtau"]
+        if len(gtau) != 1 or not gtau[0] > 0:
+            raise InputError(f"{path.name}: gtau", "one drive gain > 0 (N/V)", gtau.tolist()[:3])
+        qg = _mat_signal(path, d, "qg") if "qg" in d else None
         ds = Dataset(
             path.name,
             t,
-            np.ravel(d["vir"]).astype(float),
-            np.ravel(d["qm"]).astype(float),
-            float(np.ravel(d["gtau"])[0]),
+            signals["vir"],
+            signals["qm"],
+            float(gtau[0]),
             "slide",
             zoh=False,
-            reference=np.ravel(d["qg"]).astype(float) if "qg" in d else None,
+            reference=qg if qg is not None and len(qg) == len(t) else None,
             differentiator="central",
             meta={"source": "EMPS .mat"},
         )
@@ -101,6 +106,19 @@ def load_dataset(path: str | Path) -> Dataset:
         )
     _check_dataset(ds)
     return ds
+
+
+def _mat_signal(path: Path, d: dict[str, Any], key: str) -> F64:
+    """One EMPS signal as a float vector: present, numeric, finite."""
+    if key not in d:
+        raise InputError(f"{path.name}: {key}", "present (EMPS signals t, qm, vir, gtau)")
+    try:
+        out = np.ravel(np.asarray(d[key], dtype=np.float64))
+    except (TypeError, ValueError):
+        raise InputError(f"{path.name}: {key}", "a numeric array") from None
+    if not len(out) or not np.all(np.isfinite(out)):
+        raise InputError(f"{path.name}: {key}", "a non-empty array of finite numbers")
+    return out
 
 
 def _check_dataset(ds: Dataset) -> None:

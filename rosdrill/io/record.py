@@ -343,6 +343,9 @@ def _read_sidecar(json_path: Path) -> dict[str, Any]:
         raise InputError(f"{json_path.name}: format", repr(FORMAT), side["format"])
     if side["counts_per_rev"] <= 0:
         raise InputError(f"{json_path.name}: counts_per_rev", "a positive integer", side["counts_per_rev"])
+    kt = side["torque_per_volt_Nm_per_V"]
+    if not (math.isfinite(kt) and kt > 0):
+        raise InputError(f"{json_path.name}: torque_per_volt_Nm_per_V", "a finite number > 0", kt)
     offset = side.get("offset_angle_rad")
     delta = 2 * math.pi / side["counts_per_rev"]
     if offset is not None:
