@@ -76,6 +76,14 @@ def _check_out_file(path: str | None, flag: str) -> None:
         raise InputError(flag, "a path in an existing directory", path)
     if not os.access(parent, os.W_OK) or (p.exists() and not os.access(p, os.W_OK)):
         raise InputError(flag, "a path in a writable directory", path)
+    from rosdrill.io.record import temporary_sibling
+
+    try:  # the probe a permission bit cannot answer (/proc, a read-only mount, a full disk)
+        fd, probe = temporary_sibling(p)
+        os.close(fd)
+        probe.unlink()
+    except OSError as exc:
+        raise InputError(flag, f"a path in a writable directory ({exc.strerror})", path) from None
 
 
 def _write_json(path: str, data: Any, indent: str = "", flag: str = "--json") -> None:
@@ -131,15 +139,18 @@ def cmd_simulate(args: argparse.Namespace) -> int:
     wall = time.perf_counter() - wall0
     try:
         summary = experiment.summary(record)  # judged before anything is written
-        paths = record.save(out / args.name)
-    except InputError:
+        summary["wall_time_s"] = wall
+        summary["simulated_s"] = float(record.time_s[-1] + record.sample_period_s)
+        extra = {}
+        if args.summary_json:  # written with the run files, all or nothing
+            extra[Path(args.summary_json)] = (json.dumps(summary, indent=2) + "\n", "--summary-json")
+        paths = record.save(out / args.name, extra=extra)
+    except BaseException:
         if sink is not None:
             sink.abort()
         raise
     if sink is not None:
         sink.close()
-    summary["wall_time_s"] = wall
-    summary["simulated_s"] = float(record.time_s[-1] + record.sample_period_s)
     print(
         f"rosdrill simulate: {summary['simulated_s']:.3f} s simulated in {wall:.2f} s wall "
         f"(controller {config.controller}, seed {experiment.seed})"
@@ -170,8 +181,6 @@ def cmd_simulate(args: argparse.Namespace) -> int:
     print("  wrote " + ", ".join(str(p) for p in paths))
     if sink is not None and sink.kind == "save":
         print(f"  recording {sink.path} (open with: rerun {sink.path})")
-    if args.summary_json:
-        _write_json(args.summary_json, summary, "  ", flag="--summary-json")
     if sink is not None and sink.kind == "serve":
         print("  serving the recording; press Ctrl-C to stop", flush=True)
         try:

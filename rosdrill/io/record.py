@@ -218,8 +218,12 @@ class RunRecord:
             side["edges_file"] = edges_file
         return side
 
-    def save(self, stem: str | Path) -> list[Path]:
-        """Write NAME.csv, NAME.json (and NAME.edges.csv) atomically; return the paths."""
+    def save(self, stem: str | Path, extra: dict[Path, tuple[str, str]] | None = None) -> list[Path]:
+        """Write NAME.csv, NAME.json (and NAME.edges.csv) atomically; return the paths.
+
+        ``extra``: more files written in the same all-or-nothing step, path -> (text,
+        the field a failure to write it is reported under).
+        """
         if self.n_drills is not None:
             raise ValueError("an N-drill record is saved one drill at a time: record.drill(i).save(...)")
         stem = Path(stem)
@@ -240,7 +244,11 @@ class RunRecord:
                 }
             )
         files[json_path] = json.dumps(self.sidecar(edges_name), indent=2, sort_keys=False) + "\n"
-        write_files_atomically(files)
+        fields = {}
+        for path, (text, name) in (extra or {}).items():
+            files[path] = text
+            fields[path] = name
+        write_files_atomically(files, fields=fields)
         return list(files)
 
 
@@ -268,27 +276,33 @@ def temporary_sibling(path: Path) -> tuple[int, Path]:
             continue
 
 
-def write_files_atomically(files: dict[Path, str], field: str = "--out") -> None:
+def write_files_atomically(
+    files: dict[Path, str], field: str = "--out", fields: dict[Path, str] | None = None
+) -> None:
     """Write every file to a temporary sibling first, then rename them all.
 
     Nothing is replaced unless every file was written in full; an existing file is
-    only ever replaced whole.
+    only ever replaced whole. A failure is reported under ``fields[path]`` for the path
+    that failed, else ``field``.
     """
     temps: list[tuple[Path, Path]] = []
+    current = next(iter(files)) if files else Path(".")
     try:
         for path, text in files.items():
+            current = path
             path.parent.mkdir(parents=True, exist_ok=True)
             fd, tmp_name = temporary_sibling(path)
             temps.append((tmp_name, path))
             with os.fdopen(fd, "w", encoding="utf-8", newline="\n") as fh:
                 fh.write(text)
         for tmp, target_path in temps:
+            current = target_path
             os.replace(tmp, target_path)
     except OSError as exc:
         for tmp, _ in temps:
             tmp.unlink(missing_ok=True)
-        target = next(iter(files)).parent if files else Path(".")
-        raise InputError(field, f"a writable directory ({exc.strerror})", str(target)) from None
+        name = (fields or {}).get(current, field)
+        raise InputError(name, f"a path in a writable directory ({exc.strerror})", str(current)) from None
 
 
 def _read_csv(path: Path) -> tuple[list[str], NDArray[np.float64]]:

@@ -107,7 +107,10 @@ class LoopSettings:
         d = self.duration_s
         if isinstance(d, bool) or not isinstance(d, (int, float)) or not (math.isfinite(d) and d > 0):
             raise InputError("loop.duration_s", "a finite number > 0", d)
-        return max(1, round(d / period_s))
+        n = round(d / period_s)
+        if n < 2:
+            raise InputError("loop.duration_s", f"at least two control periods ({2 * period_s:g} s)", d)
+        return n
 
 
 @dataclass
