@@ -154,6 +154,9 @@ def parse_config(raw: dict[str, Any], base_dir: Path | None = None) -> Experimen
         path = Path(cfg.model)
         cfg.model = base_dir / path if not path.is_absolute() and base_dir is not None else path
     plant = {k: v for k, v in raw.get("plant", {}).items() if k in OVERRIDABLE}
+    for key, value in plant.items():  # one value per run; the plant checks the range
+        if not _is_number(value):
+            raise InputError(f"plant.{key}", "a finite number", value)
     cfg.plant_overrides = {k: float(v) for k, v in check_plant_parameters(plant).items()}
     return cfg
 

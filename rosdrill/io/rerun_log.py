@@ -104,16 +104,18 @@ class RerunSink:
                 raise InputError("--rerun", "save:PATH with a writable directory", str(self.path))
             # Written beside the target and renamed on close: no partial .rrd is left.
             self._tmp = parent / f".{self.path.name}.{os.getpid()}.partial"
-            self.rec.save(str(self._tmp))
-        elif kind == "spawn":
-            self.rec.spawn()
-        else:
-            port = int(arg) if arg else None
-            self.url = self.rec.serve_grpc(grpc_port=port) if port else self.rec.serve_grpc()
-            notify(f"rerun: serving at {self.url} (connect with: rerun --connect {self.url})")
-        try:
+        try:  # interrupted while starting (even inside save): leave no partial recording
+            if kind == "save":
+                assert self._tmp is not None
+                self.rec.save(str(self._tmp))
+            elif kind == "spawn":
+                self.rec.spawn()
+            else:
+                port = int(arg) if arg else None
+                self.url = self.rec.serve_grpc(grpc_port=port) if port else self.rec.serve_grpc()
+                notify(f"rerun: serving at {self.url} (connect with: rerun --connect {self.url})")
             self._log_static()
-        except BaseException:  # interrupted while starting: leave no partial recording
+        except BaseException:
             self.abort()
             raise
 

@@ -243,6 +243,9 @@ def validate_rows(spec: SweepSpec, rows: list[dict[str, Any]]) -> None:
             if key in row and not ok(row[key]):
                 raise InputError(where(key), allowed, row[key])
         plant = {k: row[k] for k in PLANT_KEYS if k in row}
+        for key, value in plant.items():  # one number per run; the plant checks the range
+            if not _is_number(value):
+                raise InputError(where(key), "a finite number", value)
         try:
             check_plant_parameters(plant)
         except InputError as exc:

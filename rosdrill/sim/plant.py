@@ -99,6 +99,8 @@ def check_plant_parameters(
                 arr = np.broadcast_to(arr, (n,))
             except ValueError:
                 raise InputError(f"{section}.{name}", f"one value or {n} values (one per drill)") from None
+        if arr.size == 0 or arr.ndim > 1:
+            raise InputError(f"{section}.{name}", f"{allowed}, or one per drill", value)
         ok = np.isfinite(arr) & (arr > bound if op == ">" else arr >= bound)
         if not np.all(ok):
             raise InputError(f"{section}.{name}", allowed, float(arr.ravel()[np.argmin(ok.ravel())]))
