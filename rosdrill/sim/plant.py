@@ -368,10 +368,6 @@ class Plant:
             integrator=_INTEGRATORS.get(int(m.opt.integrator), str(m.opt.integrator)),
         )
 
-    def inertia_kg_m2(self) -> float:
-        """Drill 0's joint-space inertia (the mass-matrix entry of its joint, armature included)."""
-        return float(self._inertia(self.model, self.data, self.drives[0])[0])
-
     # -- state -------------------------------------------------------------------------
     def reset(self, angle_rad: float = 0.0, velocity_rad_s: float = 0.0) -> None:
         for m, d, drv in zip(self.models, self.datas, self.drives, strict=True):
