@@ -54,13 +54,25 @@ def _check_out_dir_creatable(out: Path) -> None:
         raise InputError("--out", "a directory that can be created (its parent is not writable)", str(out))
 
 
-def _check_out_dir(out: Path) -> None:
+def _check_out_dir(out: Path) -> list[Path]:
+    """Make the output directory (and its parents); return the ones this call created."""
+    missing = [p for p in [out, *out.parents] if not p.exists()]
     try:
         out.mkdir(parents=True, exist_ok=True)
     except OSError as exc:
         raise InputError("--out", f"a directory that can be created ({exc.strerror})", str(out)) from None
     if not out.is_dir() or not os.access(out, os.W_OK):
         raise InputError("--out", "a writable directory", str(out))
+    return missing
+
+
+def _remove_empty(created: list[Path]) -> None:
+    """Undo `_check_out_dir` after a failure: remove the directories it made, if still empty."""
+    for d in created:  # deepest first
+        try:
+            d.rmdir()
+        except OSError:
+            return
 
 
 def _check_out_file(path: str | None, flag: str) -> None:
@@ -120,7 +132,7 @@ def cmd_simulate(args: argparse.Namespace) -> int:
             _check_out_file(target, "--rerun")
     _check_out_file(args.summary_json, "--summary-json")
     experiment = Experiment(config, seed=args.seed)
-    _check_out_dir(out)
+    created = _check_out_dir(out)
     sink = None
     wall0 = time.perf_counter()
     try:
@@ -135,6 +147,7 @@ def cmd_simulate(args: argparse.Namespace) -> int:
     except BaseException:
         if sink is not None:
             sink.abort()
+        _remove_empty(created)
         raise
     wall = time.perf_counter() - wall0
     try:
@@ -148,6 +161,7 @@ def cmd_simulate(args: argparse.Namespace) -> int:
     except BaseException:
         if sink is not None:
             sink.abort()
+        _remove_empty(created)
         raise
     if sink is not None:
         sink.close()
@@ -175,6 +189,12 @@ def cmd_simulate(args: argparse.Namespace) -> int:
         f"(ideal (Δ-2a)/2 = {summary['ideal_bias_deg']:+.4f})"
     )
     print(f"  command peak     = {summary['command_peak_V']:.2f} V")
+    if summary["a_enc_counts"] == 0:
+        print(
+            "rosdrill simulate: warning: the encoder reading never changed in the judged cycles "
+            "(A_enc 0): the stroke is below one resolution step, so the run says nothing about it",
+            file=sys.stderr,
+        )
     warnings = record.metadata.get("mujoco_warnings") or {}
     if warnings:
         print(f"  MuJoCo warnings: {warnings}")
@@ -405,8 +425,7 @@ def cmd_calibrate(args: argparse.Namespace) -> int:
     t0 = time.perf_counter()
     result = calibrate(args.run, validate=args.validate, nominal=nominal)
     wall = time.perf_counter() - t0
-    _check_out_dir(out)
-    write_report(result, out)
+    write_report(result, out)  # every file made first; out created only then
     report = result.public()
     print(
         f"rosdrill calibrate: {args.run}"

@@ -9,6 +9,7 @@ import numpy as np
 from rosdrill import case
 from rosdrill.analysis.outcome import judge
 from rosdrill.config import ExperimentConfig
+from rosdrill.io.errors import InputError
 from rosdrill.io.record import RunRecord
 from rosdrill.io.units import deg_to_rad, rad_to_deg
 from rosdrill.sim.control import make_controller
@@ -31,6 +32,13 @@ class Experiment:
         self.config = config
         self.seed = seed if seed is not None else (config.seed if config.seed is not None else 0)
         self.plant = MujocoPlant(config.model, overrides=config.plant_overrides or None)
+        if self.plant.joint_type != "hinge":
+            self.plant.close()
+            raise InputError(
+                "plant.model",
+                "a model whose driven joint is a hinge (the encoder counts an angle, per revolution)",
+                f"a {self.plant.joint_type} joint",
+            )
         control_substeps(config.control_rate_hz, self.plant.parameters.timestep_s)
         self.reference = SinusoidReference(deg_to_rad(config.amplitude_deg), config.frequency_hz)
         rng = np.random.default_rng(self.seed)

@@ -23,7 +23,7 @@ from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
-from hypothesis import HealthCheck, given, settings
+from hypothesis import HealthCheck, Phase, given, settings
 from hypothesis import strategies as st
 
 from rosdrill.cli import main
@@ -38,10 +38,10 @@ FUZZ = settings(
 
 
 def _tree(root: Path) -> dict[str, str]:
+    """Every file (by content hash) and every directory under root."""
     return {
-        str(p.relative_to(root)): hashlib.sha256(p.read_bytes()).hexdigest()
+        str(p.relative_to(root)): hashlib.sha256(p.read_bytes()).hexdigest() if p.is_file() else "dir"
         for p in sorted(root.rglob("*"))
-        if p.is_file()
     }
 
 
@@ -74,7 +74,12 @@ def _check(args: list[str], setup: Callable[[Path], None], allowed_new: Callable
             assert after == before, sorted(set(after) ^ set(before))
         else:
             new = [p for p in after if p not in before or after[p] != before[p]]
-            stray = [p for p in new if not allowed_new(p)]
+            files = [p for p in new if after[p] != "dir" and allowed_new(p)]
+            stray = [
+                p
+                for p in new
+                if not (allowed_new(p) if after[p] != "dir" else any(f.startswith(p + "/") for f in files))
+            ]
             assert not stray, stray
         assert not [p for p in after if ".partial" in p or p.endswith(".tmp")], after
 
@@ -324,3 +329,104 @@ def test_output_paths_of_every_command(command: str, path: str, rerun: str) -> N
         args = ["descriptors", "r/run.csv", "--json", path]
         outputs = (path,)
     _check(args, setup, lambda p: p in outputs)
+
+
+# -- montecarlo flags -------------------------------------------------------------------
+FLAG_VALUES = st.sampled_from(["1", "2", "0", "-1", "0.5", "x", "", "nan", "inf", "1e9"])
+
+
+@FUZZ
+@given(
+    controller=st.sampled_from(["pid", "dwell-amplitude", "adaptive-steps", "bogus", ""]),
+    trials=st.sampled_from(["1", "2", "0", "-3", "x", "1.5"]),
+    seed=st.sampled_from(["0", "7", "-1", "x", "1e3"]),
+    duration=st.sampled_from(["0.02", "0.02", "0.0", "-1", "1e-9", "nan", "inf", "x"]),
+    params=st.lists(
+        st.tuples(st.sampled_from(["kp_V_per_rad", "gain", "kd_V_s_per_rad", "x"]), FLAG_VALUES), max_size=2
+    ),
+    json_out=st.sampled_from([None, "mc.json"]),
+)
+def test_montecarlo_on_generated_flags(
+    controller: str,
+    trials: str,
+    seed: str,
+    duration: str,
+    params: list[tuple[str, str]],
+    json_out: str | None,
+) -> None:
+    args = ["montecarlo", "--controller", controller, "--trials", trials, "--seed", seed]
+    args += ["--workers", "1", "--duration-s", duration]
+    for name, value in params:
+        args += ["--param", f"{name}={value}"]
+    if json_out:
+        args += ["--json", json_out]
+    _check(args, lambda root: None, lambda p: p == json_out)
+
+
+# -- calibrate inputs -------------------------------------------------------------------
+def _calibration_csv(n: int, cols: list[str], bad_row: int, bad_col: int, bad_cell: str) -> bytes:
+    """A plausible two-tone run with angle_ref_rad, one cell replaced where bad_row >= 0."""
+    rows = []
+    for i in range(n):
+        theta = 3e-3 * math.sin(i / 5) + 1e-3 * math.sin(i / 37)
+        values = {
+            "time_s": f"{i * 1e-4:.6g}",
+            "command_V": f"{0.5 * math.cos(i / 5) + 0.2 * math.cos(i / 37):.6g}",
+            "encoder_counts": str(math.floor((theta + 7e-4) / 1.5707963e-3)),
+            "angle_ref_rad": f"{theta:.9g}",
+        }
+        cells = [values[c] for c in cols]
+        if i == bad_row:
+            cells[bad_col % len(cells)] = bad_cell
+        rows.append(",".join(cells))
+    return (",".join(cols) + "\n" + "\n".join(rows) + "\n").encode()
+
+
+@st.composite
+def calibration_runs(draw: st.DrawFn) -> dict[str, Any]:
+    """How to make a run with angle_ref_rad (mostly plausible), its sidecar, and the flags."""
+    rnd = draw(st.randoms(use_true_random=False))
+    n = _mostly(rnd, 3000, [0, 10, 1500])
+    cols = _mostly(
+        rnd,
+        ["time_s", "command_V", "encoder_counts", "angle_ref_rad"],
+        [["time_s", "command_V", "encoder_counts"], ["time_s", "command_V", "angle_ref_rad"]],
+    )
+    bad_row = draw(st.integers(-1, max(n - 1, -1))) if rnd.random() < 0.25 else -1
+    side = {
+        "format": _mostly(rnd, "rosdrill-run/1", ["x"]),
+        "counts_per_rev": _mostly(rnd, 4000, [0, "4000", -1]),
+        "torque_per_volt_Nm_per_V": _mostly(rnd, 0.012, [0, -0.1, "a", math.inf]),
+        "description": "",
+    }
+    flags: list[str] = []
+    if rnd.random() < 0.3:
+        nominal = ["inertia,viscous_damping", "bogus", "", "inertia,,x", "encoder_hysteresis"]
+        flags += ["--nominal", rnd.choice(nominal)]
+    if rnd.random() < 0.2:
+        flags += ["--validate", rnd.choice(["r.csv", "missing.csv", "."])]
+    flags += ["--report", _mostly(rnd, "cal", [".", "exists.txt", "nowhere/deeper/cal", "/proc/cal"])]
+    return {
+        "n": n,
+        "cols": cols,
+        "bad_row": bad_row,
+        "bad_col": draw(st.integers(0, 3)),
+        "bad_cell": draw(CELLS),
+        "side": json.dumps(side),
+        "flags": flags,
+    }
+
+
+@settings(FUZZ, max_examples=30, phases=[Phase.explicit, Phase.generate])  # a shrink costs minutes
+@given(run=calibration_runs())
+def test_calibrate_on_generated_runs(run: dict[str, Any]) -> None:
+    csv = _calibration_csv(run["n"], run["cols"], run["bad_row"], run["bad_col"], run["bad_cell"])
+
+    def setup(root: Path) -> None:
+        (root / "r.csv").write_bytes(csv)
+        (root / "r.json").write_text(run["side"])
+        (root / "exists.txt").write_text("keep me\n")
+
+    flags = run["flags"]
+    report = flags[flags.index("--report") + 1]
+    _check(["calibrate", "r.csv", *flags], setup, lambda p: p.startswith(report.rstrip("/") + "/"))

@@ -192,6 +192,36 @@ def _mean_counts_from_edges(
     return area / (t1 - t0)
 
 
+def _fft_peak_hz(time_s: NDArray[np.float64], signal: NDArray[np.float64]) -> tuple[float, float] | None:
+    """The FFT peak of a signal and the bin width, or None where it does not oscillate."""
+    y = signal - signal.mean()
+    n = len(y)
+    if n < 8 or not np.any(y):
+        return None
+    spec = np.abs(np.fft.rfft(y * np.hanning(n)))
+    spec[0] = 0.0
+    freqs = np.fft.rfftfreq(n, float(time_s[1] - time_s[0]))
+    return float(freqs[int(np.argmax(spec))]), float(freqs[1])
+
+
+def _check_given_frequency(record: RunRecord, freq: float, field: str) -> None:
+    """Refuse a given frequency that is not the run's: the reconstruction would be meaningless.
+
+    The run's own frequency is the FFT peak of the reference (else of the counts); the
+    given one must lie within 5 % of it, or within two FFT bins for a short run.
+    """
+    signal = record.reference_rad if record.reference_rad is not None else record.encoder_counts
+    peak = _fft_peak_hz(record.time_s, np.asarray(signal, dtype=np.float64))
+    if peak is None:
+        return
+    f_run, df = peak
+    if abs(freq - f_run) > max(0.05 * f_run, 2 * df):
+        which = "reference" if record.reference_rad is not None else "encoder counts"
+        raise InputError(
+            field, f"the run's own frequency within 5 % (its {which} peak at about {f_run:.4g} Hz)", freq
+        )
+
+
 def _frequency(record: RunRecord, frequency_hz: float | None, field: str) -> tuple[float, str]:
     """The oscillation frequency: given, else estimated from the reference, else the counts."""
     t, dt = record.time_s, record.sample_period_s
@@ -199,6 +229,7 @@ def _frequency(record: RunRecord, frequency_hz: float | None, field: str) -> tup
         if not (math.isfinite(frequency_hz) and frequency_hz > 0):
             raise InputError(field, "> 0", frequency_hz)
         freq, source = float(frequency_hz), "given"
+        _check_given_frequency(record, freq, field)
     elif record.reference_rad is not None and np.ptp(record.reference_rad) > 0:
         freq, source = estimate_frequency(t, record.reference_rad), "reference"
     else:

@@ -474,6 +474,11 @@ def calibrate(
     ds.meta["path"] = str(run)
     vds = None
     if validate is not None:
-        vds = load_dataset(validate)
+        try:
+            vds = load_dataset(validate)
+        except InputError as exc:
+            if exc.field not in ("run", "RUN"):
+                raise
+            raise InputError("--validate", exc.allowed, exc.got) from None
         vds.meta["path"] = str(validate)
     return calibrator.fit(ds, vds).result_

@@ -17,6 +17,7 @@ import mujoco
 
 from rosdrill.identify.effects import describe_units
 from rosdrill.identify.library import EFFECTS
+from rosdrill.io.errors import InputError
 from rosdrill.sim.plant import DEFAULT_MODEL_PATH, asset_path
 
 if TYPE_CHECKING:
@@ -67,5 +68,19 @@ def calibrated_spec(result: CalibrationResult) -> mujoco.MjSpec:
 
 
 def calibrated_mjcf(result: CalibrationResult) -> str:
-    """The calibrated model as MJCF text (`calibrated_spec`, then ``to_xml``)."""
-    return str(calibrated_spec(result).to_xml())
+    """The calibrated model as MJCF text (`calibrated_spec`, then ``to_xml``).
+
+    Raises `InputError` naming the run where the fitted values are not a physical
+    model (a non-positive inertia, say): MuJoCo refuses to compile them.
+    """
+    spec = calibrated_spec(result)
+    try:
+        return str(spec.to_xml())
+    except ValueError as exc:
+        fitted = ", ".join(f"{k} {v:.4g}" for k, v in result.parameters.items())
+        reason = str(exc).replace("Error: ", "").splitlines()[0]
+        raise InputError(
+            result.run,
+            "a run that identifies a physical model (MuJoCo compiles the fitted values)",
+            f"{reason}; fitted {fitted}",
+        ) from None

@@ -2,8 +2,8 @@
 
 from __future__ import annotations
 
+import io
 import json
-import os
 from pathlib import Path
 from typing import Any
 
@@ -17,7 +17,14 @@ from rosdrill.identify.mjcf import calibrated_mjcf
 __all__ = ["public_report", "write_report"]
 
 
-def _figures(result: CalibrationResult, out: Path) -> list[str]:
+def _png(fig: Any) -> bytes:
+    buf = io.BytesIO()
+    fig.savefig(buf, format="png", dpi=100, bbox_inches="tight")
+    return buf.getvalue()
+
+
+def _figures(result: CalibrationResult) -> dict[str, bytes]:
+    """The report's figures, rendered in memory: name -> PNG bytes."""
     import matplotlib
 
     matplotlib.use("Agg")
@@ -26,7 +33,7 @@ def _figures(result: CalibrationResult, out: Path) -> list[str]:
     prob = result.problem
     hist = result.history
     assert prob is not None
-    names = []
+    names: dict[str, bytes] = {}
     fig, axes = plt.subplots(2, 1, figsize=(9, 6))
     t = np.arange(len(hist[0].y_held))
     axes[0].plot(t, hist[0].y_held, "k", lw=0.6, label="measured torque (filtered)")
@@ -42,10 +49,8 @@ def _figures(result: CalibrationResult, out: Path) -> list[str]:
     axes[1].plot(t, hist[-1].residual_held, lw=0.5, label="residual, calibrated")
     axes[1].set_xlabel("decimated sample")
     axes[1].legend(fontsize=8)
-    p = out / "residual.png"
-    fig.savefig(p, dpi=100, bbox_inches="tight")
+    names["residual.png"] = _png(fig)
     plt.close(fig)
-    names.append(p.name)
     # Evidence: residual of the model before each step against the added effect's signature.
     for k, step in enumerate(result.steps):
         if step["effect"] == "encoder_hysteresis" or step.get("action") == "removed" or k + 1 >= len(hist):
@@ -72,10 +77,8 @@ def _figures(result: CalibrationResult, out: Path) -> list[str]:
             f"step {k + 1}: {step['effect']} (held-out error {before.error_held:.3f} % -> "
             f"{step['held_out_error']:.3f} %)"
         )
-        p = out / f"step{k + 1}_{step['effect']}.png"
-        fig.savefig(p, dpi=100, bbox_inches="tight")
+        names[f"step{k + 1}_{step['effect']}.png"] = _png(fig)
         plt.close(fig)
-        names.append(p.name)
     return names
 
 
@@ -85,26 +88,25 @@ def public_report(result: CalibrationResult) -> dict[str, Any]:
 
 
 def write_report(result: CalibrationResult, out: Path) -> list[Path]:
-    """report.json, report.md, figures and calibrated.xml into out (atomically per file)."""
+    """report.json, report.md, figures and calibrated.xml into out, all or nothing.
+
+    Every file is made in memory first (the MJCF is compiled, which refuses a fitted
+    model that is not physical); only then is out created and the files renamed in.
+    """
     from rosdrill.io.record import write_files_atomically
 
-    out.mkdir(parents=True, exist_ok=True)
-    tmpdir = out / ".figures.partial"
-    tmpdir.mkdir(exist_ok=True)
-    figs = _figures(result, tmpdir)
+    xml = calibrated_mjcf(result)
+    figs = _figures(result)
     pub = public_report(result)
-    pub["figures"] = figs
-    md = _markdown(pub)
-    files = {
+    pub["figures"] = list(figs)
+    files: dict[Path, str | bytes] = {
         out / "report.json": json.dumps(pub, indent=2, default=float) + "\n",
-        out / "report.md": md,
-        out / "calibrated.xml": calibrated_mjcf(result),
+        out / "report.md": _markdown(pub),
+        out / "calibrated.xml": xml,
+        **{out / name: data for name, data in figs.items()},
     }
-    write_files_atomically(files)
-    for f in figs:
-        os.replace(tmpdir / f, out / f)
-    tmpdir.rmdir()
-    return list(files) + [out / f for f in figs]
+    write_files_atomically(files, "--report")
+    return list(files)
 
 
 def _markdown(r: dict[str, Any]) -> str:

@@ -28,6 +28,7 @@ import math
 import os
 import secrets
 import warnings
+from collections.abc import Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -277,7 +278,7 @@ def temporary_sibling(path: Path) -> tuple[int, Path]:
 
 
 def write_files_atomically(
-    files: dict[Path, str], field: str = "--out", fields: dict[Path, str] | None = None
+    files: Mapping[Path, str | bytes], field: str = "--out", fields: dict[Path, str] | None = None
 ) -> None:
     """Write every file to a temporary sibling first, then rename them all.
 
@@ -293,8 +294,12 @@ def write_files_atomically(
             path.parent.mkdir(parents=True, exist_ok=True)
             fd, tmp_name = temporary_sibling(path)
             temps.append((tmp_name, path))
-            with os.fdopen(fd, "w", encoding="utf-8", newline="\n") as fh:
-                fh.write(text)
+            if isinstance(text, bytes):
+                with os.fdopen(fd, "wb") as fb:
+                    fb.write(text)
+            else:
+                with os.fdopen(fd, "w", encoding="utf-8", newline="\n") as fh:
+                    fh.write(text)
         for tmp, target_path in temps:
             current = target_path
             os.replace(tmp, target_path)
@@ -327,6 +332,8 @@ def _read_csv(path: Path) -> tuple[list[str], NDArray[np.float64]]:
 
 def _run_paths(path: str | Path) -> tuple[Path, Path]:
     path = Path(path)
+    if not path.name or path.is_dir():
+        raise InputError("run", "an existing NAME.csv run file", str(path))
     if path.suffix == ".json":
         path = path.with_suffix(".csv")
     elif path.suffix != ".csv":
@@ -420,7 +427,55 @@ def _read_edges(path: Path, side: dict[str, Any]) -> EdgeEvents | None:
         raise InputError(side["edges_file"], "columns time_s,counts_after,direction")
     if not e_data.size:
         return EdgeEvents()
+    _check_edge_rows(side["edges_file"], e_data)
     return EdgeEvents(e_data[:, 0].copy(), e_data[:, 1].astype(np.int64), e_data[:, 2].astype(np.int64))
+
+
+def _check_edge_rows(name: str, data: NDArray[np.float64]) -> None:
+    """Each edge row on its own and chained to the one before (row numbers count the header)."""
+    t, after, direction = data[:, 0], data[:, 1], data[:, 2]
+    checks = [
+        ("time_s", ~np.isfinite(t), "finite"),
+        ("direction", ~np.isin(direction, (-1.0, 1.0)), "+1 or -1"),
+        ("counts_after", after != np.round(after), "an integer"),
+    ]
+    for column, bad, allowed in checks:
+        if bad.any():
+            row = int(np.argmax(bad))
+            raise InputError(f"{name}: {column} (row {row + 2})", allowed, data[row].tolist())
+    back = np.flatnonzero(np.diff(t) < 0)
+    if back.size:
+        raise InputError(f"{name}: time_s (row {int(back[0]) + 3})", "non-decreasing", float(t[back[0] + 1]))
+    chain = np.flatnonzero(np.diff(after) != direction[1:])
+    if chain.size:
+        k = int(chain[0]) + 1
+        raise InputError(
+            f"{name}: row {k + 2}",
+            "counts_after = the previous row's counts_after + direction",
+            f"{after[k - 1]:g} then {after[k]:g} with direction {direction[k]:+g}",
+        )
+
+
+def check_edges_against_counts(record: RunRecord, name: str) -> None:
+    """The edges must reproduce the sampled counts: each sample reads the last edge's count.
+
+    A sample at or after an edge reads its ``counts_after``; a sample before the first
+    edge reads ``counts_after - direction`` of that edge.
+    """
+    e = record.edges
+    if e is None or not len(e) or record.n_drills is not None:
+        return
+    idx = np.searchsorted(e.time_s, record.time_s, side="right") - 1
+    expected = np.where(idx >= 0, e.counts_after[np.maximum(idx, 0)], e.counts_after[0] - e.direction[0])
+    bad = np.flatnonzero(expected != record.encoder_counts)
+    if bad.size:
+        j = int(bad[0])
+        raise InputError(
+            name,
+            "edges that reproduce encoder_counts (each sample reads the count after the last edge)",
+            f"{bad.size} samples disagree, the first at time_s {record.time_s[j]:.9g} "
+            f"(counts {int(record.encoder_counts[j])}, edges give {int(expected[j])})",
+        )
 
 
 def load_run(path: str | Path, *, check_steps: bool = True) -> RunRecord:
@@ -434,7 +489,7 @@ def load_run(path: str | Path, *, check_steps: bool = True) -> RunRecord:
     csv_path, json_path = _run_paths(path)
     side = _read_sidecar(json_path)
     cols = _read_channels(csv_path, check_steps)
-    return RunRecord(
+    record = RunRecord(
         time_s=cols["time_s"].copy(),
         command_V=cols["command_V"].copy(),
         encoder_counts=cols["encoder_counts"].astype(np.int64),
@@ -449,3 +504,5 @@ def load_run(path: str | Path, *, check_steps: bool = True) -> RunRecord:
         model=side.get("model"),
         metadata=side.get("metadata", {}),
     )
+    check_edges_against_counts(record, side.get("edges_file", ""))
+    return record

@@ -442,6 +442,8 @@ def run_sweep(
     out_dir.mkdir(parents=True, exist_ok=True)
     parts = out_dir / "parts"
     parts.mkdir(exist_ok=True)
+    for stale in [*out_dir.glob(".*.partial"), *parts.glob(".*.partial")]:
+        stale.unlink(missing_ok=True)  # a write cut short by a kill; redone below
     from rosdrill.io.record import write_files_atomically
 
     write_files_atomically(
