@@ -10,6 +10,16 @@ from scipy.integrate import solve_ivp
 from scipy.linalg import expm
 from scipy.optimize import brentq
 
+from rosdrill.analysis.exact import fit_sinusoid, zoh_coulomb_response, zoh_rotor_response
+
+__all__ = [
+    "coulomb_stick_peak",
+    "fit_sinusoid",
+    "zoh_coulomb_response",
+    "zoh_rotor_angle_at",
+    "zoh_rotor_response",
+]
+
 
 def coulomb_stick_peak(
     torque: Callable[[float], float],
@@ -77,31 +87,6 @@ def coulomb_stick_peak(
     return float(np.max(np.abs(th_all))), t_all, th_all
 
 
-def zoh_rotor_response(
-    commands_V: np.ndarray,
-    period_s: float,
-    inertia: float,
-    viscous: float,
-    torque_per_volt: float,
-) -> tuple[np.ndarray, np.ndarray]:
-    """Exact angle and speed at the sample instants of J th'' + b th' = kt u, u held.
-
-    Exact discretisation x_{k+1} = Phi x_k + Gamma u_k with [Phi Gamma] from the
-    matrix exponential of the augmented system; from rest.
-    """
-    a = np.array([[0.0, 1.0, 0.0], [0.0, -viscous / inertia, torque_per_volt / inertia], [0.0, 0.0, 0.0]])
-    e = expm(a * period_s)
-    phi, gamma = e[:2, :2], e[:2, 2]
-    x = np.zeros(2)
-    th = np.empty(len(commands_V) + 1)
-    om = np.empty(len(commands_V) + 1)
-    th[0], om[0] = 0.0, 0.0
-    for k, u in enumerate(commands_V):
-        x = phi @ x + gamma * u
-        th[k + 1], om[k + 1] = x
-    return th, om
-
-
 def zoh_rotor_angle_at(
     t: float, x0: np.ndarray, t0: float, u: float, inertia: float, viscous: float, torque_per_volt: float
 ) -> float:
@@ -112,11 +97,3 @@ def zoh_rotor_angle_at(
     w0 = x0[1]
     # w(t) = g/c + (w0 - g/c) e^{-c tau};  th = th0 + g/c tau + (w0 - g/c)(1 - e^{-c tau})/c
     return float(x0[0] + g / c * tau + (w0 - g / c) * (-math.expm1(-c * tau)) / c)
-
-
-def fit_sinusoid(t: np.ndarray, y: np.ndarray, omega: float) -> tuple[float, float]:
-    """Amplitude and phase (rad) of y ~ A sin(omega t + phi) + polynomial drift (deg 2)."""
-    tc = t - t.mean()
-    basis = np.column_stack([np.sin(omega * t), np.cos(omega * t), np.ones_like(t), tc, tc**2])
-    coef, *_ = np.linalg.lstsq(basis, y, rcond=None)
-    return float(math.hypot(coef[0], coef[1])), float(math.atan2(coef[1], coef[0]))

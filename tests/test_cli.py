@@ -155,4 +155,4 @@ def test_sigterm_during_simulate_leaves_no_partial_file(tmp_path: Path) -> None:
     _, err = proc.communicate(timeout=60)
     assert proc.returncode == 128 + signal.SIGTERM, err
     assert "Traceback" not in err
-    assert [p.name for p in (tmp_path / "runs").iterdir()] == []
+    assert not (tmp_path / "runs").exists()  # made by this run, removed with what it held

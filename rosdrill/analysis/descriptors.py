@@ -229,7 +229,8 @@ def _frequency(record: RunRecord, frequency_hz: float | None, field: str) -> tup
         if not (math.isfinite(frequency_hz) and frequency_hz > 0):
             raise InputError(field, "> 0", frequency_hz)
         freq, source = float(frequency_hz), "given"
-        _check_given_frequency(record, freq, field)
+        if freq * dt < 0.5:
+            _check_given_frequency(record, freq, field)
     elif record.reference_rad is not None and np.ptp(record.reference_rad) > 0:
         freq, source = estimate_frequency(t, record.reference_rad), "reference"
     else:
