@@ -46,13 +46,8 @@ from rosdrill.sim.encoder import Encoder  # noqa: E402
 from rosdrill.sim.loop import run_closed_loop  # noqa: E402
 from rosdrill.sim.plant import DEFAULT_MODEL_PATH, MujocoPlant  # noqa: E402
 from rosdrill.sim.reference import SinusoidReference  # noqa: E402
-from tests.reference_models import (  # noqa: E402
-    coulomb_stick_peak,
-    fit_sinusoid,
-    zoh_coulomb_response,
-    zoh_rotor_angle_at,
-    zoh_rotor_response,
-)
+from rosdrill.analysis.exact import fit_sinusoid, zoh_coulomb_response, zoh_rotor_response  # noqa: E402
+from tests.reference_models import coulomb_stick_peak, zoh_rotor_angle_at  # noqa: E402
 
 DELTA = case.RESOLUTION_RAD
 RATE_HZ = case.CONTROL_RATE_HZ
@@ -232,8 +227,10 @@ def main(argv: list[str] | None = None) -> int:
         print(
             f"| {r['integrator']}, {r['timestep_s']:g} s | {r['creep_delta']:.1e} Δ | "
             f"{100 * r['stick_slip_error']:+.3f} % | {r['forced500_amplitude_error']:+.1e} / "
-            f"{r['forced500_phase_error_deg']:+.1e}° | {100 * r['forced500_coulomb_amplitude_error']:+.3f} % / "
-            f"{r['forced500_coulomb_stroke_error_delta']:+.4f} Δ / {r['forced500_coulomb_phase_error_deg']:+.3f}° | "
+            f"{r['forced500_phase_error_deg']:+.1e}° | "
+            f"{100 * r['forced500_coulomb_amplitude_error']:+.3f} % / "
+            f"{r['forced500_coulomb_stroke_error_delta']:+.4f} Δ / "
+            f"{r['forced500_coulomb_phase_error_deg']:+.3f}° | "
             f"{r['edge_time_error_s']:.1e} s | {r['wall_s_per_sim_s']:.3f} | "
             f"{'yes' if r['passes'] else 'no'} |"
         )

@@ -7,7 +7,6 @@ from collections.abc import Callable
 
 import numpy as np
 from scipy.integrate import solve_ivp
-from scipy.linalg import expm
 from scipy.optimize import brentq
 
 from rosdrill.analysis.exact import fit_sinusoid, zoh_coulomb_response, zoh_rotor_response
