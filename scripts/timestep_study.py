@@ -41,12 +41,12 @@ ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
 from rosdrill import case  # noqa: E402
+from rosdrill.analysis.exact import fit_sinusoid, zoh_coulomb_response, zoh_rotor_response  # noqa: E402
 from rosdrill.sim.control import make_controller  # noqa: E402
 from rosdrill.sim.encoder import Encoder  # noqa: E402
 from rosdrill.sim.loop import run_closed_loop  # noqa: E402
 from rosdrill.sim.plant import DEFAULT_MODEL_PATH, MujocoPlant  # noqa: E402
 from rosdrill.sim.reference import SinusoidReference  # noqa: E402
-from rosdrill.analysis.exact import fit_sinusoid, zoh_coulomb_response, zoh_rotor_response  # noqa: E402
 from tests.reference_models import coulomb_stick_peak, zoh_rotor_angle_at  # noqa: E402
 
 DELTA = case.RESOLUTION_RAD
