@@ -134,15 +134,17 @@ class VectorisedOne:
     def __init__(self, controller: Any) -> None:
         self.controller = controller
         self._one = False
+        self._out = np.zeros(1)
 
     def reset(self, context: LoopContext, n: int) -> None:
         self._one = n == 1
         self.controller.reset(context)
 
     def step(self, time_s: float, measured_angle_rad: F64, reference_rad: float, edges: EdgeEvents) -> F64:
+        """The commands; for one drill a (1,) array that the next call overwrites."""
         if self._one:
-            u = self.controller.step(time_s, float(measured_angle_rad[0]), reference_rad, edges)
-            return np.array([u], dtype=np.float64)
+            self._out[0] = self.controller.step(time_s, float(measured_angle_rad[0]), reference_rad, edges)
+            return self._out
         return np.asarray(
             self.controller.step(time_s, measured_angle_rad, reference_rad, edges), dtype=np.float64
         )

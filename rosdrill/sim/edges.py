@@ -171,8 +171,13 @@ def step_edges(
         if written == 0:
             return counts, (_EMPTY_F, _EMPTY_I, _EMPTY_I, _EMPTY_I)
         if written <= cap:
-            t, after, direction, drill = (b[:written].copy() for b in bufs)
-            return counts, (t, after, direction, drill)  # type: ignore[return-value]
+            t, after, direction, drill = bufs
+            return counts, (
+                t[:written].copy(),
+                after[:written].copy(),
+                direction[:written].copy(),
+                drill[:written].copy(),
+            )
         cap = written
 
 

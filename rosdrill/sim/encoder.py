@@ -163,6 +163,8 @@ class Encoder:
         edges, ordered by drill and time (none where ``edges`` is False: no capture timer).
         """
         n = theta.shape[1]
+        if n == 1 and self._quiet_step(theta, omega, int(count0[0])):
+            return count0, NO_EDGES
         if self._per_drill is None or self._per_drill[0].shape[0] != n:
             a = np.ascontiguousarray(
                 np.broadcast_to(np.asarray(self.offset_angle_rad, dtype=np.float64), (n,))
@@ -179,6 +181,24 @@ class Encoder:
         if not len(t):
             return counts, NO_EDGES
         return counts, EdgeEvents(t, after, direction, drill=drill)
+
+    def _quiet_step(self, theta: F64, omega: F64, count0: int) -> bool:
+        """One drill, no turn and no count change in any of the steps: nothing to time.
+
+        The common case of a period (about three in four at 500 Hz), decided in plain
+        floats before the edge kernel is called; the same test the kernel starts with.
+        """
+        a = float(self.offset_angle_rad)  # type: ignore[arg-type]
+        half = float(self.hysteresis_rad) / 2  # type: ignore[arg-type]
+        delta = self.resolution_rad
+        w = omega[:, 0].tolist()
+        for j in range(len(w) - 1):
+            if w[j] * w[j + 1] <= 0.0:
+                return False
+        end = float(theta[-1, 0])
+        up = math.floor((end + a - half) / delta)
+        down = math.floor((end + a + half) / delta)
+        return min(max(count0, up), down) == count0
 
     def edges_in_step(
         self,

@@ -414,26 +414,39 @@ class Plant:
         before every step (a command chain, joint torques), from ``time_s`` on.
         """
         h = float(self.model.opt.timestep)
+        if self._pool is None:  # one chunk: no closure, no dispatch
+            self._advance_chunk(0, command_V, n_sub, theta_out, omega_out, time_s, hook, h)
+            return
+        self._each(lambda i: self._advance_chunk(i, command_V, n_sub, theta_out, omega_out, time_s, hook, h))
 
-        def work(i: int) -> None:
-            m, d, sl, drv = self.models[i], self.datas[i], self.slices[i], self.drives[i]
-            part = command_V[sl]
-            d.ctrl[drv.actuator] = part
-            # One drill: scalar reads (the same values, a tenth of the cost of slices).
-            q, v, col = (drv.qpos.start, drv.dof.start, sl.start) if sl.stop - sl.start == 1 else (-1, -1, -1)
-            qpos, qvel = d.qpos, d.qvel
+    def _advance_chunk(
+        self,
+        i: int,
+        command_V: F64,
+        n_sub: int,
+        theta_out: F64,
+        omega_out: F64,
+        time_s: float,
+        hook: StepHook | None,
+        h: float,
+    ) -> None:
+        m, d, sl, drv = self.models[i], self.datas[i], self.slices[i], self.drives[i]
+        part = command_V[sl]
+        d.ctrl[drv.actuator] = part
+        qpos, qvel = d.qpos, d.qvel
+        if sl.stop - sl.start == 1 and hook is None:  # one drill: scalar reads, a tenth of the cost
+            q, v, col = drv.qpos.start, drv.dof.start, sl.start
             for j in range(n_sub):
-                if hook is not None:
-                    hook.before_step(m, d, sl, drv, time_s + j * h, part)
                 mujoco.mj_step(m, d)
-                if q >= 0:
-                    theta_out[j, col] = qpos[q]
-                    omega_out[j, col] = qvel[v]
-                else:
-                    theta_out[j, sl] = qpos[drv.qpos]
-                    omega_out[j, sl] = qvel[drv.dof]
-
-        self._each(work)
+                theta_out[j, col] = qpos[q]
+                omega_out[j, col] = qvel[v]
+            return
+        for j in range(n_sub):
+            if hook is not None:
+                hook.before_step(m, d, sl, drv, time_s + j * h, part)
+            mujoco.mj_step(m, d)
+            theta_out[j, sl] = qpos[drv.qpos]
+            omega_out[j, sl] = qvel[drv.dof]
 
     def step_bare(self, n_steps: int) -> None:
         """Physics only (the throughput limit): n_steps mj_step on every chunk, in parallel."""
