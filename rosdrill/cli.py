@@ -363,22 +363,33 @@ def cmd_bench(args: argparse.Namespace) -> int:
     _check_out_file(args.json, "--json")
     r = run_bench(n=args.n, threads=args.threads, quick=args.quick)
     print(
-        f"rosdrill bench: rotor-steps (1e-5 s each) per second, N = {r['n']} batched on "
-        f"{r['threads']} threads, "
-        f"{r['machine']['cpu_count']} cores"
+        f"rosdrill bench: simulated drill-seconds per wall second, timestep {r['timestep_s']:g} s, "
+        f"N = {r['n']} batched on {r['threads']} threads, {r['machine']['cpu_count']} cores"
     )
-    print(f"  scalar closed loop (N = 1)        {r['scalar_steps_per_s']:12.3e}")
-    print(f"  batched closed loop (N = {r['n']})   {r['batched_steps_per_s']:12.3e}")
-    print(f"  physics limit (bare mj_step)      {r['physics_limit_steps_per_s']:12.3e}")
-    print(f"  scipy solve_ivp closed loop       {r['scipy_steps_per_s']:12.3e}")
-    sp = r["spread"]
-    print(
-        f"  (median of {r['repeats']}; ranges: scalar {sp['scalar'][0]:.3g}-{sp['scalar'][1]:.3g}, batched "
-        f"{sp['batched'][0]:.3g}-{sp['batched'][1]:.3g}, limit {sp['limit'][0]:.3g}-{sp['limit'][1]:.3g})"
-    )
-    print(f"  batched / scalar  = {r['batched_over_scalar']:7.1f}   (target >= 10)")
-    print(f"  batched / limit   = {r['batched_over_limit']:7.2f}   (target >= 0.5)")
-    print(f"  batched / scipy   = {r['batched_over_scipy']:7.0f}   (target >= 100)")
+    rows = [
+        ("scalar closed loop (N = 1)", "scalar", "scalar_sim_s_per_s"),
+        (f"batched closed loop (N = {r['n']})", "batched", "batched_sim_s_per_s"),
+        ("physics limit (bare mj_step)", "physics_limit", "physics_limit_sim_s_per_s"),
+        ("scipy solve_ivp closed loop", "scipy", "scipy_sim_s_per_s"),
+    ]
+    for label, name, key in rows:
+        acc = r["accuracy"][name]
+        check = (
+            f"500 Hz check: amplitude {acc['amplitude_error']:+.2e}, phase {acc['phase_error_deg']:+.3f} deg"
+        )
+        if r[key] is None:
+            print(f"  {label:<34} FAILS the accuracy check, not timed ({check})")
+            continue
+        lo, hi = r["spread"][name]
+        print(f"  {label:<34} {r[key]:10.4g}  (range {lo:.4g}-{hi:.4g}; {check})")
+    for label, key, target in [
+        ("batched / scalar", "batched_over_scalar", ">= 10"),
+        ("batched / limit ", "batched_over_limit", ">= 0.6"),
+        ("batched / scipy ", "batched_over_scipy", ">= 100"),
+    ]:
+        value = "n/a (a loop failed its check)" if r[key] is None else f"{r[key]:9.2f}"
+        print(f"  {label} = {value}   (target {target})")
+    print(f"  median of {r['repeats']} runs each, interleaved")
     if args.json:
         _write_json(args.json, r, "  ")
     return 0

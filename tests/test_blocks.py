@@ -28,6 +28,26 @@ def test_delay_stage_is_a_whole_step_shift_per_drill() -> None:
         np.testing.assert_array_equal(out[:, i], expected)
 
 
+def test_a_fractional_delay_gives_each_step_the_exact_mean_of_the_delayed_command() -> None:
+    """tau = 1.6 steps: each step's output is the mean over the step of u(t - tau), u held
+    per step (the exact integral of the piecewise-constant shifted signal)."""
+    h, tau = 2.5e-5, 4e-5
+    stage = DelayStage(tau)
+    stage.reset(1, h)
+    u = np.random.default_rng(1).normal(size=30)
+    out = np.array([float(stage.apply(np.array([x]), slice(0, 1))[0]) for x in u])
+
+    def held(t: float) -> float:  # u(t) with u_j held over [j h, (j + 1) h), zero before
+        j = math.floor(t / h + 1e-12)
+        return 0.0 if j < 0 else float(u[j])
+
+    for n in range(len(u)):
+        lo, hi = n * h - tau, (n + 1) * h - tau
+        edges = sorted({lo, hi, *[j * h for j in range(math.ceil(lo / h), math.floor(hi / h) + 1)]})
+        mean = sum(held(0.5 * (a + b)) * (b - a) for a, b in zip(edges, edges[1:], strict=False)) / h
+        assert abs(out[n] - mean) < 1e-12, n
+
+
 def test_clip_stage_clips_symmetrically() -> None:
     stage = ClipStage(3.2)
     stage.reset(2, 1e-5)

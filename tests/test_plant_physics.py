@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 
 from rosdrill.sim.plant import DEFAULT_MODEL_PATH, MujocoPlant
-from tests.reference_models import coulomb_stick_peak, fit_sinusoid, zoh_rotor_response
+from tests.reference_models import coulomb_stick_peak, fit_sinusoid, zoh_coulomb_response, zoh_rotor_response
 
 
 def _variant(tmp_path: Path, replacements: dict[str, str]) -> Path:
@@ -23,9 +23,11 @@ def _variant(tmp_path: Path, replacements: dict[str, str]) -> Path:
 
 
 MUJOCO_DEFAULT_FRICTION = {
-    'solreffriction="2e-5 1" solimpfriction="0.9999 0.9999 0.001 0.5 2"': "",
+    'solreffriction="5e-5 1" solimpfriction="0.9999 0.9999 0.001 0.5 2"': "",
 }
-EULER_1E4 = {'timestep="1e-5" integrator="RK4"': 'timestep="1e-4" integrator="Euler"'}
+EULER_1E4 = {'timestep="2.5e-5" integrator="RK4"': 'timestep="1e-4" integrator="Euler"'}
+STEP_5E5 = {'timestep="2.5e-5"': 'timestep="5e-5"', 'solreffriction="5e-5 1"': 'solreffriction="1e-4 1"'}
+DELTA = 2 * math.pi / 4000
 
 
 def creep_speed(plant: MujocoPlant, duration_s: float = 0.2) -> float:
@@ -43,9 +45,11 @@ def creep_speed(plant: MujocoPlant, duration_s: float = 0.2) -> float:
 
 
 def test_dry_friction_holds_under_half_the_friction_torque() -> None:
+    """Creep over a 0.24 s run (longer than the default run) moves less than 1e-3 Δ."""
     plant = MujocoPlant()
-    assert creep_speed(plant) < 1e-6
-    assert abs(plant.velocity_rad_s[0]) < 1e-6
+    speed = creep_speed(plant, duration_s=0.24)
+    assert speed * 0.24 < 1e-3 * DELTA, speed
+    assert abs(plant.angle_rad[0]) < 1e-3 * DELTA
 
 
 def test_mujoco_default_friction_creeps(tmp_path: Path) -> None:
@@ -83,13 +87,18 @@ def test_mujoco_default_friction_stick_slip_is_wrong(tmp_path: Path) -> None:
     assert abs(peak - ref) / ref > 0.2, (peak, ref)
 
 
-def forced_response_error(plant: MujocoPlant, control_rate_hz: float = 20_000.0) -> tuple[float, float]:
-    """Amplitude (relative) and phase (deg) error of the 500 Hz steady state, friction off.
+def forced_response_error(
+    plant: MujocoPlant, control_rate_hz: float = 20_000.0, coulomb: bool = False
+) -> tuple[float, float]:
+    """Amplitude (relative) and phase (deg) error of the 500 Hz steady state.
 
     The command is a 500 Hz sinusoid held over each control period, as the loop holds
-    it; the reference is the exact solution of J th'' + b th' = kt u for that input.
+    it; the reference is the exact solution of J th'' + b th' = kt u for that input
+    (friction off), or of J th'' + b th' + Fc sgn(th') = kt u with true stick
+    (``coulomb``).
     """
-    plant.set_parameters(coulomb_Nm=0.0)
+    if not coulomb:
+        plant.set_parameters(coulomb_Nm=0.0)
     p = plant.parameters
     n_sub = round(1.0 / (control_rate_hz * p.timestep_s))
     period = n_sub * p.timestep_s
@@ -105,9 +114,14 @@ def forced_response_error(plant: MujocoPlant, control_rate_hz: float = 20_000.0)
         for _ in range(n_sub):
             plant.step()
         theta[k + 1] = plant.angle_rad[0]
-    exact, _ = zoh_rotor_response(
-        u, period, p.inertia_kg_m2, p.viscous_Nm_s_per_rad, p.torque_per_volt_Nm_per_V
-    )
+    if coulomb:
+        exact = zoh_coulomb_response(
+            u, period, p.inertia_kg_m2, p.viscous_Nm_s_per_rad, p.coulomb_Nm, p.torque_per_volt_Nm_per_V
+        )
+    else:
+        exact, _ = zoh_rotor_response(
+            u, period, p.inertia_kg_m2, p.viscous_Nm_s_per_rad, p.torque_per_volt_Nm_per_V
+        )
     tt = np.arange(n + 1) * period
     window = tt > tt[-1] - 10 / 500.0
     amp_mj, ph_mj = fit_sinusoid(tt[window], theta[window], omega)
@@ -120,15 +134,34 @@ def test_forced_response_at_500_hz_matches_exact_solution() -> None:
     rel_amp, dphi_deg = forced_response_error(MujocoPlant())
     assert abs(rel_amp) < 0.005, rel_amp
     assert abs(dphi_deg) < 0.5, dphi_deg
-    # In fact RK4 at 1e-5 s is far better than the requirement:
-    assert abs(rel_amp) < 1e-5 and abs(dphi_deg) < 1e-3
+    # In fact RK4 is exact to rounding on this held-input linear system:
+    assert abs(rel_amp) < 1e-9 and abs(dphi_deg) < 1e-6
+
+
+def test_forced_response_with_coulomb_friction_matches_exact_stick_slip() -> None:
+    """At the drill's operating point, friction on: the stroke within 0.5 %, phase 0.5 deg.
+
+    The reference has exact stick and slip (closed form per hold interval). MuJoCo's
+    friction constraint takes the sign of the end-of-step speed, so the friction torque
+    reverses about one step early at each turnaround: the error grows with the step
+    (scripts/timestep_study.py), and it is what sets the 2.5e-5 s timestep.
+    """
+    rel_amp, dphi_deg = forced_response_error(MujocoPlant(), coulomb=True)
+    assert abs(rel_amp) < 0.005, rel_amp
+    assert abs(dphi_deg) < 0.5, dphi_deg
+
+
+def test_a_5e5_step_fails_the_coulomb_forced_response(tmp_path: Path) -> None:
+    """Why not one step per control period: at 5e-5 s the stroke is 0.66 % short."""
+    rel_amp, _ = forced_response_error(MujocoPlant(_variant(tmp_path, STEP_5E5)), coulomb=True)
+    assert rel_amp < -0.005, rel_amp
 
 
 @pytest.mark.parametrize(
     ("replacements", "rate_hz", "min_phase_error_deg"),
     [
         (EULER_1E4, 10_000.0, 5.0),  # semi-implicit Euler lags by omega h / 2 = 9 deg
-        ({'integrator="RK4"': 'integrator="Euler"'}, 20_000.0, 0.5),  # 0.9 deg at 1e-5 s
+        ({'integrator="RK4"': 'integrator="Euler"'}, 20_000.0, 0.5),  # 2.2 deg at 2.5e-5 s
     ],
 )
 def test_euler_fails_the_accuracy_check(

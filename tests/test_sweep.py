@@ -160,17 +160,30 @@ def test_bench_cli_reports_consistent_ratios(tmp_path: Path) -> None:
     )
     assert res.returncode == 0, res.stderr
     r = json.loads(out.read_text())
-    for key in (
-        "scalar_steps_per_s",
-        "batched_steps_per_s",
-        "physics_limit_steps_per_s",
-        "scipy_steps_per_s",
-    ):
-        assert math.isfinite(r[key]) and r[key] > 0, key  # every loop ran and was timed
+    assert r["unit"] == "simulated drill-seconds per wall second"
+    loops = {"scalar": "scalar", "batched": "batched", "physics_limit": "physics_limit", "scipy": "scipy"}
+    for name in loops:
+        acc = r["accuracy"][name]
+        # the gate is the stated one, and every loop of this model passes it
+        assert acc["passes"] == (abs(acc["amplitude_error"]) <= 5e-3 and abs(acc["phase_error_deg"]) <= 0.5)
+        assert acc["passes"], (name, acc)
+        value = r[f"{name}_sim_s_per_s"]
+        assert math.isfinite(value) and value > 0, name  # every loop ran and was timed
+    assert r["failing"] == []
     assert r["n"] == 64 and 1 <= r["threads"] <= 64
-    assert r["batched_over_scalar"] == pytest.approx(r["batched_steps_per_s"] / r["scalar_steps_per_s"])
-    assert r["batched_over_limit"] == pytest.approx(r["batched_steps_per_s"] / r["physics_limit_steps_per_s"])
-    assert r["batched_over_scipy"] == pytest.approx(r["batched_steps_per_s"] / r["scipy_steps_per_s"])
+    assert r["batched_over_scalar"] == pytest.approx(r["batched_sim_s_per_s"] / r["scalar_sim_s_per_s"])
+    assert r["batched_over_limit"] == pytest.approx(r["batched_sim_s_per_s"] / r["physics_limit_sim_s_per_s"])
+    assert r["batched_over_scipy"] == pytest.approx(r["batched_sim_s_per_s"] / r["scipy_sim_s_per_s"])
+
+
+def test_bench_reports_a_loop_that_fails_its_check_as_failing() -> None:
+    """The gate discriminates: a loop off by 1 % in amplitude is failing, not timed."""
+    from rosdrill.scale.throughput import ACCURACY_LIMITS, _passes
+
+    assert _passes({"amplitude_error": 0.004, "phase_error_deg": -0.3})
+    assert not _passes({"amplitude_error": 0.01, "phase_error_deg": 0.0})
+    assert not _passes({"amplitude_error": 0.0, "phase_error_deg": 0.9})
+    assert ACCURACY_LIMITS == {"amplitude_error": 5e-3, "phase_error_deg": 0.5}
 
 
 BAD_SWEEPS = {

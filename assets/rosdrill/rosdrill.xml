@@ -6,13 +6,17 @@
        less work per step, the same for the single and the batched model. -->
   <compiler angle="radian" autolimits="true" inertiafromgeom="false" fusestatic="true"/>
 
-  <!-- source: model README, "Integrator and timestep". RK4 at 1e-5 s keeps the 500 Hz
-       forced response within 1e-6 of the exact solution; 5 physics steps per 20 kHz
-       control period. PGS solves each one-row friction island exactly in one sweep, and is
-       what the batched model (N rotors, N islands) uses too, so scalar and batched runs
-       perform the same arithmetic. Gravity and contacts play no part in a 1-DOF drill. -->
-  <option timestep="1e-5" integrator="RK4" solver="PGS" gravity="0 0 0">
-    <flag contact="disable"/>
+  <!-- source: model README, "Integrator, timestep, solver" (scripts/timestep_study.py).
+       RK4 at 2.5e-5 s, 2 physics steps per 20 kHz control period: the largest step that
+       passes every accuracy check against the exact held-input solutions, friction on
+       (500 Hz stroke -0.37 %, limit 0.5 %; 5e-5 s gives -0.66 %). PGS solves each
+       one-row friction row exactly in one sweep, and is what the batched model (N
+       rotors) uses too, so scalar and batched runs perform the same arithmetic. Island
+       discovery is off: the rows are independent anyway, the result is bit for bit the
+       same, and a step costs 24 % less at N = 500. Gravity and contacts play no part in
+       a 1-DOF drill. -->
+  <option timestep="2.5e-5" integrator="RK4" solver="PGS" gravity="0 0 0">
+    <flag contact="disable" island="disable"/>
   </option>
 
   <default>
@@ -21,9 +25,10 @@
            frictionloss: Coulomb, RE-25 class brush and bearing friction plus holder.
            solreffriction time constant = 2 x timestep (the smallest MuJoCo allows) and
            solimpfriction at MuJoCo's maximum impedance 0.9999: creep under half the
-           friction torque ~6e-7 rad/s instead of ~2e-2 rad/s with the defaults. -->
+           friction torque moves the rotor 2.4e-4 of an encoder step in 0.24 s, instead
+           of ~0.65 rad/s with the defaults. -->
       <joint type="hinge" axis="0 0 1" damping="2e-5" frictionloss="1.5e-3"
-             solreffriction="2e-5 1" solimpfriction="0.9999 0.9999 0.001 0.5 2"/>
+             solreffriction="5e-5 1" solimpfriction="0.9999 0.9999 0.001 0.5 2"/>
       <geom contype="0" conaffinity="0" group="1"/>
     </default>
   </default>

@@ -92,14 +92,23 @@ def _per_drill(value: Any, n: int) -> NDArray[np.float64]:
 
 
 class DelayStage:
-    """u(t - tau), tau a whole number of physics steps (a ring buffer per drill)."""
+    """u(t - tau), for any tau >= 0 (a ring buffer of physics-step commands per drill).
+
+    A physics step holds one command. Where tau = (k + f) h is not a whole number of
+    steps, the delayed command switches inside a step; that step gets the mean of the
+    two values over it, (1 - f) u[n - k] + f u[n - k - 1], which keeps the impulse
+    each step delivers exact.
+    """
 
     def __init__(self, delay_s: Any) -> None:
         self.delay_s = delay_s
 
     def reset(self, n: int, timestep_s: float) -> None:
-        self.steps = np.round(_per_drill(self.delay_s, n) / timestep_s).astype(np.int64)
-        self.buffer = np.zeros((n, int(self.steps.max()) + 1))
+        steps = _per_drill(self.delay_s, n) / timestep_s
+        whole = np.floor(steps + 1e-9)  # 1e-9: a whole number of steps stays whole
+        self.steps = whole.astype(np.int64)
+        self.fraction = np.clip(steps - whole, 0.0, 1.0)
+        self.buffer = np.zeros((n, int(self.steps.max()) + 2))
         self.position: dict[int, int] = {}
 
     def apply(self, command_V: Any, sl: slice) -> Any:
@@ -108,7 +117,10 @@ class DelayStage:
         self.buffer[sl, p] = command_V
         rows = np.arange(sl.start, sl.stop)
         self.position[sl.start] = (p + 1) % length
-        return self.buffer[rows, (p - self.steps[sl]) % length]
+        k, f = self.steps[sl], self.fraction[sl]
+        newer = self.buffer[rows, (p - k) % length]
+        older = self.buffer[rows, (p - k - 1) % length]
+        return newer + f * (older - newer)
 
 
 class ClipStage:
