@@ -113,8 +113,8 @@ def analytic_crossings(amp: float, omega: float, a: float, t_end: float) -> list
 
 @pytest.mark.parametrize("a_frac", [0.13, 0.5, 0.77])
 def test_edge_times_of_a_sinusoid_within_1_us(a_frac: float) -> None:
-    """0.2 deg, 500 Hz sinusoid, physics steps of 1e-5 s: capture times vs asin."""
-    amp, omega, h = math.radians(0.2), 2 * math.pi * 500.0, 1e-5
+    """0.2 deg, 500 Hz sinusoid, physics steps of the model (2.5e-5 s): capture times vs asin."""
+    amp, omega, h = math.radians(0.2), 2 * math.pi * 500.0, 2.5e-5
     enc = Encoder(CPR, a_frac * DELTA)
     t_end = 0.01
     times, after = [], []
@@ -136,7 +136,7 @@ def test_edge_times_of_a_sinusoid_within_1_us(a_frac: float) -> None:
     err = np.array([abs(t - r[0]) for t, r in zip(times, ref, strict=True)])
     fast = np.array([r[2] >= 0.1 for r in ref])
     assert err[fast].max() < 1e-6
-    assert err[fast].max() < 1e-9  # the cubic Hermite interpolant is far inside the bound
+    assert err[fast].max() < 2e-10  # the cubic Hermite interpolant is far inside the bound (8e-11 s)
 
 
 def test_edge_recrossed_inside_one_step_is_reported_twice() -> None:

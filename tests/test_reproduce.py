@@ -76,7 +76,7 @@ def test_eq20_matches_the_integrated_mean(reproduced: tuple[Path, dict[str, Any]
 
 def test_eq4_error_shrinks_with_timing_resolution(reproduced: tuple[Path, dict[str, Any]]) -> None:
     e = reproduced[1]["eq4_rel_error"]
-    assert e["edges_hermite_1e-5s"] < 1e-6
+    assert e["edges_hermite_physics_step"] < 1e-6
     # A 1 us timer: |dA12|/A12 <~ omega * 1 us * tan(omega w) / 2 per dwell, about 1e-3 here.
     assert e["edges_timer_1us"] < 3e-3
     assert e["samples_100kHz"] < e["samples_20kHz"] < e["samples_10kHz"]

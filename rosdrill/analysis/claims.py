@@ -17,6 +17,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
+from rosdrill import case
 from rosdrill.analysis import closed_forms as analysis
 from rosdrill.analysis.descriptors import describe
 from rosdrill.io.record import EdgeEvents, RunRecord, temporary_sibling, write_files_atomically
@@ -252,6 +253,16 @@ def claim_c0(out_dir: Path, quick: bool) -> dict[str, Any]:
 
 
 # -- 5. Eq. (4) against timing resolution -------------------------------------------
+def _model_timestep_s() -> float:
+    """The physics timestep of the Ros-Drill model (the asset's, read once)."""
+    from rosdrill.sim.plant import MujocoPlant
+
+    plant = MujocoPlant()
+    h = plant.parameters.timestep_s
+    plant.close()
+    return h
+
+
 def _four_step_draws(rng: np.random.Generator, n: int) -> tuple[NDArray[np.float64], ...]:
     """Motions that read 4 steps symmetric (eq. (4)'s premise), Prop. 1 interval inside."""
     a12 = rng.uniform(3.05 * DELTA, 4.95 * DELTA, n)
@@ -269,11 +280,12 @@ def claim_eq4(out_dir: Path, quick: bool) -> dict[str, Any]:
     a12s, biases, offsets = _four_step_draws(rng, n)
     rates = {"samples_10kHz": 10_000.0, "samples_20kHz": 20_000.0, "samples_100kHz": 100_000.0}
     errors: dict[str, list[float]] = {
-        "edges_hermite_1e-5s": [],
+        "edges_hermite_physics_step": [],
         "edges_timer_1us": [],
         **{k: [] for k in rates},
     }
-    h = 1e-5
+    h = _model_timestep_s()  # the capture timer's edges come from the model's physics steps
+    per_sample = round(1.0 / (case.CONTROL_RATE_HZ * h))
     for a12, bias, a in zip(a12s, biases, offsets, strict=True):
         enc = Encoder(CPR, float(a))
         phase0 = float(rng.uniform(0, 2 * np.pi))
@@ -294,12 +306,18 @@ def claim_eq4(out_dir: Path, quick: bool) -> dict[str, Any]:
             for i in np.nonzero((cg[1:] != cg[:-1]) | (om[1:] * om[:-1] <= 0))[0]
         ]
         edges = EdgeEvents.concatenate(parts)
-        ts_ctrl = tg[::5]
+        ts_ctrl = tg[::per_sample]
         base = RunRecord(
-            ts_ctrl, np.zeros(len(ts_ctrl)), cg[::5], CPR, 1.0, edges=edges, offset_angle_rad=float(a)
+            ts_ctrl,
+            np.zeros(len(ts_ctrl)),
+            cg[::per_sample],
+            CPR,
+            1.0,
+            edges=edges,
+            offset_angle_rad=float(a),
         )
         for key, ev in (
-            ("edges_hermite_1e-5s", edges),
+            ("edges_hermite_physics_step", edges),
             (
                 "edges_timer_1us",
                 EdgeEvents(np.round(edges.time_s * 1e6) / 1e6, edges.counts_after, edges.direction),
@@ -458,9 +476,9 @@ PAPER_TABLE = [
     ),
     ("Eq. (21): sign(c0) = sign(E_b), |c0| increasing in |E_b|", "yes", "c0_sign_matches_eb"),
     (
-        "Eq. (4) from edge timestamps (1e-5 s physics steps), max rel. error",
+        "Eq. (4) from edge timestamps (the model's 2.5e-5 s physics steps), max rel. error",
         "exact",
-        "eq4_rel_error.edges_hermite_1e-5s",
+        "eq4_rel_error.edges_hermite_physics_step",
     ),
     ("Eq. (4) from a 1 µs capture timer, max rel. error", "-", "eq4_rel_error.edges_timer_1us"),
     ("Eq. (4) from counts sampled at 10 / 20 / 100 kHz, max rel. error", "-", "eq4_rel_error.samples"),
