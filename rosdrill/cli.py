@@ -121,6 +121,7 @@ def cmd_simulate(args: argparse.Namespace) -> int:
     from rosdrill.experiment import Experiment
     from rosdrill.io.rerun_log import RerunSink, parse_mode
 
+    start0 = time.perf_counter()
     config = load_config(args.config) if args.config else ExperimentConfig()
     out = Path(args.out)
     if args.name in ("", ".", "..") or "/" in args.name:
@@ -134,7 +135,11 @@ def cmd_simulate(args: argparse.Namespace) -> int:
     experiment = Experiment(config, seed=args.seed)
     created = _check_out_dir(out)
     sink = None
+    from rosdrill.sim.edges import warm_up
+
+    warm_up()  # numba's one-time start, reported as start-up, not as the run's wall time
     wall0 = time.perf_counter()
+    startup = wall0 - start0
     try:
         if rerun_mode != "none":
             sink = RerunSink(
@@ -153,6 +158,7 @@ def cmd_simulate(args: argparse.Namespace) -> int:
     try:
         summary = experiment.summary(record)  # judged before anything is written
         summary["wall_time_s"] = wall
+        summary["startup_s"] = startup
         summary["simulated_s"] = float(record.time_s[-1] + record.sample_period_s)
         extra = {}
         if args.summary_json:  # written with the run files, all or nothing
@@ -167,7 +173,8 @@ def cmd_simulate(args: argparse.Namespace) -> int:
         sink.close()
     print(
         f"rosdrill simulate: {summary['simulated_s']:.3f} s simulated in {wall:.2f} s wall "
-        f"(controller {config.controller}, seed {experiment.seed})"
+        f"(controller {config.controller}, seed {experiment.seed}; start-up {startup:.2f} s: "
+        "configuration, model, compiled edge solver)"
     )
     print(
         f"  offset angle a   = {summary['offset_angle_deg']:.5f} deg "

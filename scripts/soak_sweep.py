@@ -107,7 +107,7 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--kills", type=int, default=5)
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--min-delay-s", type=float, default=0.5)
-    p.add_argument("--max-delay-s", type=float, default=45.0)
+    p.add_argument("--max-delay-s", type=float, default=60.0)
     p.add_argument("--check-tasks", type=int, default=2)
     p.add_argument("--json", type=Path, default=None)
     args = p.parse_args(argv)

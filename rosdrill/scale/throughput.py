@@ -101,6 +101,7 @@ def _loop_angles(plant: Plant, offsets: Any) -> np.ndarray:
     rec = run_closed_loop(
         plant, Encoder(case.COUNTS_PER_REV, offsets), _OpenLoop(), REF, duration_s=CHECK_DURATION_S
     )
+    assert rec.angle_true_rad is not None
     theta = rec.angle_true_rad.reshape(len(rec.time_s), -1)
     return np.vstack([theta, plant.angle_rad[None, :]])
 

@@ -20,7 +20,7 @@ import numba
 import numpy as np
 from numpy.typing import NDArray
 
-__all__ = ["hermite", "step_edges"]
+__all__ = ["hermite", "step_edges", "warm_up"]
 
 
 @numba.njit(cache=True, inline="always")
@@ -189,3 +189,12 @@ def _buffers(cap: int) -> tuple[NDArray[np.float64], NDArray[np.int64], NDArray[
         store = (np.empty(cap), np.empty(cap, np.int64), np.empty(cap, np.int64), np.empty(cap, np.int64))
         _SCRATCH.buffers = store
     return store
+
+
+def warm_up() -> None:
+    """Load the compiled kernel (numba's one-time start, about 0.4 s) before a timed run."""
+    theta = np.array([[0.0], [1e-3]])
+    omega = np.array([[1.0], [1.0]])
+    step_edges(
+        0.0, 1e-5, theta, omega, np.zeros(1, dtype=np.int64), (np.full(1, 1e-4), np.zeros(1), 1e-3), True
+    )

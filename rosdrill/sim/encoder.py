@@ -188,8 +188,8 @@ class Encoder:
         The common case of a period (about three in four at 500 Hz), decided in plain
         floats before the edge kernel is called; the same test the kernel starts with.
         """
-        a = float(self.offset_angle_rad)  # type: ignore[arg-type]
-        half = float(self.hysteresis_rad) / 2  # type: ignore[arg-type]
+        a = float(self.offset_angle_rad)
+        half = float(self.hysteresis_rad) / 2
         delta = self.resolution_rad
         w = omega[:, 0].tolist()
         for j in range(len(w) - 1):

@@ -223,7 +223,7 @@ def _drive(
         trace.counts[k] = c_now
         r_k = reference(t_k)
         trace.reference[k] = r_k
-        u = law.step(t_k, delta * c_now, r_k, pending)
+        u = law.step(t_k, (delta * c_now).astype(np.float64, copy=False), r_k, pending)
         trace.command[k] = u
         plant.advance(u, n_sub, theta[1:], omega[1:], t_k, hook)
         c_now, pending = encoder.advance(t_k, h, theta, omega, c_now, settings.capture_edges)
