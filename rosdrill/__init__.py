@@ -14,6 +14,9 @@ Layers, each importing only those below it:
 `rosdrill.case` holds the Ros-Drill constants. The control laws are a separate
 package (``controllers``), found only through the ``rosdrill.controllers`` entry
 points. The names below are imported on first use, so ``import rosdrill`` stays cheap.
+
+Scripted experiments: `rosdrill.run`, `rosdrill.run_many` (`rosdrill.api`), and the
+assertions of `rosdrill.testing` with the pytest plugin (`rosdrill.pytest_plugin`).
 """
 
 from __future__ import annotations
@@ -35,11 +38,17 @@ _EXPORTS = {
     "judge": "rosdrill.analysis.outcome",
     "Outcome": "rosdrill.analysis.outcome",
     "Experiment": "rosdrill.experiment",
+    "ExperimentConfig": "rosdrill.config",
+    "Run": "rosdrill.api",
+    "run": "rosdrill.api",
+    "run_many": "rosdrill.api",
 }
 __all__ = sorted(_EXPORTS)
 
 
 def __getattr__(name: str) -> Any:
+    if name == "testing":  # rosdrill.testing: the assertion helpers
+        return importlib.import_module("rosdrill.testing")
     if name in _EXPORTS:
         return getattr(importlib.import_module(_EXPORTS[name]), name)
     raise AttributeError(f"module 'rosdrill' has no attribute {name!r}")

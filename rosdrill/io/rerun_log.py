@@ -29,7 +29,7 @@ import numpy as np
 from rosdrill.io.errors import InputError
 from rosdrill.io.record import EdgeEvents
 
-__all__ = ["RerunSink", "has_display", "parse_mode"]
+__all__ = ["RerunSink", "has_display", "log_record", "parse_mode"]
 
 _DEG = 180.0 / math.pi
 
@@ -190,3 +190,33 @@ class RerunSink:
         finally:
             if self._tmp is not None:
                 self._tmp.unlink(missing_ok=True)
+
+
+def log_record(sink: RerunSink, record: Any, block_samples: int = 2000) -> None:
+    """Send a finished one-drill run to a sink in blocks, as the loop does while it runs."""
+    delta = 2 * math.pi / record.counts_per_rev
+    n = len(record.time_s)
+    zeros = np.zeros(n)
+    angle = record.angle_true_rad if record.angle_true_rad is not None else record.angle_ref_rad
+    reference = record.reference_rad if record.reference_rad is not None else zeros
+    edges = record.edges
+    for start in range(0, n, block_samples):
+        sl = slice(start, min(n, start + block_samples))
+        t = record.time_s[sl]
+        block_edges = EdgeEvents()
+        if edges is not None and len(edges):
+            hi = t[-1] + record.sample_period_s if sl.stop == n else record.time_s[sl.stop]
+            keep = (edges.time_s >= t[0]) & (edges.time_s < hi) if start else edges.time_s < hi
+            block_edges = EdgeEvents(edges.time_s[keep], edges.counts_after[keep], edges.direction[keep])
+        sink.log_block(
+            start,
+            {
+                "time_s": t,
+                "angle_true_rad": (angle if angle is not None else zeros)[sl],
+                "encoder_counts": record.encoder_counts[sl],
+                "reading_rad": delta * record.encoder_counts[sl],
+                "reference_rad": reference[sl],
+                "command_V": record.command_V[sl],
+            },
+            block_edges,
+        )
