@@ -111,12 +111,25 @@ class Run:
         Returns the file written (``spawn`` without a display saves beside the working
         directory as ``rosdrill.rrd`` and returns that path), or None when a viewer took it.
         """
-        from rosdrill.io.rerun_log import RerunSink, log_record
+        from rosdrill.io.rerun_log import RerunSink, ViewWindow, log_record, run_info
+        from rosdrill.sim.encoder import Encoder
 
         mode = "spawn" if str(target) == "spawn" else f"save:{target}"
-        sink = RerunSink(mode, fallback_path="rosdrill.rrd", resolution_rad=self.resolution_rad)
+        duration = float(self.record.time_s[-1] + self.record.sample_period_s)
+        sink = RerunSink(
+            mode,
+            fallback_path="rosdrill.rrd",
+            resolution_rad=self.resolution_rad,
+            offset_angle_rad=self.offset_angle_rad,
+            window=ViewWindow(duration, self.frequency_hz),
+        )
         try:
+            seed = self.record.metadata.get("seed")
+            sink.log_run_info(
+                run_info(self.config, Encoder(self.record.counts_per_rev, self.offset_angle_rad), seed)
+            )
             log_record(sink, self.record)
+            sink.log_cycles(self.cycles, desired_a12_rad=self.desired_a12_rad)
         except BaseException:
             sink.abort()
             raise

@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import math
 import os
 import signal
 import sys
@@ -119,7 +120,7 @@ def _seed(text: str) -> int:
 def cmd_simulate(args: argparse.Namespace) -> int:
     from rosdrill.config import ExperimentConfig, load_config
     from rosdrill.experiment import Experiment
-    from rosdrill.io.rerun_log import RerunSink, parse_mode
+    from rosdrill.io.rerun_log import RerunSink, ViewWindow, parse_mode, run_info, viewer_command
 
     start0 = time.perf_counter()
     config = load_config(args.config) if args.config else ExperimentConfig()
@@ -146,8 +147,11 @@ def cmd_simulate(args: argparse.Namespace) -> int:
                 rerun_mode,
                 fallback_path=out / (args.name + ".rrd"),
                 resolution_rad=experiment.encoder.resolution_rad,
+                offset_angle_rad=float(experiment.encoder.offset_angle_rad),
+                window=ViewWindow(config.duration_s, config.frequency_hz),
                 notify=lambda msg: print(msg, file=sys.stderr),
             )
+            sink.log_run_info(run_info(config, experiment.encoder, experiment.seed))
         record = experiment.run(sink=sink)
     except BaseException:
         if sink is not None:
@@ -157,6 +161,8 @@ def cmd_simulate(args: argparse.Namespace) -> int:
     wall = time.perf_counter() - wall0
     try:
         summary = experiment.summary(record)  # judged before anything is written
+        if sink is not None:
+            sink.log_cycles(experiment.cycles(record), desired_a12_rad=2 * math.radians(config.amplitude_deg))
         summary["wall_time_s"] = wall
         summary["startup_s"] = startup
         summary["simulated_s"] = float(record.time_s[-1] + record.sample_period_s)
@@ -206,8 +212,8 @@ def cmd_simulate(args: argparse.Namespace) -> int:
     if warnings:
         print(f"  MuJoCo warnings: {warnings}")
     print("  wrote " + ", ".join(str(p) for p in paths))
-    if sink is not None and sink.kind == "save":
-        print(f"  recording {sink.path} (open with: rerun {sink.path})")
+    if sink is not None and sink.kind == "save" and sink.path is not None:
+        print(f"  recording {sink.path} (open with: {viewer_command(sink.path)})")
     if sink is not None and sink.kind == "serve":
         print("  serving the recording; press Ctrl-C to stop", flush=True)
         try:

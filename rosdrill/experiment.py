@@ -69,6 +69,17 @@ class Experiment:
             },
         )
 
+    def cycles(self, record: RunRecord) -> list[Any]:
+        """Per-cycle descriptors of the run (for the recording's per-cycle views)."""
+        from rosdrill.analysis.descriptors import describe
+
+        return describe(
+            record,
+            self.config.frequency_hz,
+            frequency_field="reference.frequency_hz",
+            duration_field="loop.duration_s",
+        ).cycles
+
     def summary(self, record: RunRecord) -> dict[str, Any]:
         ss = judge(
             record,

@@ -222,6 +222,17 @@ def test_report_files_and_calibrated_model_run_in_simulate(bench: dict[str, Any]
         assert key in rep["parameters"]
     assert "calibrated from" in (out / "calibrated.xml").read_text()
     assert (out / "report.md").read_text().startswith("# Calibration of")
+    from rerun.chunk import RrdReader
+
+    entities = {str(c.entity_path) for c in RrdReader(out / "calibration.rrd").stream()}
+    added = rep["effects_added"]
+    assert {"/torque/measured", "/torque/model/nominal", "/residual/nominal", "/steps"} <= entities
+    torque_steps = [s for s in rep["steps"] if s["effect"] != "encoder_hysteresis"]
+    residuals = sorted(e for e in entities if e.startswith("/residual/step"))
+    assert len(residuals) == len(torque_steps)  # one residual after each torque-space step
+    assert all(
+        any(e.endswith(f"_{name}") for e in residuals) for name in added if name != "encoder_hysteresis"
+    )
     cfg = tmp_path / "c.toml"
     cfg.write_text(f'[plant]\nmodel = "{out / "calibrated.xml"}"\n[loop]\nduration_s = 0.02\n')
     sim = subprocess.run(

@@ -134,6 +134,50 @@ def test_recording_reads_back_with_the_logged_values(tmp_path: Path) -> None:
     )
 
 
+def test_edge_points_sit_on_the_true_curve_at_k_delta_minus_a(tmp_path: Path) -> None:
+    """With the offset angle given, each edge point is where the edge happens: the true
+    angle passes through it inside the edge's sample interval (the offset angle shows)."""
+    from rerun.chunk import RrdReader
+
+    from rosdrill.io.rerun_log import ViewWindow, run_info
+
+    path = tmp_path / "rec.rrd"
+    exp = Experiment(ExperimentConfig(duration_s=0.03), seed=5)
+    a = float(exp.encoder.offset_angle_rad)
+    delta = exp.encoder.resolution_rad
+    sink = RerunSink(
+        f"save:{path}", offset_angle_rad=a, window=ViewWindow(0.03, 500.0), notify=lambda m: None
+    )
+    sink.log_run_info(run_info(exp.config, exp.encoder, exp.seed))
+    rec = exp.run(sink=sink)
+    sink.log_cycles(exp.cycles(rec), desired_a12_rad=math.radians(0.4))
+    sink.close()
+    values: dict[str, list[float]] = {}
+    for chunk in RrdReader(path).stream():
+        batch = chunk.to_record_batch()
+        if "Scalars:scalars" in batch.schema.names:
+            for v in batch.column("Scalars:scalars").to_pylist():
+                values.setdefault(str(chunk.entity_path), []).extend(v)
+        values.setdefault(str(chunk.entity_path), [])
+    assert rec.edges is not None and rec.angle_true_rad is not None
+    edge_deg = np.array(values["/encoder/edges"])
+    e = rec.edges
+    level = (e.counts_after + (e.direction < 0)) * delta - a  # k delta - a
+    np.testing.assert_allclose(edge_deg, np.degrees(level), rtol=0, atol=1e-12)
+    period = rec.sample_period_s
+    k = np.floor(e.time_s / period).astype(int)
+    lo = np.minimum(
+        rec.angle_true_rad[k], rec.angle_true_rad[np.minimum(k + 1, len(k) and len(rec.time_s) - 1)]
+    )
+    hi = np.maximum(rec.angle_true_rad[k], rec.angle_true_rad[np.minimum(k + 1, len(rec.time_s) - 1)])
+    inside = (level >= lo - 1e-9) & (level <= hi + 1e-9)
+    assert inside.mean() > 0.95  # (near a turn the curve can pass a level and come back)
+    n_cycles = len(exp.cycles(rec))
+    assert len(values["/cycles/stroke/true"]) == n_cycles
+    assert len(values["/cycles/bias/ideal"]) == n_cycles
+    assert "/run" in values
+
+
 def test_spawn_without_display_saves_instead_without_stalling(
     tmp_path: Path, monkeypatch: pytest.MonkeyPatch
 ) -> None:

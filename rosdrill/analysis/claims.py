@@ -369,7 +369,9 @@ def claim_fig6(out_dir: Path, quick: bool) -> dict[str, Any]:
         **{k: gains[k] * g for k in ("kp_V_per_rad", "ki_V_per_rad_s", "kd_V_s_per_rad")},
         derivative_filter_s=gains["derivative_filter_s"],
     )
-    sink = RerunSink(f"save:{out_dir / 'fig6.rrd'}", resolution_rad=DELTA, notify=lambda m: None)
+    sink = RerunSink(
+        f"save:{out_dir / 'fig6.rrd'}", resolution_rad=DELTA, offset_angle_rad=a, notify=lambda m: None
+    )
     rec = run_closed_loop(
         MujocoPlant(),
         Encoder(CPR, a),
@@ -399,17 +401,8 @@ def claim_fig6(out_dir: Path, quick: bool) -> dict[str, Any]:
     clear4 = np.abs(eb4) > 0.05 * eps_half
     agree4 = float(np.mean(np.sign(c04[clear4]) == np.sign(eb4[clear4]))) if clear4.any() else math.nan
     sym = float(np.mean([c.values["symmetric"] and c.values["a_enc_counts"] == 4 for c in cyc]))
-    # Per-cycle analysis into the same recording.
-    import rerun as rr
-
-    idx = [rr.TimeColumn("time", duration=t_mid)]
-    for path, values in (
-        ("analysis/bias", bias * DEG),
-        ("analysis/ideal_bias", np.full(len(t_mid), ideal * DEG)),
-        ("analysis/bias_upper_bound", np.full(len(t_mid), (ideal + eps_half) * DEG)),
-        ("analysis/bias_lower_bound", np.full(len(t_mid), (ideal - eps_half) * DEG)),
-    ):
-        rr.send_columns(path, indexes=idx, columns=rr.Scalars.columns(scalars=values), recording=sink.rec)
+    # Per-cycle analysis into the same recording: the viewer's Fig. 6 views.
+    sink.log_cycles(d.cycles, desired_a12_rad=math.radians(0.4))
     sink.close()
     plt = _figure()
     fig, axes = plt.subplots(2, 1, figsize=(7.5, 6), sharex=True)

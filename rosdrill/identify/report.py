@@ -82,13 +82,89 @@ def _figures(result: CalibrationResult) -> dict[str, bytes]:
     return names
 
 
+def _recording(result: CalibrationResult) -> bytes:
+    """The calibration as a rerun recording (``calibration.rrd``), made in memory.
+
+    On the held-out data, timeline ``held_out_time``: the measured torque, the model's
+    torque before any step and after each, and the residual after each; the step and
+    the effect it added in each entity's name; a text document listing the steps.
+    """
+    import rerun as rr
+    import rerun.blueprint as rrb
+
+    prob = result.problem
+    hist = result.history
+    assert prob is not None
+    rec = rr.RecordingStream("rosdrill-calibrate")
+    memory = rec.memory_recording()
+    dt = prob.held.sig.dt * prob.held.decimation
+    t = np.arange(len(hist[0].y_held)) * dt
+    idx = [rr.TimeColumn("held_out_time", duration=t)]
+    unit = "N" if result.joint == "slide" else "N m"
+    names = ["nominal"] + [
+        f"step{k + 1}_{'removed_' if s.get('action') == 'removed' else ''}{s['effect']}"
+        for k, s in enumerate(result.steps)
+        if k + 1 < len(hist)
+    ]
+    rec.log(
+        "torque/measured",
+        rr.SeriesLines(names=f"measured ({unit}, filtered)", colors=[[0, 0, 0]]),
+        static=True,
+    )
+    rr.send_columns(
+        "torque/measured", indexes=idx, columns=rr.Scalars.columns(scalars=hist[0].y_held), recording=rec
+    )
+    for name, fit in zip(names, hist, strict=False):
+        label = f"{name}: held-out error {fit.error_held:.3f} %"
+        rec.log(f"torque/model/{name}", rr.SeriesLines(names=f"model, {label}"), static=True)
+        rec.log(f"residual/{name}", rr.SeriesLines(names=f"residual, {label}"), static=True)
+        rr.send_columns(
+            f"torque/model/{name}",
+            indexes=idx,
+            columns=rr.Scalars.columns(scalars=fit.y_held - fit.residual_held),
+            recording=rec,
+        )
+        rr.send_columns(
+            f"residual/{name}",
+            indexes=idx,
+            columns=rr.Scalars.columns(scalars=fit.residual_held),
+            recording=rec,
+        )
+    lines = [f"# Calibration of {result.run}", "", f"Metric: {result.metric}", ""]
+    lines.append(f"- nominal ({', '.join(result.nominal)}): held-out error {hist[0].error_held:.3f} %")
+    for k, step in enumerate(result.steps):
+        ps = ", ".join(f"{p} = {v:.6g}" for p, v in step["parameters"].items())
+        lines.append(f"- step {k + 1}: {step.get('action', 'added')} **{step['effect']}** ({ps})")
+    rec.log("steps", rr.TextDocument("\n".join(lines), media_type=rr.MediaType.MARKDOWN), static=True)
+    rec.send_blueprint(
+        rrb.Blueprint(
+            rrb.Horizontal(
+                rrb.Vertical(
+                    rrb.TimeSeriesView(
+                        origin="/torque", name=f"held-out torque ({unit}): measured and models"
+                    ),
+                    rrb.TimeSeriesView(origin="/residual", name=f"residual after each step ({unit})"),
+                ),
+                rrb.TextDocumentView(origin="/steps", name="steps"),
+                column_shares=[3, 1],
+            ),
+            rrb.TimePanel(timeline="held_out_time"),
+            collapse_panels=True,
+        )
+    )
+    rec.flush()
+    data = bytes(memory.drain_as_bytes())
+    rec.disconnect()
+    return data
+
+
 def public_report(result: CalibrationResult) -> dict[str, Any]:
     """The JSON report: every figure of the result (not the fits and data behind them)."""
     return result.public()
 
 
 def write_report(result: CalibrationResult, out: Path) -> list[Path]:
-    """report.json, report.md, figures and calibrated.xml into out, all or nothing.
+    """report.json, report.md, figures, calibration.rrd and calibrated.xml into out, all or nothing.
 
     Every file is made in memory first (the MJCF is compiled, which refuses a fitted
     model that is not physical); only then is out created and the files renamed in.
@@ -103,6 +179,7 @@ def write_report(result: CalibrationResult, out: Path) -> list[Path]:
         out / "report.json": json.dumps(pub, indent=2, default=float) + "\n",
         out / "report.md": _markdown(pub),
         out / "calibrated.xml": xml,
+        out / "calibration.rrd": _recording(result),
         **{out / name: data for name, data in figs.items()},
     }
     write_files_atomically(files, "--report")
