@@ -35,19 +35,18 @@ from pathlib import Path
 
 import mujoco
 import numpy as np
-from scipy.optimize import brentq
 
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
 from rosdrill import case  # noqa: E402
-from rosdrill.analysis.exact import fit_sinusoid, zoh_coulomb_response, zoh_rotor_response  # noqa: E402
+from rosdrill.analysis.exact import held_response_error, zoh_coulomb_response, zoh_rotor_response  # noqa: E402
 from rosdrill.sim.control import make_controller  # noqa: E402
 from rosdrill.sim.encoder import Encoder  # noqa: E402
 from rosdrill.sim.loop import run_closed_loop  # noqa: E402
 from rosdrill.sim.plant import DEFAULT_MODEL_PATH, MujocoPlant  # noqa: E402
 from rosdrill.sim.reference import SinusoidReference  # noqa: E402
-from tests.reference_models import coulomb_stick_peak, zoh_rotor_angle_at  # noqa: E402
+from tests.reference_models import coulomb_stick_peak, zoh_edge_times  # noqa: E402
 
 DELTA = case.RESOLUTION_RAD
 RATE_HZ = case.CONTROL_RATE_HZ
@@ -121,22 +120,23 @@ def forced_500(h: float, integ: str, coulomb: bool) -> tuple[float, float, float
     n = round(0.12 / period)
     u = 3.6 * np.sin(w * np.arange(n) * period)
     theta = held_run(plant, u, n_sub)
-    if coulomb:
-        exact = zoh_coulomb_response(
+    rel, dphi = held_response_error(theta, u, period, p, 500.0, coulomb=coulomb)
+    exact = (
+        zoh_coulomb_response(
             u, period, p.inertia_kg_m2, p.viscous_Nm_s_per_rad, p.coulomb_Nm, p.torque_per_volt_Nm_per_V
         )
-    else:
-        exact, _ = zoh_rotor_response(
+        if coulomb
+        else zoh_rotor_response(
             u, period, p.inertia_kg_m2, p.viscous_Nm_s_per_rad, p.torque_per_volt_Nm_per_V
-        )
+        )[0]
+    )
     tt = np.arange(n + 1) * period
     win = tt > tt[-1] - 10 / 500.0
-    a_mj, ph_mj = fit_sinusoid(tt[win], theta[win], w)
-    a_ex, ph_ex = fit_sinusoid(tt[win], exact[win], w)
-    stroke_mj = np.ptp(theta[win] - np.polyval(np.polyfit(tt[win], theta[win], 2), tt[win]))
-    stroke_ex = np.ptp(exact[win] - np.polyval(np.polyfit(tt[win], exact[win], 2), tt[win]))
-    dphi = math.degrees(math.remainder(ph_mj - ph_ex, 2 * math.pi))
-    return (a_mj - a_ex) / a_ex, float((stroke_mj - stroke_ex) / DELTA), dphi
+
+    def stroke(x: np.ndarray) -> float:  # peak to peak about the quadratic drift
+        return float(np.ptp(x[win] - np.polyval(np.polyfit(tt[win], x[win], 2), tt[win])))
+
+    return rel, (stroke(theta) - stroke(exact)) / DELTA, dphi
 
 
 def edge_error_s(h: float, integ: str) -> float:
@@ -153,20 +153,15 @@ def edge_error_s(h: float, integ: str) -> float:
 
     rec = run_closed_loop(plant, enc, OpenLoop(), SinusoidReference(0.0, 500.0), duration_s=0.03)
     period, u = rec.sample_period_s, rec.command_V
-    jj, bb, kt = p.inertia_kg_m2, p.viscous_Nm_s_per_rad, p.torque_per_volt_Nm_per_V
-    th, om = zoh_rotor_response(u, period, jj, bb, kt)
-    exact = []
-    for k in range(len(u)):
-        c0 = math.floor((th[k] + enc.offset_angle_rad) / DELTA)
-        c1 = math.floor((th[k + 1] + enc.offset_angle_rad) / DELTA)
-        for kk in range(min(c0, c1) + 1, max(c0, c1) + 1):
-            level = kk * DELTA - enc.offset_angle_rad
-            x0 = np.array([th[k], om[k]])
-
-            def f(t: float, k: int = k, x0: np.ndarray = x0, level: float = level) -> float:
-                return zoh_rotor_angle_at(t, x0, k * period, u[k], jj, bb, kt) - level
-
-            exact.append(brentq(f, k * period, (k + 1) * period, xtol=1e-15))
+    exact = zoh_edge_times(
+        u,
+        period,
+        enc.offset_angle_rad,
+        DELTA,
+        p.inertia_kg_m2,
+        p.viscous_Nm_s_per_rad,
+        p.torque_per_volt_Nm_per_V,
+    )
     assert rec.edges is not None
     if len(rec.edges) != len(exact):
         return math.inf

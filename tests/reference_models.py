@@ -15,6 +15,7 @@ __all__ = [
     "coulomb_stick_peak",
     "fit_sinusoid",
     "zoh_coulomb_response",
+    "zoh_edge_times",
     "zoh_rotor_angle_at",
     "zoh_rotor_response",
 ]
@@ -96,3 +97,35 @@ def zoh_rotor_angle_at(
     w0 = x0[1]
     # w(t) = g/c + (w0 - g/c) e^{-c tau};  th = th0 + g/c tau + (w0 - g/c)(1 - e^{-c tau})/c
     return float(x0[0] + g / c * tau + (w0 - g / c) * (-math.expm1(-c * tau)) / c)
+
+
+def zoh_edge_times(
+    commands_V: np.ndarray,
+    period_s: float,
+    offset_angle_rad: float,
+    resolution_rad: float,
+    inertia: float,
+    viscous: float,
+    torque_per_volt: float,
+) -> np.ndarray:
+    """Exact edge times of the held-input rotor (friction off), from rest at 0.
+
+    Each crossing of a level k delta - a inside a hold interval is the root of the
+    interval's exact solution (brentq to 1e-15 s). Assumes the motion is monotone
+    within each interval around a crossing (true for a 500 Hz stroke at 20 kHz).
+    """
+    th, om = zoh_rotor_response(commands_V, period_s, inertia, viscous, torque_per_volt)
+    out = []
+    for k in range(len(commands_V)):
+        c0 = math.floor((th[k] + offset_angle_rad) / resolution_rad)
+        c1 = math.floor((th[k + 1] + offset_angle_rad) / resolution_rad)
+        x0 = np.array([th[k], om[k]])
+        for kk in range(min(c0, c1) + 1, max(c0, c1) + 1):
+            level = kk * resolution_rad - offset_angle_rad
+
+            def f(t: float, k: int = k, x0: np.ndarray = x0, level: float = level) -> float:
+                u = float(commands_V[k])
+                return zoh_rotor_angle_at(t, x0, k * period_s, u, inertia, viscous, torque_per_volt) - level
+
+            out.append(brentq(f, k * period_s, (k + 1) * period_s, xtol=1e-15))
+    return np.array(out)

@@ -6,7 +6,6 @@ import math
 
 import numpy as np
 import pytest
-from scipy.optimize import brentq
 
 from controllers.pid import PID
 from rosdrill.analysis.outcome import judge
@@ -18,7 +17,7 @@ from rosdrill.sim.control import LoopContext, make_controller
 from rosdrill.sim.encoder import Encoder
 from rosdrill.sim.loop import SinusoidReference, control_substeps, run_closed_loop
 from rosdrill.sim.plant import MujocoPlant
-from tests.reference_models import zoh_rotor_angle_at, zoh_rotor_response
+from tests.reference_models import zoh_edge_times, zoh_rotor_response
 
 DELTA = 2 * math.pi / 4000
 
@@ -66,32 +65,19 @@ def test_loop_edges_match_exact_crossings_of_the_held_input_response() -> None:
     )
     # Sampled angles agree with the exact solution.
     np.testing.assert_allclose(rec.angle_true_rad, th[:-1], atol=1e-12)
-    # Exact crossing times: root of the exact in-interval solution.
-    exact_times = []
-    for k in range(len(u)):
-        c0 = math.floor((th[k] + enc.offset_angle_rad) / DELTA)
-        c1 = math.floor((th[k + 1] + enc.offset_angle_rad) / DELTA)
-        for kk in range(min(c0, c1) + 1, max(c0, c1) + 1):
-            level = kk * DELTA - enc.offset_angle_rad
-
-            def f(t: float, k: int = k, level: float = level) -> float:
-                return (
-                    zoh_rotor_angle_at(
-                        t,
-                        np.array([th[k], om[k]]),
-                        k * period,
-                        u[k],
-                        p.inertia_kg_m2,
-                        p.viscous_Nm_s_per_rad,
-                        p.torque_per_volt_Nm_per_V,
-                    )
-                    - level
-                )
-
-            exact_times.append(brentq(f, k * period, (k + 1) * period, xtol=1e-15))
+    # Exact crossing times: roots of the exact in-interval solution.
+    exact_times = zoh_edge_times(
+        u,
+        period,
+        enc.offset_angle_rad,
+        DELTA,
+        p.inertia_kg_m2,
+        p.viscous_Nm_s_per_rad,
+        p.torque_per_volt_Nm_per_V,
+    )
     assert rec.edges is not None
     assert len(rec.edges) == len(exact_times) > 50
-    err = np.abs(rec.edges.time_s - np.array(exact_times))
+    err = np.abs(rec.edges.time_s - exact_times)
     assert err.max() < 1e-6
     # Each edge reaches the controller at the first sample after it.
     seen = EdgeEvents.concatenate(ctl.edges_seen)

@@ -8,8 +8,9 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from rosdrill.analysis.exact import held_response_error
 from rosdrill.sim.plant import DEFAULT_MODEL_PATH, MujocoPlant
-from tests.reference_models import coulomb_stick_peak, fit_sinusoid, zoh_coulomb_response, zoh_rotor_response
+from tests.reference_models import coulomb_stick_peak
 
 
 def _variant(tmp_path: Path, replacements: dict[str, str]) -> Path:
@@ -114,20 +115,7 @@ def forced_response_error(
         for _ in range(n_sub):
             plant.step()
         theta[k + 1] = plant.angle_rad[0]
-    if coulomb:
-        exact = zoh_coulomb_response(
-            u, period, p.inertia_kg_m2, p.viscous_Nm_s_per_rad, p.coulomb_Nm, p.torque_per_volt_Nm_per_V
-        )
-    else:
-        exact, _ = zoh_rotor_response(
-            u, period, p.inertia_kg_m2, p.viscous_Nm_s_per_rad, p.torque_per_volt_Nm_per_V
-        )
-    tt = np.arange(n + 1) * period
-    window = tt > tt[-1] - 10 / 500.0
-    amp_mj, ph_mj = fit_sinusoid(tt[window], theta[window], omega)
-    amp_ex, ph_ex = fit_sinusoid(tt[window], exact[window], omega)
-    dphi = math.degrees(math.remainder(ph_mj - ph_ex, 2 * math.pi))
-    return (amp_mj - amp_ex) / amp_ex, dphi
+    return held_response_error(theta, u, period, p, 500.0, coulomb=coulomb)
 
 
 def test_forced_response_at_500_hz_matches_exact_solution() -> None:

@@ -11,11 +11,12 @@ with these.
 from __future__ import annotations
 
 import math
+from typing import Any
 
 import numpy as np
 from scipy.linalg import expm
 
-__all__ = ["fit_sinusoid", "zoh_coulomb_response", "zoh_rotor_response"]
+__all__ = ["fit_sinusoid", "held_response_error", "zoh_coulomb_response", "zoh_rotor_response"]
 
 
 def zoh_rotor_response(
@@ -90,3 +91,34 @@ def fit_sinusoid(t: np.ndarray, y: np.ndarray, omega: float) -> tuple[float, flo
     basis = np.column_stack([np.sin(omega * t), np.cos(omega * t), np.ones_like(t), tc, tc**2])
     coef, *_ = np.linalg.lstsq(basis, y, rcond=None)
     return float(math.hypot(coef[0], coef[1])), float(math.atan2(coef[1], coef[0]))
+
+
+def held_response_error(
+    theta_rad: np.ndarray,
+    commands_V: np.ndarray,
+    period_s: float,
+    plant: Any,
+    frequency_hz: float,
+    coulomb: bool = True,
+    cycles: int = 10,
+) -> tuple[float, float]:
+    """Amplitude (relative) and phase (deg) error of a simulated held-input response.
+
+    ``theta_rad``: the simulated angle at the sample instants, one more than
+    ``commands_V`` (the start); ``plant``: its parameters (inertia_kg_m2,
+    viscous_Nm_s_per_rad, coulomb_Nm, torque_per_volt_Nm_per_V). The reference is the
+    exact solution for the same held commands, with Coulomb stick (``coulomb``) or
+    without friction; both are fitted over the last ``cycles`` cycles of
+    ``frequency_hz`` (sinusoid plus a quadratic drift).
+    """
+    j, b, kt = plant.inertia_kg_m2, plant.viscous_Nm_s_per_rad, plant.torque_per_volt_Nm_per_V
+    if coulomb:
+        exact = zoh_coulomb_response(commands_V, period_s, j, b, plant.coulomb_Nm, kt)
+    else:
+        exact, _ = zoh_rotor_response(commands_V, period_s, j, b, kt)
+    t = np.arange(len(commands_V) + 1) * period_s
+    window = t > t[-1] - cycles / frequency_hz
+    w = 2 * math.pi * frequency_hz
+    a_sim, ph_sim = fit_sinusoid(t[window], theta_rad[window], w)
+    a_ex, ph_ex = fit_sinusoid(t[window], exact[window], w)
+    return (a_sim - a_ex) / a_ex, math.degrees(math.remainder(ph_sim - ph_ex, 2 * math.pi))

@@ -31,7 +31,7 @@ from typing import Any
 import numpy as np
 
 from rosdrill import case
-from rosdrill.analysis.exact import fit_sinusoid, zoh_coulomb_response
+from rosdrill.analysis.exact import held_response_error
 from rosdrill.io.record import EdgeEvents
 from rosdrill.sim.control import LoopContext, make_controller
 from rosdrill.sim.encoder import Encoder
@@ -75,18 +75,9 @@ def _accuracy(theta_at_samples: np.ndarray) -> dict[str, float]:
     """Worst amplitude and phase error over the drills, (samples + 1, drills) angles."""
     p = MujocoPlant().parameters
     u = _check_commands()
-    exact = zoh_coulomb_response(
-        u, PERIOD_S, p.inertia_kg_m2, p.viscous_Nm_s_per_rad, p.coulomb_Nm, p.torque_per_volt_Nm_per_V
-    )
-    t = np.arange(len(u) + 1) * PERIOD_S
-    window = t > t[-1] - 10 / CHECK_FREQUENCY_HZ
-    w = 2 * math.pi * CHECK_FREQUENCY_HZ
-    a_ex, ph_ex = fit_sinusoid(t[window], exact[window], w)
     worst_amp, worst_phase = 0.0, 0.0
     for col in np.atleast_2d(theta_at_samples.T):
-        a, ph = fit_sinusoid(t[window], col[window], w)
-        rel = (a - a_ex) / a_ex
-        dphi = math.degrees(math.remainder(ph - ph_ex, 2 * math.pi))
+        rel, dphi = held_response_error(col, u, PERIOD_S, p, CHECK_FREQUENCY_HZ)
         worst_amp = rel if abs(rel) > abs(worst_amp) else worst_amp
         worst_phase = dphi if abs(dphi) > abs(worst_phase) else worst_phase
     return {"amplitude_error": worst_amp, "phase_error_deg": worst_phase}
