@@ -30,7 +30,7 @@ from typing import Any
 import numpy as np
 
 from rosdrill import case
-from rosdrill.analysis.descriptors import CycleDescriptors, describe
+from rosdrill.analysis.descriptors import CycleDescriptors, RunDescriptors, describe
 from rosdrill.analysis.outcome import Outcome, judge
 from rosdrill.config import ExperimentConfig, load_config, parse_config
 from rosdrill.io.errors import InputError
@@ -52,7 +52,7 @@ class Run:
     record: RunRecord
     config: ExperimentConfig
     _outcome: Outcome | None = field(default=None, repr=False)
-    _cycles: list[CycleDescriptors] | None = field(default=None, repr=False)
+    _descriptors: RunDescriptors | None = field(default=None, repr=False)
 
     @property
     def offset_angle_rad(self) -> float:
@@ -80,20 +80,25 @@ class Run:
                 case.JUDGE_CYCLES,
                 frequency_field="reference.frequency_hz",
                 duration_field="loop.duration_s",
+                descriptors=self._described(),
             )
         return self._outcome
 
     @property
     def cycles(self) -> list[CycleDescriptors]:
         """Per-cycle descriptors (`rosdrill.analysis.descriptors.describe`) of the run."""
-        if self._cycles is None:
-            self._cycles = describe(
+        return self._described().cycles
+
+    def _described(self) -> RunDescriptors:
+        """The run described once; the outcome and the cycles both read it."""
+        if self._descriptors is None:
+            self._descriptors = describe(
                 self.record,
                 self.frequency_hz,
                 frequency_field="reference.frequency_hz",
                 duration_field="loop.duration_s",
-            ).cycles
-        return self._cycles
+            )
+        return self._descriptors
 
     def judged_cycles(self) -> list[CycleDescriptors]:
         """The cycles the outcome judges: the last ``outcome.cycles`` of them."""

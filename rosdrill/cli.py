@@ -160,9 +160,10 @@ def cmd_simulate(args: argparse.Namespace) -> int:
         raise
     wall = time.perf_counter() - wall0
     try:
-        summary = experiment.summary(record)  # judged before anything is written
+        described = experiment.describe(record)  # once, for the judge and the recording
+        summary = experiment.summary(record, described)  # judged before anything is written
         if sink is not None:
-            sink.log_cycles(experiment.cycles(record), desired_a12_rad=2 * math.radians(config.amplitude_deg))
+            sink.log_cycles(described.cycles, desired_a12_rad=2 * math.radians(config.amplitude_deg))
         summary["wall_time_s"] = wall
         summary["startup_s"] = startup
         summary["simulated_s"] = float(record.time_s[-1] + record.sample_period_s)

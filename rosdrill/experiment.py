@@ -7,6 +7,7 @@ from typing import Any
 import numpy as np
 
 from rosdrill import case
+from rosdrill.analysis.descriptors import RunDescriptors, describe
 from rosdrill.analysis.outcome import judge
 from rosdrill.config import ExperimentConfig
 from rosdrill.io.errors import InputError
@@ -69,24 +70,28 @@ class Experiment:
             },
         )
 
-    def cycles(self, record: RunRecord) -> list[Any]:
-        """Per-cycle descriptors of the run (for the recording's per-cycle views)."""
-        from rosdrill.analysis.descriptors import describe
-
+    def describe(self, record: RunRecord) -> RunDescriptors:
+        """Per-cycle descriptors of the run (the judge's input and the recording's views)."""
         return describe(
             record,
             self.config.frequency_hz,
             frequency_field="reference.frequency_hz",
             duration_field="loop.duration_s",
-        ).cycles
+        )
 
-    def summary(self, record: RunRecord) -> dict[str, Any]:
+    def cycles(self, record: RunRecord) -> list[Any]:
+        """Per-cycle descriptors of the run (for the recording's per-cycle views)."""
+        return self.describe(record).cycles
+
+    def summary(self, record: RunRecord, descriptors: RunDescriptors | None = None) -> dict[str, Any]:
+        """The run judged; ``descriptors``: its `describe` result, where made already."""
         ss = judge(
             record,
             self.config.frequency_hz,
             case.JUDGE_CYCLES,
             frequency_field="reference.frequency_hz",
             duration_field="loop.duration_s",
+            descriptors=descriptors,
         )
         return {
             "offset_angle_deg": rad_to_deg(self.encoder.offset_angle_rad),

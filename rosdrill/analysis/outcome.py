@@ -23,7 +23,7 @@ from typing import Any
 
 import numpy as np
 
-from rosdrill.analysis.descriptors import CycleDescriptors, describe
+from rosdrill.analysis.descriptors import CycleDescriptors, RunDescriptors, describe
 from rosdrill.io.record import RunRecord
 
 __all__ = ["Outcome", "judge"]
@@ -92,11 +92,13 @@ def judge(
     tail_only: bool = False,
     frequency_field: str = "--frequency-hz",
     duration_field: str = "run",
+    descriptors: RunDescriptors | None = None,
 ) -> Outcome:
     """Judge the last ``cycles`` whole cycles of a one-drill run.
 
     ``tail_only``: describe only the last ``cycles + 1.5`` cycles of samples (fast, for
-    sweeps; no settling time).
+    sweeps; no settling time). ``descriptors``: the run's own `describe` result at this
+    frequency, where the caller has it already (not with ``tail_only``).
     """
     total_cycles = int((record.time_s[-1] - record.time_s[0]) * frequency_hz)
     use_n = max(1, min(cycles, total_cycles // 2)) if not tail_only else cycles
@@ -105,7 +107,10 @@ def judge(
         samples_per_cycle = 1.0 / (frequency_hz * record.sample_period_s)
         keep = int(min(len(record.time_s), round((cycles + 1.5) * samples_per_cycle)))
         rec = _tail(record, keep)
-    d = describe(rec, frequency_hz, frequency_field=frequency_field, duration_field=duration_field)
+    if descriptors is not None and not tail_only:
+        d = descriptors
+    else:
+        d = describe(rec, frequency_hz, frequency_field=frequency_field, duration_field=duration_field)
     judged = d.cycles[-use_n:]
     a12 = _values(judged, "a12_true_rad")
     bias = _values(judged, "bias_true_rad")
