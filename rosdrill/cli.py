@@ -140,7 +140,6 @@ def cmd_simulate(args: argparse.Namespace) -> int:
 
     warm_up()  # numba's one-time start, reported as start-up, not as the run's wall time
     wall0 = time.perf_counter()
-    startup = wall0 - start0
     try:
         if rerun_mode != "none":
             sink = RerunSink(
@@ -152,6 +151,7 @@ def cmd_simulate(args: argparse.Namespace) -> int:
                 notify=lambda msg: print(msg, file=sys.stderr),
             )
             sink.log_run_info(run_info(config, experiment.encoder, experiment.seed))
+        wall0 = time.perf_counter()  # the recording's start (importing rerun) is start-up too
         record = experiment.run(sink=sink)
     except BaseException:
         if sink is not None:
@@ -159,6 +159,7 @@ def cmd_simulate(args: argparse.Namespace) -> int:
         _remove_empty(created)
         raise
     wall = time.perf_counter() - wall0
+    startup = wall0 - start0
     try:
         described = experiment.describe(record)  # once, for the judge and the recording
         summary = experiment.summary(record, described)  # judged before anything is written
@@ -181,7 +182,7 @@ def cmd_simulate(args: argparse.Namespace) -> int:
     print(
         f"rosdrill simulate: {summary['simulated_s']:.3f} s simulated in {wall:.2f} s wall "
         f"(controller {config.controller}, seed {experiment.seed}; start-up {startup:.2f} s: "
-        "configuration, model, compiled edge solver)"
+        "configuration, model, compiled edge solver, recording)"
     )
     print(
         f"  offset angle a   = {summary['offset_angle_deg']:.5f} deg "
