@@ -11,7 +11,14 @@ from dataclasses import dataclass
 
 from rosdrill.io.errors import InputError
 
-__all__ = ["MultisineReference", "Reference", "SinusoidReference"]
+__all__ = [
+    "ChirpReference",
+    "MultisineReference",
+    "RampedSineReference",
+    "Reference",
+    "SinusoidReference",
+    "StepHoldReference",
+]
 
 
 def _finite(field: str, value: float, low: float, strict: bool) -> None:
@@ -44,6 +51,8 @@ class MultisineReference:
 
     components: tuple[tuple[float, float], ...]  # (amplitude_rad, frequency_hz)
     main: int = 0
+    #: one phase per line (rad), sin(2 pi f_i t + phi_i); empty: all zero
+    phases_rad: tuple[float, ...] = ()
 
     def __post_init__(self) -> None:
         if not self.components:
@@ -51,6 +60,10 @@ class MultisineReference:
         for amp, freq in self.components:
             _finite("reference.components amplitude", amp, 0.0, strict=False)
             _finite("reference.components frequency_hz", freq, 0.0, strict=True)
+        if self.phases_rad and len(self.phases_rad) != len(self.components):
+            raise InputError(
+                "reference.phases", f"one phase per line ({len(self.components)})", len(self.phases_rad)
+            )
         if not 0 <= self.main < len(self.components):
             raise InputError("reference.main", f"an index in [0, {len(self.components)})", self.main)
 
@@ -63,10 +76,156 @@ class MultisineReference:
         return self.components[self.main][1]
 
     def __call__(self, time_s: float) -> float:
-        return sum(a * math.sin(2 * math.pi * f * time_s) for a, f in self.components)
+        if not self.phases_rad:
+            return sum(a * math.sin(2 * math.pi * f * time_s) for a, f in self.components)
+        return sum(
+            a * math.sin(2 * math.pi * f * time_s + ph)
+            for (a, f), ph in zip(self.components, self.phases_rad, strict=True)
+        )
 
     def describe(self) -> dict[str, object]:
-        return {"kind": "multisine", "components": [list(c) for c in self.components], "main": self.main}
+        out: dict[str, object] = {
+            "kind": "multisine",
+            "components": [list(c) for c in self.components],
+            "main": self.main,
+        }
+        if self.phases_rad:
+            out["phases_rad"] = list(self.phases_rad)
+        return out
 
 
-Reference = SinusoidReference | MultisineReference
+@dataclass(frozen=True)
+class ChirpReference:
+    """A logarithmic chirp from f0 to f1 over ``duration_s``, then held at f1.
+
+    theta_d(t) = A sin(phi(t)), phi(t) = 2 pi f0 T / ln(f1/f0) ((f1/f0)^(t/T) - 1), so the
+    instantaneous frequency phi'(t) / 2 pi = f0 (f1/f0)^(t/T) sweeps each decade in the
+    same time. The main line (for a controller's context) is the end frequency.
+    """
+
+    amplitude_rad: float
+    start_hz: float
+    end_hz: float
+    duration_s: float
+
+    def __post_init__(self) -> None:
+        _finite("reference.amplitude", self.amplitude_rad, 0.0, strict=False)
+        _finite("reference.start_hz", self.start_hz, 0.0, strict=True)
+        _finite("reference.end_hz", self.end_hz, 0.0, strict=True)
+        _finite("reference.duration_s", self.duration_s, 0.0, strict=True)
+        if self.end_hz == self.start_hz:
+            raise InputError("reference.end_hz", "a frequency other than start_hz", self.end_hz)
+
+    @property
+    def frequency_hz(self) -> float:
+        return self.end_hz
+
+    def phase_rad(self, time_s: float) -> float:
+        k = math.log(self.end_hz / self.start_hz) / self.duration_s
+        t = min(time_s, self.duration_s)
+        phase = 2 * math.pi * self.start_hz * math.expm1(k * t) / k
+        return phase + 2 * math.pi * self.end_hz * max(time_s - self.duration_s, 0.0)
+
+    def __call__(self, time_s: float) -> float:
+        return self.amplitude_rad * math.sin(self.phase_rad(time_s))
+
+    def describe(self) -> dict[str, object]:
+        return {
+            "kind": "chirp",
+            "amplitude_rad": self.amplitude_rad,
+            "start_hz": self.start_hz,
+            "end_hz": self.end_hz,
+            "duration_s": self.duration_s,
+        }
+
+
+@dataclass(frozen=True)
+class StepHoldReference:
+    """Steps between held levels: level i on [i hold_s, (i + 1) hold_s), the last held on.
+
+    Each step is smoothed by a raised-cosine ramp of ``ramp_s`` (0: a true step), so a
+    user can choose how hard it kicks the loop. The rest phases are the holds.
+    """
+
+    levels_rad: tuple[float, ...]
+    hold_s: float
+    ramp_s: float = 0.0
+
+    def __post_init__(self) -> None:
+        if not self.levels_rad:
+            raise InputError("reference.levels", "at least one level")
+        for v in self.levels_rad:
+            ok = isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v)
+            if not ok:
+                raise InputError("reference.levels", "finite angles (rad)", v)
+        _finite("reference.hold_s", self.hold_s, 0.0, strict=True)
+        _finite("reference.ramp_s", self.ramp_s, 0.0, strict=False)
+        if self.ramp_s >= self.hold_s:
+            raise InputError(
+                "reference.ramp_s", f"a ramp shorter than the hold ({self.hold_s:g} s)", self.ramp_s
+            )
+
+    @property
+    def amplitude_rad(self) -> float:
+        return max(abs(v) for v in self.levels_rad)
+
+    @property
+    def frequency_hz(self) -> float:
+        return 1.0 / (2.0 * self.hold_s)
+
+    def __call__(self, time_s: float) -> float:
+        i = min(max(int(math.floor(time_s / self.hold_s)), 0), len(self.levels_rad) - 1)
+        level = self.levels_rad[i]
+        if i == 0 or self.ramp_s == 0.0:
+            return level
+        into = time_s - i * self.hold_s
+        if into >= self.ramp_s:
+            return level
+        before = self.levels_rad[i - 1]
+        return before + (level - before) * 0.5 * (1.0 - math.cos(math.pi * into / self.ramp_s))
+
+    def describe(self) -> dict[str, object]:
+        return {
+            "kind": "step-hold",
+            "levels_rad": list(self.levels_rad),
+            "hold_s": self.hold_s,
+            "ramp_s": self.ramp_s,
+        }
+
+
+@dataclass(frozen=True)
+class RampedSineReference:
+    """The operating sine with an amplitude ramp: A(t) sin(2 pi f t), A linear from
+    ``start_amplitude_rad`` to ``end_amplitude_rad`` over ``duration_s``, then held."""
+
+    start_amplitude_rad: float
+    end_amplitude_rad: float
+    frequency_hz: float
+    duration_s: float
+
+    def __post_init__(self) -> None:
+        _finite("reference.start_amplitude", self.start_amplitude_rad, 0.0, strict=False)
+        _finite("reference.end_amplitude", self.end_amplitude_rad, 0.0, strict=False)
+        _finite("reference.frequency_hz", self.frequency_hz, 0.0, strict=True)
+        _finite("reference.duration_s", self.duration_s, 0.0, strict=True)
+
+    @property
+    def amplitude_rad(self) -> float:
+        return self.end_amplitude_rad
+
+    def __call__(self, time_s: float) -> float:
+        share = min(max(time_s / self.duration_s, 0.0), 1.0)
+        amp = self.start_amplitude_rad + (self.end_amplitude_rad - self.start_amplitude_rad) * share
+        return amp * math.sin(2.0 * math.pi * self.frequency_hz * time_s)
+
+    def describe(self) -> dict[str, object]:
+        return {
+            "kind": "ramped-sine",
+            "start_amplitude_rad": self.start_amplitude_rad,
+            "end_amplitude_rad": self.end_amplitude_rad,
+            "frequency_hz": self.frequency_hz,
+            "duration_s": self.duration_s,
+        }
+
+
+Reference = SinusoidReference | MultisineReference | ChirpReference | StepHoldReference | RampedSineReference

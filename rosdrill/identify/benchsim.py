@@ -1,0 +1,264 @@
+"""A simulated bench that spans what real benches produce (issue 12).
+
+`bench.bench_run` is one bench: one multisine, the nominal plant, the default PID, one
+noise level. A `BenchCase` states every choice of a run explicitly, so a family of
+cases can be frozen as data (`rosdrill.identify.families`) and regenerated exactly:
+
+- trajectory: a log chirp, a multisine with random phases, step-and-hold with rest
+  phases, or the 500 Hz operating sine with an amplitude ramp (`rosdrill.sim.reference`);
+- plant scale: inertia, torque per volt, Coulomb and viscous friction (MuJoCo model
+  overrides: every body's inertia scaled by one factor);
+- controller: ``pd-ff`` (PD plus model feed-forward, `controllers.pdff`), ``pid``
+  (the default PID, gains scaled to the plant, no feed-forward) or ``pid-chatter``
+  (a stiff PID whose derivative acts on the encoder steps: it chatters and touches
+  the 10 V limit);
+- bench-sensor noise (white, rad);
+- hidden effects of the library, each optionally present only in a time window;
+- an effect outside the library: ``second_mode`` (the pipette as a second body on a
+  torsional spring) or ``quadratic_drag`` (a torque -c q'|q'|).
+
+The run is the real closed loop (`rosdrill.sim.loop.run_closed_loop`); its sidecar
+carries the plant's nominal parameters as the model and the whole case as metadata.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import asdict, dataclass, field
+from typing import Any
+
+import numpy as np
+
+from rosdrill.identify.bench import DELTA, _second_mode_spec
+from rosdrill.identify.library import EFFECTS
+from rosdrill.io.errors import InputError
+from rosdrill.io.record import RunRecord
+from rosdrill.sim.blocks import EffectHook
+from rosdrill.sim.control import make_controller
+from rosdrill.sim.encoder import Encoder
+from rosdrill.sim.loop import run_closed_loop
+from rosdrill.sim.plant import Plant
+from rosdrill.sim.reference import (
+    ChirpReference,
+    MultisineReference,
+    RampedSineReference,
+    Reference,
+    StepHoldReference,
+)
+
+__all__ = ["OUTSIDE", "BenchCase", "make_reference", "run_case"]
+
+#: The nominal Ros-Drill (the asset): what the gains and the effect scales refer to.
+NOMINAL_INERTIA = 1.2e-6
+NOMINAL_KT = 0.012
+OUTSIDE = ("second_mode", "quadratic_drag")
+CONTROLLERS = ("pd-ff", "pid", "pid-chatter")
+
+
+@dataclass(frozen=True)
+class BenchCase:
+    """Every choice of one simulated bench run (SI units; JSON-able with `as_dict`)."""
+
+    name: str
+    seed: int
+    trajectory: dict[str, Any]
+    inertia_kg_m2: float = NOMINAL_INERTIA
+    torque_per_volt_Nm_per_V: float = NOMINAL_KT
+    coulomb_Nm: float = 1.5e-3
+    viscous_Nm_s_per_rad: float = 2.0e-5
+    controller: str = "pid"
+    noise_rad: float = 2e-6
+    offset_over_resolution: float = 0.5
+    hidden: dict[str, dict[str, float]] = field(default_factory=dict)
+    #: effect -> (start, end) in seconds where it acts; absent: the whole run
+    windows_s: dict[str, tuple[float, float]] = field(default_factory=dict)
+    outside: str | None = None
+    outside_params: dict[str, float] = field(default_factory=dict)
+    duration_s: float = 2.0
+    #: a clip level given as a share of the clean run's peak command (resolved at run time)
+    saturation_share: float | None = None
+
+    def as_dict(self) -> dict[str, Any]:
+        out = asdict(self)
+        out["windows_s"] = {k: list(v) for k, v in self.windows_s.items()}
+        return out
+
+    @classmethod
+    def from_dict(cls, d: dict[str, Any]) -> BenchCase:
+        d = dict(d)
+        d["windows_s"] = {k: (float(v[0]), float(v[1])) for k, v in d.get("windows_s", {}).items()}
+        return cls(**d)
+
+    @property
+    def effects(self) -> list[str]:
+        """The library effects the run holds (its ground truth)."""
+        return sorted(self.hidden)
+
+
+def make_reference(traj: dict[str, Any]) -> Reference:
+    """A reference from its description (the ``describe()`` of the reference classes)."""
+    kind = traj.get("kind")
+    if kind == "chirp":
+        return ChirpReference(traj["amplitude_rad"], traj["start_hz"], traj["end_hz"], traj["duration_s"])
+    if kind == "multisine":
+        comps = tuple((float(a), float(f)) for a, f in traj["components"])
+        return MultisineReference(comps, int(traj.get("main", 0)), tuple(traj.get("phases_rad", ())))
+    if kind == "step-hold":
+        return StepHoldReference(tuple(traj["levels_rad"]), traj["hold_s"], traj.get("ramp_s", 0.0))
+    if kind == "ramped-sine":
+        return RampedSineReference(
+            traj["start_amplitude_rad"], traj["end_amplitude_rad"], traj["frequency_hz"], traj["duration_s"]
+        )
+    raise InputError("trajectory.kind", "chirp, multisine, step-hold or ramped-sine", kind)
+
+
+class _WindowedTerm:
+    """A joint term that acts only for start <= t < end."""
+
+    def __init__(self, term: Any, start_s: float, end_s: float) -> None:
+        self.term, self.start_s, self.end_s = term, start_s, end_s
+        self._on = False
+
+    def torque(self, q: Any, qd: Any, t: float, sl: slice) -> Any:
+        self._on = self.start_s <= t < self.end_s
+        return self.term.torque(q, qd, t, sl) if self._on else 0.0
+
+    def friction_level(self, qd: Any, sl: slice) -> Any:
+        return self.term.friction_level(qd, sl) if self._on else 0.0
+
+
+class _WindowedStage:
+    """A command stage that acts only for start <= t < end (the loop calls it once per
+    physics step, so it counts the steps; before and after, the command passes)."""
+
+    def __init__(self, stage: Any, start_s: float, end_s: float) -> None:
+        self.stage, self.start_s, self.end_s = stage, start_s, end_s
+
+    def reset(self, n: int, timestep_s: float) -> None:
+        self.stage.reset(n, timestep_s)
+        self.h, self.k = timestep_s, 0
+
+    def apply(self, command_V: Any, sl: slice) -> Any:
+        t = self.k * self.h
+        self.k += 1
+        out = self.stage.apply(command_V, sl)  # stateful stages keep their state
+        return out if self.start_s <= t < self.end_s else command_V
+
+
+class _QuadraticDrag:
+    """Outside the library: -c q'|q'| (air or fluid drag on the pipette)."""
+
+    def __init__(self, c: float) -> None:
+        self.c = c
+
+    def torque(self, q: Any, qd: Any, t: float, sl: slice) -> Any:
+        return -self.c * qd * abs(qd)
+
+    def friction_level(self, qd: Any, sl: slice) -> Any:
+        return 0.0
+
+
+def _hook(case: BenchCase, hidden: dict[str, dict[str, float]]) -> EffectHook | None:
+    effects = [(EFFECTS[n](), p, n) for n, p in hidden.items() if EFFECTS[n].acts_on != "encoder"]
+    stages, terms = [], []
+    for e, p, n in sorted(effects, key=lambda x: x[0].stage_order):
+        block = e.block(p)
+        w = case.windows_s.get(n)
+        if e.acts_on == "command":
+            stages.append(block if w is None else _WindowedStage(block, *w))
+        else:
+            terms.append(block if w is None else _WindowedTerm(block, *w))
+    if case.outside == "quadratic_drag":
+        terms.append(_QuadraticDrag(case.outside_params["drag_Nm_s2_per_rad2"]))
+    if not stages and not terms:
+        return None
+    return EffectHook(stages=stages, terms=terms)
+
+
+def _controller(case: BenchCase) -> Any:
+    """The case's controller, its gains scaled to the plant (the same loop bandwidth)."""
+    g = (case.inertia_kg_m2 / case.torque_per_volt_Nm_per_V) / (NOMINAL_INERTIA / NOMINAL_KT)
+    if case.controller == "pid":
+        return make_controller(
+            "pid", kp_V_per_rad=300.0 * g, ki_V_per_rad_s=3.0e4 * g, kd_V_s_per_rad=0.25 * g
+        )
+    if case.controller == "pid-chatter":
+        return make_controller(
+            "pid",
+            kp_V_per_rad=600.0 * g,
+            ki_V_per_rad_s=6.0e4 * g,
+            kd_V_s_per_rad=0.6 * g,
+            derivative_filter_s=1.0e-5,
+        )
+    if case.controller == "pd-ff":
+        rng = np.random.default_rng(case.seed + 7)  # the feed-forward model is a bit off
+        err = rng.uniform(0.85, 1.15, 3)
+        return make_controller(
+            "pd-feedforward",
+            kp_V_per_rad=300.0 * g,
+            kd_V_s_per_rad=0.25 * g,
+            inertia_kg_m2=case.inertia_kg_m2 * err[0],
+            viscous_Nm_s_per_rad=case.viscous_Nm_s_per_rad * err[1],
+            coulomb_Nm=case.coulomb_Nm * err[2],
+            torque_per_volt_Nm_per_V=case.torque_per_volt_Nm_per_V,
+        )
+    raise InputError("case.controller", f"one of {', '.join(CONTROLLERS)}", case.controller)
+
+
+def _simulate(case: BenchCase, hidden: dict[str, dict[str, float]]) -> RunRecord:
+    spec = _second_mode_spec() if case.outside == "second_mode" else None
+    plant = Plant(
+        1,
+        spec,
+        overrides={
+            "inertia_kg_m2": case.inertia_kg_m2,
+            "torque_per_volt_Nm_per_V": case.torque_per_volt_Nm_per_V,
+            "coulomb_Nm": case.coulomb_Nm,
+            "viscous_Nm_s_per_rad": case.viscous_Nm_s_per_rad,
+        },
+    )
+    hyst = hidden.get("encoder_hysteresis", {}).get("hysteresis", 0.0)
+    encoder = Encoder(4000, case.offset_over_resolution * DELTA, hyst)
+    return run_closed_loop(
+        plant,
+        encoder,
+        _controller(case),
+        make_reference(case.trajectory),
+        duration_s=case.duration_s,
+        capture_edges=False,
+        hook=_hook(case, hidden),
+        description=f"simulated bench run {case.name} (rosdrill.identify.benchsim)",
+    )
+
+
+def run_case(case: BenchCase) -> RunRecord:
+    """The case's run: the closed loop, the bench sensor's noise, the sidecar."""
+    for name in case.hidden:
+        if name not in EFFECTS or name in ("inertia", "viscous_damping", "coulomb_friction"):
+            raise InputError("case.hidden", "library effects beyond the nominal ones", name)
+    hidden = {k: dict(v) for k, v in case.hidden.items()}
+    if "command_saturation" in hidden and case.saturation_share is not None:
+        clean = _simulate(case, {k: v for k, v in hidden.items() if k != "command_saturation"})
+        hidden["command_saturation"] = {
+            "saturation": case.saturation_share * float(np.max(np.abs(clean.command_V)))
+        }
+    rec = _simulate(case, hidden)
+    rng = np.random.default_rng(case.seed)
+    assert rec.angle_true_rad is not None
+    noise = rng.normal(0.0, case.noise_rad, len(rec.time_s)) if case.noise_rad > 0 else 0.0
+    rec.angle_ref_rad = rec.angle_true_rad + noise
+    rec.model = {
+        "inertia_kg_m2": case.inertia_kg_m2,
+        "viscous_Nm_s_per_rad": case.viscous_Nm_s_per_rad,
+        "coulomb_Nm": case.coulomb_Nm,
+        "joint": "hinge",
+    }
+    rec.metadata = {"case": case.as_dict(), "hidden": hidden, "seed": case.seed, "noise_rad": case.noise_rad}
+    return rec
+
+
+def effective_inertia(case: BenchCase) -> float:
+    """The rigid-body inertia the calibration should find (the second mode's tip adds to it)."""
+    if case.outside != "second_mode":
+        return case.inertia_kg_m2
+    return math.nan  # two bodies: no single inertia is right
