@@ -102,7 +102,9 @@ def make_reference(traj: dict[str, Any]) -> Reference:
         return ChirpReference(traj["amplitude_rad"], traj["start_hz"], traj["end_hz"], traj["duration_s"])
     if kind == "multisine":
         comps = tuple((float(a), float(f)) for a, f in traj["components"])
-        return MultisineReference(comps, int(traj.get("main", 0)), tuple(traj.get("phases_rad", ())))
+        return MultisineReference(
+            comps, int(traj.get("main", 0)), tuple(traj.get("phases_rad", ())), float(traj.get("fade_s", 0.0))
+        )
     if kind == "step-hold":
         return StepHoldReference(tuple(traj["levels_rad"]), traj["hold_s"], traj.get("ramp_s", 0.0))
     if kind == "ramped-sine":

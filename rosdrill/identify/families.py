@@ -41,6 +41,9 @@ LIBRARY_EFFECTS = (
 #: clean runs, runs per library effect, two-effect runs, runs per outside effect
 COMPOSITION = {"clean": 10, "per_effect": 3, "two": 6, "per_outside": 2}
 TRAJECTORIES = ("chirp", "multisine", "step-hold", "ramped-sine")
+#: peak set-point speed (rad/s): a run file's counts may change by one count per
+#: sample at most (31 rad/s at 20 kHz), and the nominal operating sine moves at 11
+MAX_SPEED = 15.0
 #: effects that may act in part of a run only (the encoder's hysteresis is always on)
 WINDOWABLE = tuple(e for e in LIBRARY_EFFECTS if e != "encoder_hysteresis")
 #: pairs left out of the two-effect draws: the library names them look-alikes of
@@ -53,7 +56,7 @@ def _trajectory(kind: str, rng: np.random.Generator, j_over_kt: float, duration_
     accel_per_volt = 1.0 / j_over_kt  # rad/s^2 per volt
     if kind == "chirp":
         f1 = float(rng.uniform(300.0, 600.0))
-        amp = min(volts * accel_per_volt / (2 * math.pi * f1) ** 2, 0.05)
+        amp = min(volts * accel_per_volt / (2 * math.pi * f1) ** 2, MAX_SPEED / (2 * math.pi * f1))
         return {
             "kind": "chirp",
             "amplitude_rad": amp,
@@ -67,21 +70,23 @@ def _trajectory(kind: str, rng: np.random.Generator, j_over_kt: float, duration_
         weights = freqs ** -float(rng.uniform(1.0, 2.0))
         weights /= float(np.sum(weights * (2 * np.pi * freqs) ** 2))
         amps = weights * volts * accel_per_volt
+        amps *= min(1.0, MAX_SPEED / float(np.sum(amps * 2 * np.pi * freqs)))
         return {
             "kind": "multisine",
             "components": [[float(a), float(f)] for a, f in zip(amps, freqs, strict=True)],
             "main": int(np.argmax(amps * freqs)),
             "phases_rad": rng.uniform(0.0, 2 * math.pi, n).tolist(),
+            "fade_s": 0.05,
         }
     if kind == "step-hold":
         hold = float(rng.uniform(0.08, 0.25))
-        span = float(rng.uniform(5.0, 25.0)) * DELTA
+        span = float(rng.uniform(4.0, 15.0)) * DELTA
         n_levels = int(math.ceil(duration_s / hold))
         levels = [0.0] + rng.uniform(-span, span, n_levels - 1).tolist()
-        ramp = 0.0 if rng.uniform() < 0.5 else float(rng.uniform(0.002, 0.01))
+        ramp = float(rng.uniform(0.004, 0.012))  # raised cosine: peak speed pi/2 x step / ramp
         return {"kind": "step-hold", "levels_rad": levels, "hold_s": hold, "ramp_s": ramp}
     if kind == "ramped-sine":
-        amp = volts * accel_per_volt / (2 * math.pi * 500.0) ** 2
+        amp = min(volts * accel_per_volt / (2 * math.pi * 500.0) ** 2, MAX_SPEED / (2 * math.pi * 500.0))
         return {
             "kind": "ramped-sine",
             "start_amplitude_rad": amp * float(rng.uniform(0.2, 0.5)),

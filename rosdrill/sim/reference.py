@@ -53,6 +53,9 @@ class MultisineReference:
     main: int = 0
     #: one phase per line (rad), sin(2 pi f_i t + phi_i); empty: all zero
     phases_rad: tuple[float, ...] = ()
+    #: raised-cosine fade-in (s): with phases the sum does not start at 0, and a loop
+    #: that starts at rest would otherwise see a step
+    fade_s: float = 0.0
 
     def __post_init__(self) -> None:
         if not self.components:
@@ -64,6 +67,7 @@ class MultisineReference:
             raise InputError(
                 "reference.phases", f"one phase per line ({len(self.components)})", len(self.phases_rad)
             )
+        _finite("reference.fade_s", self.fade_s, 0.0, strict=False)
         if not 0 <= self.main < len(self.components):
             raise InputError("reference.main", f"an index in [0, {len(self.components)})", self.main)
 
@@ -77,11 +81,15 @@ class MultisineReference:
 
     def __call__(self, time_s: float) -> float:
         if not self.phases_rad:
-            return sum(a * math.sin(2 * math.pi * f * time_s) for a, f in self.components)
-        return sum(
-            a * math.sin(2 * math.pi * f * time_s + ph)
-            for (a, f), ph in zip(self.components, self.phases_rad, strict=True)
-        )
+            value = sum(a * math.sin(2 * math.pi * f * time_s) for a, f in self.components)
+        else:
+            value = sum(
+                a * math.sin(2 * math.pi * f * time_s + ph)
+                for (a, f), ph in zip(self.components, self.phases_rad, strict=True)
+            )
+        if 0.0 <= time_s < self.fade_s:
+            value *= 0.5 * (1.0 - math.cos(math.pi * time_s / self.fade_s))
+        return value
 
     def describe(self) -> dict[str, object]:
         out: dict[str, object] = {
@@ -91,6 +99,8 @@ class MultisineReference:
         }
         if self.phases_rad:
             out["phases_rad"] = list(self.phases_rad)
+        if self.fade_s:
+            out["fade_s"] = self.fade_s
         return out
 
 
