@@ -233,8 +233,12 @@ def _simulate(case: BenchCase, hidden: dict[str, dict[str, float]]) -> RunRecord
     )
 
 
-def run_case(case: BenchCase) -> RunRecord:
-    """The case's run: the closed loop, the bench sensor's noise, the sidecar."""
+def run_case(case: BenchCase, *, truth: bool = False) -> RunRecord:
+    """The case's run: the closed loop, the bench sensor's noise, the sidecar.
+
+    Like a real bench's, the run holds the reference sensor's angle and not the true
+    one (``truth=True`` keeps ``angle_true_rad``, for tests of the truth itself).
+    """
     for name in case.hidden:
         if name not in EFFECTS or name in ("inertia", "viscous_damping", "coulomb_friction"):
             raise InputError("case.hidden", "library effects beyond the nominal ones", name)
@@ -249,6 +253,8 @@ def run_case(case: BenchCase) -> RunRecord:
     assert rec.angle_true_rad is not None
     noise = rng.normal(0.0, case.noise_rad, len(rec.time_s)) if case.noise_rad > 0 else 0.0
     rec.angle_ref_rad = rec.angle_true_rad + noise
+    if not truth:
+        rec.angle_true_rad = None
     rec.model = {
         "inertia_kg_m2": case.inertia_kg_m2,
         "viscous_Nm_s_per_rad": case.viscous_Nm_s_per_rad,

@@ -31,7 +31,11 @@ from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Any
 
-from rosdrill.identify.effects import Effect, describe_units
+import numpy as np
+from numpy.typing import NDArray
+from scipy.optimize import minimize_scalar
+
+from rosdrill.identify.effects import Effect, Gated, describe_units
 from rosdrill.identify.encoder_fit import fit_encoder
 from rosdrill.identify.library import EFFECTS, NOMINAL, library
 from rosdrill.identify.problem import Fit, Problem
@@ -48,22 +52,24 @@ MIN_RELATIVE_DROP = 0.03
 #: out of the model).
 MIN_ABSOLUTE_DROP = 0.1
 PARSIMONY_SHARE = 0.5
+#: unexplained structure: a residual part predictable from state and input that would
+#: lower the held-out error by at least this share of it (and MIN_ABSOLUTE_DROP)
+UNEXPLAINED_SHARE = 0.1
 MAX_STEPS = 6
 
 
-def _params(fit: Fit, units: dict[str, str]) -> dict[str, float]:
+def _params(fit: Fit, effects: list[Effect], units: dict[str, str]) -> dict[str, float]:
     out: dict[str, float] = {}
-    for name in fit.effects:
-        out.update(EFFECTS[name]().parameters(fit.coef, fit.nonlinear.get(name), units))
+    for e in effects:
+        out.update(e.parameters(fit.coef, fit.nonlinear.get(e.name), units))
     return out
 
 
-def _params_std(fit: Fit, units: dict[str, str]) -> dict[str, float]:
+def _params_std(fit: Fit, effects: list[Effect], units: dict[str, str]) -> dict[str, float]:
     """Standard deviations of the parameters that are one linear coefficient each."""
     std: dict[str, float] = {}
-    for name in fit.effects:
-        e = EFFECTS[name]()
-        base = e.parameters(fit.coef, fit.nonlinear.get(name), units)
+    for e in effects:
+        base = e.parameters(fit.coef, fit.nonlinear.get(e.name), units)
         if e.std_column is not None and len(base) == 1:
             std[next(iter(base))] = fit.coef_std.get(e.std_column, math.nan)
     return std
@@ -148,8 +154,16 @@ class Calibrator:
 
     # -- the problem -----------------------------------------------------------------
     def _problem(self, ds: Dataset, vds: Dataset | None) -> tuple[Problem, str, slice, slice]:
+        """The estimation and held-out samples; rest samples are left out of both.
+
+        Without a validation run the held-out part is interleaved blocks that span the
+        whole run (`holdout_blocks`), so both parts cover the same frequencies and
+        amplitudes whatever the trajectory (a chirp's last part is its fastest). The
+        encoder's sub-model keeps a contiguous split (it needs unbroken count sequences).
+        """
         est = Processed(ds)
         n_est = len(est.dec(est.sig.t))
+        rest = est.rest_mask()
         if vds is not None:
             if vds.joint != ds.joint or abs(vds.torque_per_volt - ds.torque_per_volt) > 1e-9 * abs(
                 ds.torque_per_volt
@@ -158,17 +172,48 @@ class Calibrator:
                     "--validate", "a run of the same machine (same joint type and torque per volt)", vds.name
                 )
             held = Processed(vds)
-            prob = Problem(est, held, slice(0, n_est), slice(0, len(held.dec(held.sig.t))))
+            n_held = len(held.dec(held.sig.t))
+            est_idx = np.flatnonzero(~rest)
+            held_idx = np.flatnonzero(~held.rest_mask())
+            if len(est_idx) < 50 or len(held_idx) < 50:
+                raise InputError(
+                    ds.name if len(est_idx) < 50 else "--validate",
+                    "a run that moves (at least 50 decimated samples not at rest)",
+                )
+            prob = Problem(est, held, est_idx, held_idx, rest)
+            self.split_: dict[str, Any] = {
+                "est_samples": len(est_idx),
+                "held_samples": len(held_idx),
+                "rest_est": int(rest.sum()),
+                "rest_held": int(n_held - len(held_idx)),
+            }
             return prob, f"the validation run {vds.name}", slice(0, len(ds.time_s)), slice(0, len(vds.time_s))
-        cut = int(round((1 - self.holdout_fraction) * n_est))
-        if n_est - cut < 50 or cut < 50:
+        held_mask, guard = holdout_blocks(n_est, self.holdout_fraction)
+        est_idx = np.flatnonzero(~held_mask & ~guard & ~rest)
+        held_idx = np.flatnonzero(held_mask & ~guard & ~rest)
+        if len(est_idx) < 50 or len(held_idx) < 50:
             raise InputError(
-                f"{ds.name}", "a run long enough to hold out 30 % (at least 50 decimated samples each side)"
+                f"{ds.name}",
+                "a run long enough, and moving enough, to hold out 30 % (at least 50 decimated samples "
+                "not at rest each side)",
             )
+        cut = int(round((1 - self.holdout_fraction) * n_est))
         raw_cut = (cut + est.trim) * est.decimation
-        desc = f"the last {100 * self.holdout_fraction:.0f} % of {ds.name}"
+        n_blocks = int(np.ceil(n_est / _block_length(n_est)))
+        desc = (
+            f"{100 * self.holdout_fraction:.0f} % of {ds.name} in interleaved blocks "
+            f"({n_blocks} blocks of {_block_length(n_est) * est.decimation * ds.dt * 1e3:.0f} ms)"
+        )
+        self.split_ = {
+            "est_samples": len(est_idx),
+            "held_samples": len(held_idx),
+            "rest_samples": int(rest.sum()),
+            "rest_share": float(rest.mean()),
+            "rest_speed": est.rest_speed() if ds.exclude_rest else None,
+            "excluded": est.exclusion_,
+        }
         return (
-            Problem(est, est, slice(0, cut), slice(cut, n_est)),
+            Problem(est, est, est_idx, held_idx, rest),
             desc,
             slice(0, raw_cut),
             slice(raw_cut, len(ds.time_s)),
@@ -219,14 +264,96 @@ class Calibrator:
             {
                 "effect": best,
                 "action": "added",
-                "model": _params(new, state.units),
-                "parameters": EFFECTS[best]().parameters(new.coef, new.nonlinear.get(best), state.units),
+                "model": _params(new, state.current, state.units),
+                "parameters": lib[best].parameters(new.coef, new.nonlinear.get(best), state.units),
                 "held_out_error": new.error_held,
                 "estimation_error": new.error_est,
                 "relative_drop": gain_b / fit.error_held,
                 "bic": new.bic,
             }
         )
+
+    # -- effects in part of the run ------------------------------------------------------
+    def _gate(self, prob: Problem, state: _State) -> None:
+        """Whether an added effect acts in part of the run only.
+
+        For each added effect, its columns (or its input transform) are restricted to a
+        window: every window of GATE_SEGMENTS equal segments of the run is scored by
+        its estimation error on the decimated columns times the window (a fast
+        approximation, exact but for a filter length at the window's ends), the best
+        window's ends are refined one at a time, and the exactly gated model is refitted
+        and kept by the criterion an effect is added by (held-out drop by both margins,
+        lower BIC, physical coefficients).
+        """
+        t = prob.est.column("t_plain", prob.est.sig.t, cache=True)
+        edges = np.linspace(float(t[0]), float(t[-1]) + 1e-9, GATE_SEGMENTS + 1)
+        for idx, e in enumerate(list(state.current)):
+            if e.name in self.nominal or isinstance(e, Gated) or e.kind == "encoder":
+                continue
+            cost = _window_cost(prob, state, idx, t)
+            pairs = [
+                (i, j)
+                for i in range(GATE_SEGMENTS)
+                for j in range(i + 1, GATE_SEGMENTS + 1)
+                if not (i == 0 and j == GATE_SEGMENTS)
+            ]
+            i, j = min(pairs, key=lambda ij: cost(edges[ij[0]], edges[ij[1]]))
+            t0, t1 = float(edges[i]), float(edges[j])
+            step = float(edges[1] - edges[0])
+
+            def exact(t_start: float, t_end: float, idx: int = idx, e: Effect = e) -> float:
+                trial = list(state.current)
+                trial[idx] = Gated(e, t_start, t_end)
+                return prob.solve(trial, state.fit.nonlinear).error_est
+
+            for _ in range(2):  # each end within a segment of where the grid put it, exactly
+                lo0, hi0 = max(t0 - step, float(edges[0])), min(t0 + step, t1 - step / 4)
+                if hi0 > lo0:
+                    t0 = float(
+                        minimize_scalar(
+                            lambda x, t1=t1: exact(x, t1),
+                            bounds=(lo0, hi0),
+                            method="bounded",
+                            options={"xatol": step * 2e-3, "maxiter": 12},
+                        ).x
+                    )
+                lo1, hi1 = max(t1 - step, t0 + step / 4), min(t1 + step, float(edges[-1]))
+                if hi1 > lo1:
+                    t1 = float(
+                        minimize_scalar(
+                            lambda x, t0=t0: exact(t0, x),
+                            bounds=(lo1, hi1),
+                            method="bounded",
+                            options={"xatol": step * 2e-3, "maxiter": 12},
+                        ).x
+                    )
+            gated = Gated(e, t0, t1)
+            trial = list(state.current)
+            trial[idx] = gated
+            new = prob.fit(trial, start=state.fit.nonlinear)
+            fit = state.fit
+            drop = fit.error_held - new.error_held
+            if not (
+                drop / fit.error_held >= MIN_RELATIVE_DROP
+                and drop >= MIN_ABSOLUTE_DROP
+                and new.bic < fit.bic
+                and gated.physical(new.coef, new.nonlinear.get(e.name))
+            ):
+                continue
+            state.current, state.fit = trial, new
+            state.history.append(new)
+            state.steps.append(
+                {
+                    "effect": e.name,
+                    "action": "gated",
+                    "model": _params(new, state.current, state.units),
+                    "parameters": gated.parameters(new.coef, new.nonlinear.get(e.name), state.units),
+                    "held_out_error": new.error_held,
+                    "estimation_error": new.error_est,
+                    "relative_drop": drop / fit.error_held,
+                    "bic": new.bic,
+                }
+            )
 
     # -- backward pass -------------------------------------------------------------------
     def _backward(self, prob: Problem, state: _State) -> None:
@@ -308,10 +435,11 @@ class Calibrator:
         first = prob.fit([lib[n] for n in self.nominal])
         state = _State(lib, pool, [lib[n] for n in self.nominal], first, describe_units(dataset.joint))
         self._forward(prob, state)
+        self._gate(prob, state)
         self._backward(prob, state)
         enc = self._encoder(state, dataset, validation, raw_est, raw_held)
         verdict = _residual_verdict(prob, state.fit, validation is not None, state.units)
-        params = _params(state.fit, state.units)
+        params = _params(state.fit, state.current, state.units)
         if enc["encoder"] is not None:
             e = enc["encoder"]
             params["offset_angle_rad"] = (
@@ -341,7 +469,7 @@ class Calibrator:
             effects_removed=state.removed,
             steps=state.steps,
             parameters=params,
-            uncertainty=_params_std(state.fit, state.units),
+            uncertainty=_params_std(state.fit, state.current, state.units),
             nonlinear=state.fit.nonlinear,
             candidates=state.cand_scores,
             candidates_estimation_error=state.cand_est,
@@ -362,6 +490,8 @@ class Calibrator:
                 "decimation": est.decimation,
                 "trim_decimated_samples": est.trim,
                 "zoh_alignment": dataset.zoh,
+                "rest_excluded": dataset.exclude_rest,
+                **self.split_,
             },
             history=state.history,
             problem=prob,
@@ -392,6 +522,64 @@ class _State:
         self.cand_est = {n: [] for n in self.pool}
 
 
+#: hold-out blocks: how many across a run (at least MIN_BLOCK samples each), and the
+#: decimated samples dropped at each boundary between an estimation and a held-out block
+N_BLOCKS = 40
+#: an added effect may act in a window of this many equal segments of the run
+GATE_SEGMENTS = 20
+MIN_BLOCK = 20
+GUARD = 2
+
+
+def _block_length(n: int) -> int:
+    return max(n // N_BLOCKS, MIN_BLOCK)
+
+
+def holdout_blocks(n: int, fraction: float) -> tuple[NDArray[np.bool_], NDArray[np.bool_]]:
+    """(held out, guard) masks over n samples: blocks of equal length, every block k
+    whose running share floor((k + 1) f) steps up held out (f = 0.3: 3 blocks of
+    each 10, spread evenly), and GUARD samples each side of every boundary between a
+    held-out and an estimation block (the filters' memory) in neither part."""
+    length = _block_length(n)
+    block = np.arange(n) // length
+    k = np.arange(block.max() + 1)
+    held_block = np.floor((k + 1) * fraction + 1e-9) > np.floor(k * fraction + 1e-9)
+    held = held_block[block]
+    change = np.flatnonzero(np.diff(held.astype(np.int8)) != 0)
+    guard = np.zeros(n, dtype=bool)
+    for c in change:
+        guard[max(c + 1 - GUARD, 0) : c + 1 + GUARD] = True
+    return held, guard
+
+
+def _window_cost(prob: Problem, state: _State, idx: int, t: NDArray[np.float64]) -> Any:
+    """cost(t0, t1): the estimation residual's sum of squares with effect ``idx`` acting
+    only in [t0, t1), on the decimated columns (its own columns, or the torque its
+    input transform makes, switched by the window at the decimated instants)."""
+    from rosdrill.identify.problem import _design
+
+    e = state.current[idx]
+    nl = state.fit.nonlinear
+    names, x, y = _design(prob.est, state.current, nl)
+    others = [x2 for k, x2 in enumerate(state.current) if k != idx]
+    names_wo, _, y_wo = _design(prob.est, others, {k: v for k, v in nl.items() if k != e.name})
+    own = set(e.columns(prob.est.sig, nl.get(e.name))) - set(names_wo) if e.kind == "torque" else set()
+    gate_cols = np.array([n in own for n in names])
+    sel = prob.est_sel
+    ts = t[sel]
+
+    def cost(t0: float, t1: float) -> float:
+        w = ((ts >= t0) & (ts < t1)).astype(np.float64)
+        xs = x[sel].copy()
+        xs[:, gate_cols] *= w[:, None]
+        ys = y[sel] if e.kind == "torque" else np.where(w > 0, y[sel], y_wo[sel])
+        coef, *_ = np.linalg.lstsq(xs, ys, rcond=None)
+        r = ys - xs @ coef
+        return float(r @ r)
+
+    return cost
+
+
 def _choose(fit: Fit, trials: dict[str, Fit], lib: dict[str, Effect]) -> str | None:
     """The candidate to add, or None.
 
@@ -409,6 +597,8 @@ def _choose(fit: Fit, trials: dict[str, Fit], lib: dict[str, Effect]) -> str | N
     )
     order = near + sorted((n for n in trials if n not in near), key=lambda n: trials[n].error_held)
     for n in order:
+        if not lib[n].physical(trials[n].coef, trials[n].nonlinear.get(n)):
+            continue  # e.g. a Stribeck curve below Coulomb, a negative stiffness
         drop = fit.error_held - trials[n].error_held
         if (
             drop / fit.error_held >= MIN_RELATIVE_DROP
@@ -431,7 +621,8 @@ def _residual_verdict(prob: Problem, fit: Fit, validated: bool, units: dict[str,
     white = bool(st["ljung_box_p_prewhitened"] > 0.01)
     r2 = st["predictable_r2"]
     st["predictable_drop_pp"] = fit.error_held * (1.0 - math.sqrt(1.0 - min(max(r2, 0.0), 1.0)))
-    structured = st["predictable_drop_pp"] >= MIN_ABSOLUTE_DROP or (
+    floor = max(MIN_ABSOLUTE_DROP, UNEXPLAINED_SHARE * fit.error_held)
+    structured = st["predictable_drop_pp"] >= floor or (
         not white and r2 < 0 and validated and fit.error_held > 1.0
     )
     unexplained = note = None

@@ -34,7 +34,7 @@ from numpy.typing import NDArray
 
 F64 = NDArray[np.float64]
 
-__all__ = ["Effect", "InputEffect", "JointTermOf", "OneColumn", "Signals", "describe_units"]
+__all__ = ["Effect", "Gated", "InputEffect", "JointTermOf", "OneColumn", "Signals", "describe_units"]
 
 
 @dataclass
@@ -54,6 +54,11 @@ class Signals:
     #: average discontinuous functions of q' over each sample interval (True for the
     #: rosdrill recipe; the published EMPS recipe samples them at the instants)
     interval_average: bool = False
+    #: the encoder's resolution where the run has counts (rad or m), else None
+    encoder_resolution: float | None = None
+    #: the velocity the nonlinear (friction) columns are functions of, where it differs
+    #: from qd (filtered at a higher cut-off: `rosdrill.identify.signals.Processed`)
+    qd_nonlinear: F64 | None = None
 
     def of_speed(self, fn: Any) -> F64:
         """fn(q') at the samples, or its mean over each sample interval.
@@ -63,13 +68,14 @@ class Signals:
         reversal that the decimation filter does not remove. The interval mean (8
         sub-samples, q' interpolated linearly) is what the filtered torque sees.
         """
+        v = self.qd if self.qd_nonlinear is None else self.qd_nonlinear
         if not self.interval_average:
-            return np.asarray(fn(self.qd), dtype=np.float64)
+            return np.asarray(fn(v), dtype=np.float64)
         k = 8
-        n = len(self.qd)
+        n = len(v)
         offsets = (np.arange(k) + 0.5) / k - 0.5  # sub-sample positions in (-1/2, 1/2)
         idx = np.arange(n)[:, None] + offsets[None, :]
-        fine = np.interp(idx.ravel(), np.arange(n), self.qd)
+        fine = np.interp(idx.ravel(), np.arange(n), v)
         return np.asarray(fn(fine), dtype=np.float64).reshape(n, k).mean(axis=1)
 
 
@@ -102,7 +108,14 @@ class Effect:
         return self.bounds(sig)[0]
 
     def refine_bounds(
-        self, residual: F64, dt: float, lo: float, hi: float, exclude: list[float]
+        self,
+        residual: F64,
+        dt: float,
+        lo: float,
+        hi: float,
+        exclude: list[float],
+        position: F64 | None = None,
+        barred: list[tuple[float, float]] | None = None,
     ) -> tuple[float, float, bool]:
         """Narrower search bounds from the residual of the model without this effect."""
         return lo, hi, False
@@ -118,6 +131,16 @@ class Effect:
     def bounds(self, sig: Signals) -> tuple[float, float, bool]:
         """(lo, hi, log-scale) of the nonlinear parameter on this data."""
         raise NotImplementedError
+
+    def excluded(self, sig: Signals) -> list[tuple[float, float]]:
+        """Intervals of the nonlinear parameter the search must not land in."""
+        return []
+
+    def physical(self, coef: dict[str, float], nl: float | None) -> bool:
+        """Whether fitted coefficients describe the effect physically (a Stribeck rise
+        above Coulomb is >= 0, a spring's stiffness >= 0); an unphysical fit is a
+        look-alike of something else and is not added."""
+        return True
 
     def columns(self, sig: Signals, nl: float | None) -> dict[str, F64]:
         return {}
@@ -243,3 +266,64 @@ def describe_units(joint: str) -> dict[str, str]:
         "position": "rad",
         "speed": "rad_s",
     }
+
+
+class Gated(Effect):
+    """An effect of the library present only for start_s <= t < end_s (a load put on part
+    way through a run, a clip reached in one phase): the inner effect's columns times
+    the window, or its input transform inside the window and the plain command outside.
+    Its coefficients carry a suffix; `parameters` reports the inner effect's plus the
+    window's two ends."""
+
+    def __init__(self, inner: Effect, start_s: float, end_s: float) -> None:
+        self.inner, self.start_s, self.end_s = inner, float(start_s), float(end_s)
+        self.name = inner.name  # type: ignore[misc]
+        self.kind = inner.kind  # type: ignore[misc]
+        self.nonlinear = inner.nonlinear  # type: ignore[misc]
+        self.requires = inner.requires  # type: ignore[misc]
+        self.n_params = inner.n_params + 2  # type: ignore[misc]
+        self.regression_order = inner.regression_order  # type: ignore[misc]
+        self.replaces_hold_alignment = inner.replaces_hold_alignment  # type: ignore[misc]
+        self.refines_from_residual = inner.refines_from_residual  # type: ignore[misc]
+        self.std_column = None  # type: ignore[misc]
+        self.suffix = f"@{self.start_s:.6g}-{self.end_s:.6g}"
+
+    def window(self, t: F64) -> F64:
+        return ((t >= self.start_s) & (t < self.end_s)).astype(np.float64)
+
+    def initial_nonlinear(self, sig: Signals) -> float:
+        return self.inner.initial_nonlinear(sig)
+
+    def bounds(self, sig: Signals) -> tuple[float, float, bool]:
+        return self.inner.bounds(sig)
+
+    def excluded(self, sig: Signals) -> list[tuple[float, float]]:
+        return self.inner.excluded(sig)
+
+    def refine_bounds(self, *args: Any, **kwargs: Any) -> tuple[float, float, bool]:
+        return self.inner.refine_bounds(*args, **kwargs)
+
+    def columns(self, sig: Signals, nl: float | None) -> dict[str, F64]:
+        w = self.window(sig.t)
+        return {k + self.suffix: v * w for k, v in self.inner.columns(sig, nl).items()}
+
+    def _inner_coef(self, coef: dict[str, float]) -> dict[str, float]:
+        out = {k: v for k, v in coef.items() if "@" not in k}
+        out.update({k[: -len(self.suffix)]: v for k, v in coef.items() if k.endswith(self.suffix)})
+        return out
+
+    def parameters(self, coef: dict[str, float], nl: float | None, units: dict[str, str]) -> dict[str, float]:
+        out = self.inner.parameters(self._inner_coef(coef), nl, units)
+        out[f"{self.name}_start_s"] = self.start_s
+        out[f"{self.name}_end_s"] = self.end_s
+        return out
+
+    def physical(self, coef: dict[str, float], nl: float | None) -> bool:
+        return self.inner.physical(self._inner_coef(coef), nl)
+
+    def apply_input(self, u: F64, sig: Signals, nl: float) -> F64:
+        inside = self.window(sig.t) > 0
+        return np.where(inside, self.inner.apply_input(u, sig, nl), u)
+
+    def signature(self, sig: Signals) -> F64:
+        return self.inner.signature(sig) * self.window(sig.t)

@@ -148,6 +148,9 @@ class TorsionalStiffness(Effect):
     def signature(self, sig: Signals) -> F64:
         return sig.q
 
+    def physical(self, coef: dict[str, float], nl: float | None) -> bool:
+        return coef["q"] >= 0.0
+
     acts_on = "joint"
 
     def torque(self, q: Any, qd: Any, t: float, p: dict[str, Any]) -> Any:
@@ -178,6 +181,9 @@ class StribeckFriction(Effect):
 
     def signature(self, sig: Signals) -> F64:
         return np.exp(-((sig.qd / (0.1 * sig.speed_scale)) ** 2)) * np.sign(sig.qd)
+
+    def physical(self, coef: dict[str, float], nl: float | None) -> bool:
+        return coef["stribeck"] >= 0.0  # static friction at or above the Coulomb level
 
     acts_on = "joint"
 
@@ -328,8 +334,57 @@ class CoggingTorque(Effect):
     n_params = 3
     doc_signature = "position, modulo the period"
 
+    refines_from_residual = True
+
     def bounds(self, sig: Signals) -> tuple[float, float, bool]:
-        return max(sig.stroke / 8.0, 1e-12), 4.0 * sig.stroke, True
+        # from 2 encoder counts (or 1/400 of the stroke without an encoder) to 4 strokes
+        low = 2.0 * sig.encoder_resolution if sig.encoder_resolution else sig.stroke / 400.0
+        return max(min(low, sig.stroke / 8.0), 1e-12), 4.0 * sig.stroke, True
+
+    def refine_bounds(
+        self,
+        residual: F64,
+        dt: float,
+        lo: float,
+        hi: float,
+        exclude: list[float],
+        position: F64 | None = None,
+        barred: list[tuple[float, float]] | None = None,
+    ) -> tuple[float, float, bool]:
+        """Around the strongest line of the residual as a function of position (a
+        Lomb-Scargle periodogram over spatial frequency, the samples left out as rest
+        excluded): a cost over the period has one narrow minimum per candidate period,
+        too narrow for a grid over a decade."""
+        from scipy.signal import lombscargle
+
+        if position is None:
+            return lo, hi, True
+        keep = residual != 0.0
+        q, r = position[keep], residual[keep] - residual[keep].mean()
+        span = float(np.ptp(q)) or hi
+        # resolution in spatial frequency 1/span; 5 points per resolution width
+        k_lo, k_hi = 1.0 / hi, 1.0 / lo
+        n = int(min(max(5 * (k_hi - k_lo) * span, 50), 20000))
+        k = np.linspace(k_lo, k_hi, n)
+        period = 1.0 / k
+        ok = np.ones(n, dtype=bool)
+        for x, y in barred or []:
+            ok &= ~((period >= x) & (period <= y))
+        if not ok.any():
+            return lo, hi, True
+        power = lombscargle(q, r, 2 * np.pi * k[ok])
+        best = float(period[ok][int(np.argmax(power))])
+        width = best * best / span  # one resolution width, as a period
+        return max(best - 1.5 * width, lo), min(best + 1.5 * width, hi), True
+
+    def excluded(self, sig: Signals) -> list[tuple[float, float]]:
+        """Periods within 7 % of the encoder's resolution and its first fractions: a loop
+        closed on the encoder acts on the position modulo one count, so its quantization
+        leaves residual structure of exactly that period (a look-alike of cogging)."""
+        d = sig.encoder_resolution
+        if d is None:
+            return []
+        return [(0.93 * d / k, 1.07 * d / k) for k in (1, 2, 3)]
 
     def columns(self, sig: Signals, nl: float | None) -> dict[str, F64]:
         assert nl is not None
@@ -363,7 +418,14 @@ class PeriodicDisturbance(Effect):
     refines_from_residual = True
 
     def refine_bounds(
-        self, residual: F64, dt: float, lo: float, hi: float, exclude: list[float]
+        self,
+        residual: F64,
+        dt: float,
+        lo: float,
+        hi: float,
+        exclude: list[float],
+        position: F64 | None = None,
+        barred: list[tuple[float, float]] | None = None,
     ) -> tuple[float, float, bool]:
         """Within 1.5 bins of the residual's strongest line (away from the excitation's)."""
         f0 = _spectral_peak(residual, dt, lo, hi, exclude=exclude)

@@ -44,6 +44,10 @@ def calibrated_spec(result: CalibrationResult) -> mujoco.MjSpec:
     in_model = set(result.nominal) | set(result.effects_added)
     for name, cls in EFFECTS.items():
         present = name in in_model
+        if present and f"{name}_start_s" in result.parameters:  # in part of the run only:
+            cls().apply_to_spec(spec, joint, None, units)  # MJCF has no time windows
+            kept.append(name)
+            continue
         written = cls().apply_to_spec(spec, joint, result.parameters if present else None, units)
         if present:
             (applied if written else kept).append(name)

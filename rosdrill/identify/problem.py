@@ -31,6 +31,10 @@ class Fit:
     residual_held: F64
     y_held: F64
     rank_deficient: bool
+    #: the estimation data set's residual at every decimated sample, in time order
+    #: (coefficients from the estimation samples; 0 at the samples left out as rest):
+    #: for spectra, where the interleaved selections would break a line's phase
+    residual_full: F64 | None = None
 
 
 def _design(p: Processed, effects: list[Effect], nl: dict[str, float]) -> tuple[list[str], F64, F64]:
@@ -56,18 +60,34 @@ def _relerr(y: F64, r: F64) -> float:
     return float(100.0 * np.linalg.norm(r) / np.linalg.norm(y))
 
 
-class Problem:
-    """Estimation and held-out parts, each a `Processed` and a sample selection."""
+Selection = slice | NDArray[np.int64]
 
-    def __init__(self, est: Processed, held: Processed, est_sel: slice, held_sel: slice) -> None:
+
+class Problem:
+    """Estimation and held-out parts, each a `Processed` and a sample selection (a slice
+    or the indices of the decimated samples used). ``rest`` marks the estimation data
+    set's samples left out as rest (for `Fit.residual_full`)."""
+
+    def __init__(
+        self,
+        est: Processed,
+        held: Processed,
+        est_sel: Selection,
+        held_sel: Selection,
+        rest: NDArray[np.bool_] | None = None,
+    ) -> None:
         self.est, self.held, self.est_sel, self.held_sel = est, held, est_sel, held_sel
+        self.rest = rest
         self.excitation_lines = _lines(est.ds)
 
     def solve(self, effects: list[Effect], nl: dict[str, float]) -> Fit:
-        names, x, y = _design(self.est, effects, nl)
-        x, y = x[self.est_sel], y[self.est_sel]
+        names, x_all, y_all = _design(self.est, effects, nl)
+        x, y = x_all[self.est_sel], y_all[self.est_sel]
         coef, _, rank, _ = np.linalg.lstsq(x, y, rcond=None)
         r = y - x @ coef
+        r_full = y_all - x_all @ coef
+        if self.rest is not None:
+            r_full[self.rest] = 0.0
         n, k = x.shape
         sigma2 = float(r @ r) / max(n - k, 1)
         try:
@@ -92,6 +112,7 @@ class Problem:
             residual_held=rh,
             y_held=yh,
             rank_deficient=bool(rank < k),
+            residual_full=r_full,
         )
 
     def fit(
@@ -122,7 +143,17 @@ class Problem:
                 [x for x in effects if x.name != e.name], {k: v for k, v in nl.items() if k != e.name}
             )
             dt = self.est.sig.dt * self.est.decimation
-            lo, hi, log = e.refine_bounds(base.residual_est, dt, lo, hi, self.excitation_lines)
+            assert base.residual_full is not None
+            position = self.est.column("q_plain", self.est.sig.q, cache=True)
+            lo, hi, log = e.refine_bounds(
+                base.residual_full,
+                dt,
+                lo,
+                hi,
+                self.excitation_lines,
+                position=position,
+                barred=e.excluded(self.est.sig),
+            )
 
         def cost(v: float) -> float:
             trial = dict(nl)
@@ -134,10 +165,22 @@ class Problem:
             return float(r @ r)
 
         a, b = (math.log(lo), math.log(hi)) if log else (lo, hi)
-        grid = np.linspace(a, b, 13)
+        banned = [((math.log(x), math.log(y)) if log else (x, y)) for x, y in e.excluded(self.est.sig)]
+
+        def allowed(v: float) -> bool:
+            return not any(x <= v <= y for x, y in banned)
+
+        grid = np.array([g for g in np.linspace(a, b, 13) if allowed(g)])
         costs = [cost(g) for g in grid]
         i = int(np.argmin(costs))
         lo_g, hi_g = grid[max(i - 1, 0)], grid[min(i + 1, len(grid) - 1)]
+        for x, y in banned:  # the refinement stays on the allowed side of a barred interval
+            if x <= grid[i] <= y:
+                continue
+            if lo_g < y < grid[i]:
+                lo_g = y
+            if grid[i] < x < hi_g:
+                hi_g = x
         res = minimize_scalar(cost, bounds=(lo_g, hi_g), method="bounded", options={"xatol": (b - a) * 1e-4})
         best = float(res.x) if res.fun <= costs[i] else float(grid[i])
         return math.exp(best) if log else best

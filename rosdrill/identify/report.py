@@ -207,7 +207,13 @@ def _markdown(r: dict[str, Any]) -> str:
     ]
     for i, s in enumerate(r["steps"], 1):
         ps = ", ".join(f"{k} = {v:.6g}" for k, v in s["parameters"].items())
-        drop = "-" if s.get("relative_drop") is None else f"{100 * s['relative_drop']:.1f} %"
+        rd = s.get("relative_drop")
+        if rd is None:
+            drop = "not measured (no count mismatch before)"
+        elif s["action"] == "removed":
+            drop = f"removed: the error rises {100 * max(-rd, 0.0):.1f} % without it"
+        else:
+            drop = f"{100 * rd:.1f} %"
         if "judged_on" in s:
             before, after = 100 * s["encoder_mismatch_before"], 100 * s["encoder_mismatch"]
             drop += f" ({s['judged_on']}: {before:.2f} % -> {after:.2f} %)"
@@ -229,14 +235,21 @@ def _markdown(r: dict[str, Any]) -> str:
     lines.append("|---|" + "---|" * max((len(v) for v in r["candidates"].values()), default=0))
     for k, v in r["candidates"].items():
         lines.append(f"| {k} | " + " | ".join("-" if x is None else f"{x:.3f}" for x in v) + " |")
+    r2 = r["residual_tests"]["predictable_r2"]
+    # R^2 on held-out data is below 0 where the predictor fitted on the estimation
+    # residual does worse than predicting nothing: that is "not predictable", not a share.
+    predictable = (
+        f"{100 * r2:.1f} % of it predictable from state and input"
+        if r2 >= 0
+        else "not predictable from state and input (a linear map fitted on the estimation residual "
+        "does worse on the held-out data than predicting nothing)"
+    )
     lines += [
         "",
         "## Residual",
         "",
         f"- white: {'yes' if r['residual_white'] else 'no'} (Ljung-Box p = "
-        f"{r['residual_tests']['ljung_box_p_prewhitened']:.3g} "
-        f"after AR prewhitening; {100 * r['residual_tests']['predictable_r2']:.2f} % predictable "
-        "from state and input)",
+        f"{r['residual_tests']['ljung_box_p_prewhitened']:.3g} after AR prewhitening; {predictable})",
         f"- unexplained: {r['unexplained'] or 'nothing: the residual is consistent with noise'}",
     ]
     if r["look_alike"]:

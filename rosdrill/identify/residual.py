@@ -63,8 +63,11 @@ def structure_test(prob: Problem, fit: Fit) -> dict[str, Any]:
     # Where: the frequency band with most excess residual power, and the speed range
     # with the largest mean residual relative to its standard error.
     dt = prob.held.sig.dt * prob.held.decimation
-    n = len(rh)
-    spec = np.abs(np.fft.rfft(rh * np.hanning(n))) ** 2
+    # the spectrum of an unbroken residual: the held-out run's, or (interleaved blocks of
+    # one run) the estimation data set's residual at every sample
+    spec_r = rh if prob.held is not prob.est or fit.residual_full is None else fit.residual_full
+    n = len(spec_r)
+    spec = np.abs(np.fft.rfft((spec_r - spec_r.mean()) * np.hanning(n))) ** 2
     freqs = np.fft.rfftfreq(n, dt)
     edges = np.geomspace(max(freqs[1], 1e-3), freqs[-1], 9)
     band_power = [

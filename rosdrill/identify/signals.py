@@ -24,6 +24,20 @@ F64 = NDArray[np.float64]
 
 __all__ = ["Dataset", "Processed", "load_dataset"]
 
+#: rest detection (`Processed.rest_mask`); tuned on the tuning family only
+REST_SPEED_SHARE = 0.01
+REST_NOISE_SIGMAS = 4.0
+REST_SHARE = 0.05
+REST_SPEED_CAP = 0.2
+SIGN_MARGIN = 2.0
+MIN_KEPT = 0.05
+#: cut-off of the velocity that friction columns are functions of (share of the
+#: sampling rate; None: the main cut-off). A loop closed on an encoder moves the drill
+#: in jerks above the main cut-off; the friction follows the drill's velocity, not a
+#: smoothed one. The linear columns are unchanged: the decimation filter removes
+#: everything above its own band from them either way.
+FRICTION_CUTOFF_FRACTION: float | None = 0.4
+
 
 @dataclass
 class Dataset:
@@ -41,6 +55,10 @@ class Dataset:
     #: twice scale q'' by (sin x / x)^2, x = omega dt: 0.8 % low at 500 Hz for a 20 kHz run,
     #: a frequency-dependent apparent inertia; the 5-point stencil is good to x^4 / 30.
     differentiator: str = "five-point"
+    #: leave the samples at rest (stick) out of the regression: there the friction is
+    #: whatever balances the applied torque, not F_c sign(q'). False for EMPS files,
+    #: whose published recipe keeps every sample.
+    exclude_rest: bool = True
     meta: dict[str, Any] = field(default_factory=dict)
 
     @property
@@ -79,6 +97,7 @@ def load_dataset(path: str | Path) -> Dataset:
             zoh=False,
             reference=qg if qg is not None and len(qg) == len(t) else None,
             differentiator="central",
+            exclude_rest=False,
             meta={"source": "EMPS .mat"},
         )
     else:
@@ -165,12 +184,18 @@ class Processed:
             )
         b, a = signal.butter(4, self.cutoff_hz / (fs / 2))
         q = signal.filtfilt(b, a, ds.position)
+        qd_nl = None
+        self.q_nonlinear = q
         if ds.differentiator == "central":
             qd = np.gradient(q, dt)
             qdd = np.gradient(qd, dt)
         else:
             qd = _five_point(q, dt)
             qdd = _five_point_second(q, dt)
+            if FRICTION_CUTOFF_FRACTION is not None and FRICTION_CUTOFF_FRACTION > cutoff_fraction:
+                bf, af = signal.butter(4, FRICTION_CUTOFF_FRACTION * fs / (fs / 2))
+                self.q_nonlinear = signal.filtfilt(bf, af, ds.position)
+                qd_nl = _five_point(self.q_nonlinear, dt)
         self.sig = Signals(
             ds.time_s,
             q,
@@ -183,8 +208,109 @@ class Processed:
             float(np.ptp(q)),
             float(np.percentile(np.abs(qd), 90)) or 1e-9,
             interval_average=ds.differentiator != "central",
+            encoder_resolution=None if ds.counts_per_rev is None else 2 * math.pi / ds.counts_per_rev,
+            qd_nonlinear=qd_nl,
         )
         self._cache: dict[str, F64] = {}
+        self._sigma_q: float | None = None
+        self._unit: dict[str, float] | None = None
+        self.exclusion_ = "not computed"
+
+    def rest_speed(self) -> float:
+        """Below this speed a sample may be at rest: the larger of REST_SPEED_SHARE of the
+        run's typical speed and REST_NOISE_SIGMAS standard deviations of the velocity
+        noise (the position noise through the filter and the differentiator), at most
+        REST_SPEED_CAP of the typical speed."""
+        noise = REST_NOISE_SIGMAS * self.position_noise() * self._unit_noise()["velocity"]
+        scale = self.sig.speed_scale
+        return min(max(REST_SPEED_SHARE * scale, noise), REST_SPEED_CAP * scale)
+
+    def _nonlinear_cutoff_hz(self) -> float:
+        if self.sig.qd_nonlinear is None or FRICTION_CUTOFF_FRACTION is None:
+            return self.cutoff_hz
+        return FRICTION_CUTOFF_FRACTION / self.ds.dt
+
+    def _unit_noise(self) -> dict[str, float]:
+        """What unit white position noise gives through this chain, measured on a seeded
+        draw: the 2nd percentile of 20-sample window standard deviations of its part
+        above the cut-off, that part's rms first difference per sample, and the standard
+        deviation of the velocity estimate."""
+        if self._unit is None:
+            n = 40_000
+            x = np.random.default_rng(0).standard_normal(n)
+            b, a = signal.butter(4, self._nonlinear_cutoff_hz() / (0.5 / self.ds.dt))
+            q = signal.filtfilt(b, a, x)
+            hp = x - q
+            w = 2 * self.decimation
+            qd = (
+                np.gradient(q, self.ds.dt)
+                if self.ds.differentiator == "central"
+                else _five_point(q, self.ds.dt)
+            )
+            self._unit = {
+                "window_p2": float(np.percentile(hp[: n // w * w].reshape(-1, w).std(axis=1), 2)),
+                "diff_rms": float(np.sqrt(np.mean(np.diff(hp) ** 2))),
+                "velocity": float(np.std(qd[100:-100])),
+            }
+        return self._unit
+
+    def position_noise(self) -> float:
+        """Standard deviation of the measured position's white noise (estimate): what is
+        left above the cut-off where the drill does not move, from the 2nd percentile of
+        the standard deviations of 20-sample windows. A chattering loop puts real motion
+        above the cut-off while it moves, not while it rests; a run that never rests
+        overestimates it."""
+        if self._sigma_q is None:
+            r = self.ds.position - self.q_nonlinear
+            w = 2 * self.decimation
+            windows = r[: len(r) // w * w].reshape(-1, w)
+            self._sigma_q = float(np.percentile(windows.std(axis=1), 2)) / self._unit_noise()["window_p2"]
+        return self._sigma_q
+
+    def fast_motion_speed(self) -> F64:
+        """Local rms speed of the motion above the cut-off (full rate): what the filtered
+        velocity does not see. A loop that chatters on the encoder moves the drill in
+        jerks above the cut-off; where they are as fast as the filtered velocity, its
+        sign, and so the friction column, is not the drill's. The noise's share of the
+        first difference is taken out."""
+        from scipy.ndimage import uniform_filter1d
+
+        r = self.ds.position - self.q_nonlinear
+        d2 = np.concatenate([[0.0], np.diff(r) / self.ds.dt]) ** 2
+        local = uniform_filter1d(d2, 2 * self.decimation)
+        noise2 = (self._unit_noise()["diff_rms"] * self.position_noise() / self.ds.dt) ** 2
+        return np.sqrt(np.maximum(local - noise2, 0.0))
+
+    def rest_mask(self) -> NDArray[np.bool_]:
+        """Decimated samples that hold rest (stick): True where more than REST_SHARE of a
+        sample's decimation filter comes from full-rate samples in a rest phase, a run of
+        at least one decimation period below `rest_speed`. A turnaround of a moving
+        sine crosses zero speed in a few samples and is not rest."""
+        n_dec = len(self.dec(self.sig.t))
+        if not self.ds.exclude_rest:
+            self.exclusion_ = "none (the published recipe keeps every sample)"
+            return np.zeros(n_dec, dtype=bool)
+        speed = np.abs(self.sig.qd if self.sig.qd_nonlinear is None else self.sig.qd_nonlinear)
+        slow = speed < self.rest_speed()
+        edges = np.diff(np.concatenate([[0], slow.astype(np.int8), [0]]))
+        starts, ends = np.flatnonzero(edges == 1), np.flatnonzero(edges == -1)
+        rest = np.zeros(len(slow))
+        for a, b in zip(starts, ends, strict=True):
+            if b - a >= self.decimation:
+                rest[a:b] = 1.0
+        unsure = rest.copy()
+        unsure[speed < SIGN_MARGIN * self.fast_motion_speed()] = 1.0
+        # Strictest first; relaxed where it would leave less than MIN_KEPT of the run
+        # (a loop that chatters all the time): the level used is in `exclusion_`.
+        levels = [("rest and unsure sign", unsure, REST_SHARE), ("rest and unsure sign", unsure, 0.5)]
+        levels += [("rest only", rest, REST_SHARE), ("rest only", rest, 0.5)]
+        for what, marks, share in levels:
+            mask = np.abs(self.dec(marks)) > share if marks.any() else np.zeros(n_dec, dtype=bool)
+            if 1.0 - mask.mean() >= MIN_KEPT:
+                self.exclusion_ = f"{what} (a sample out where over {share:g} of it is)"
+                return mask
+        self.exclusion_ = "none: the run is at rest or unsure almost everywhere"
+        return np.zeros(n_dec, dtype=bool)
 
     def dec(self, x: F64) -> F64:
         y = signal.decimate(x, self.decimation, ftype="iir", zero_phase=True)

@@ -1,0 +1,177 @@
+"""The simulated bench of issue 12: references, the PD + feed-forward law, the families,
+the interleaved hold-out and rest detection."""
+
+from __future__ import annotations
+
+import json
+import math
+import tempfile
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from rosdrill.identify.benchsim import BenchCase, make_reference, run_case
+from rosdrill.identify.calibration import holdout_blocks
+from rosdrill.identify.families import (
+    COMPOSITION,
+    FAMILY_DIR,
+    LIBRARY_EFFECTS,
+    OUTSIDE,
+    draw_family,
+    load_family,
+)
+from rosdrill.identify.signals import Processed, load_dataset
+from rosdrill.io.errors import InputError
+from rosdrill.sim.control import LoopContext, make_controller
+from rosdrill.sim.reference import (
+    ChirpReference,
+    MultisineReference,
+    RampedSineReference,
+    StepHoldReference,
+)
+
+HELDOUT_SEED = 20261213
+TUNING_SEED = 7
+
+
+def test_chirp_sweeps_its_instantaneous_frequency_logarithmically() -> None:
+    ref = ChirpReference(1e-3, 10.0, 500.0, 2.0)
+    for t in (0.0, 0.5, 1.0, 1.7):
+        h = 1e-7
+        f_inst = (ref.phase_rad(t + h) - ref.phase_rad(t - h if t > 0 else t)) / (
+            2 * math.pi * (2 * h if t > 0 else h)
+        )
+        assert f_inst == pytest.approx(10.0 * 50.0 ** (t / 2.0), rel=1e-5)
+    assert ref(0.0) == 0.0
+    # after the sweep it stays at the end frequency
+    f_after = (ref.phase_rad(2.5 + 1e-6) - ref.phase_rad(2.5)) / (2 * math.pi * 1e-6)
+    assert f_after == pytest.approx(500.0, rel=1e-6)
+
+
+def test_step_hold_holds_each_level_and_ramps_between_them() -> None:
+    ref = StepHoldReference((0.0, 2e-3, -1e-3), 0.1, 0.01)
+    assert ref(0.05) == 0.0
+    assert ref(0.1) == pytest.approx(0.0)  # the ramp starts at the old level
+    assert ref(0.105) == pytest.approx(1e-3)  # half-way: raised cosine
+    assert ref(0.15) == 2e-3 and ref(0.5) == -1e-3
+    with pytest.raises(InputError, match="ramp_s"):
+        StepHoldReference((0.0, 1.0), 0.1, 0.2)
+
+
+def test_ramped_sine_and_faded_multisine() -> None:
+    ref = RampedSineReference(1e-3, 3e-3, 500.0, 1.0)
+    t = 0.5 + 0.25 / 500.0  # a crest of the 500 Hz line, half-way up the ramp
+    assert ref(t) == pytest.approx(2e-3 + 2e-3 * 0.25 / 500.0, rel=1e-9)
+    ms = MultisineReference(((1e-3, 7.0), (5e-4, 130.0)), 0, (0.3, 1.1), 0.05)
+    assert ms(0.0) == 0.0
+    full = 1e-3 * math.sin(2 * math.pi * 7 * 0.2 + 0.3) + 5e-4 * math.sin(2 * math.pi * 130 * 0.2 + 1.1)
+    assert ms(0.2) == pytest.approx(full, rel=1e-12)
+    assert ms(0.025) == pytest.approx(
+        0.5
+        * (1e-3 * math.sin(2 * math.pi * 7 * 0.025 + 0.3) + 5e-4 * math.sin(2 * math.pi * 130 * 0.025 + 1.1))
+    )
+    assert make_reference(ms.describe()) == ms
+
+
+def test_pd_feedforward_is_the_inverse_model_of_the_set_point() -> None:
+    law = make_controller(
+        "pd-feedforward",
+        kp_V_per_rad=0.0,
+        kd_V_s_per_rad=0.0,
+        inertia_kg_m2=2e-6,
+        viscous_Nm_s_per_rad=1e-5,
+        coulomb_Nm=1e-3,
+        torque_per_volt_Nm_per_V=0.01,
+    )
+    ts = 5e-5
+    law.reset(LoopContext(ts, 1e-3, 10.0, 1e-3, 100.0))
+    r = [1e-3 * math.sin(2 * math.pi * 100 * k * ts) for k in range(5)]
+    out = [law.step(k * ts, 0.0, r[k], None) for k in range(5)]
+    k = 4
+    rate = (r[k] - r[k - 1]) / ts
+    accel = (r[k] - 2 * r[k - 1] + r[k - 2]) / ts**2
+    assert out[k] == pytest.approx((2e-6 * accel + 1e-5 * rate + 1e-3) / 0.01, rel=1e-12)
+
+
+def test_heldout_family_is_frozen_and_has_the_composition_issue_12_asks() -> None:
+    cases = load_family("heldout")
+    frozen = json.loads((FAMILY_DIR / "heldout.json").read_text())
+    # the generator still draws exactly the frozen file (a change to it shows here)
+    assert [c.as_dict() for c in draw_family(HELDOUT_SEED)] == frozen
+    assert len(cases) >= 48
+    clean = [c for c in cases if not c.hidden and c.outside is None]
+    one = [c for c in cases if len(c.hidden) == 1]
+    two = [c for c in cases if len(c.hidden) == 2]
+    outside = [c for c in cases if c.outside is not None]
+    assert len(clean) >= 8 and len(two) >= 6 and len(outside) >= 3
+    for e in LIBRARY_EFFECTS:
+        assert sum(1 for c in one if e in c.hidden) >= 3, e
+    assert {c.outside for c in outside} == set(OUTSIDE)
+    # the spans issue 12 names
+    assert {c.trajectory["kind"] for c in cases} == {"chirp", "multisine", "step-hold", "ramped-sine"}
+    assert {c.controller for c in cases} == {"pd-ff", "pid", "pid-chatter"}
+    j = [c.inertia_kg_m2 for c in cases]
+    kt = [c.torque_per_volt_Nm_per_V for c in cases]
+    assert min(j) >= 1e-7 and max(j) <= 1e-6 and max(j) / min(j) > 5
+    assert min(kt) >= 1e-3 and max(kt) <= 1.2e-2
+    assert max(c.noise_rad for c in cases) <= 5e-6
+    assert any(c.windows_s for c in cases)
+    # the tuning family is another draw: no case in common
+    tuning = {json.dumps(c.as_dict()["trajectory"], sort_keys=True) for c in load_family("tuning")}
+    assert not tuning & {json.dumps(c.as_dict()["trajectory"], sort_keys=True) for c in cases}
+    assert sum(COMPOSITION.values()) > 0
+
+
+def test_holdout_blocks_span_the_whole_run() -> None:
+    n = 3980
+    held, guard = holdout_blocks(n, 0.3)
+    assert held.mean() == pytest.approx(0.3, abs=0.01)
+    # every fifth of the run holds out between 15 % and 45 % of its samples
+    for part in np.array_split(held, 5):
+        assert 0.15 <= part.mean() <= 0.45
+    # the guard sits at the boundaries only
+    boundaries = np.flatnonzero(np.diff(held.astype(int)) != 0)
+    assert guard.sum() <= 4 * len(boundaries)
+    assert all(guard[b] or guard[b + 1] for b in boundaries)
+
+
+def test_a_step_hold_run_rests_where_the_set_point_holds() -> None:
+    """Rest detection on a clean step-and-hold run: the holds are rest, the moves are not;
+    on the 500 Hz sine nothing is rest (a turnaround is not a stop)."""
+
+    step = BenchCase(
+        "step",
+        3,
+        {"kind": "step-hold", "levels_rad": [0.0, 0.012, -0.006, 0.01], "hold_s": 0.12, "ramp_s": 0.006},
+        controller="pid",
+        duration_s=0.48,
+    )
+    sine = BenchCase(
+        "sine",
+        3,
+        {
+            "kind": "ramped-sine",
+            "start_amplitude_rad": 1e-3,
+            "end_amplitude_rad": 3.5e-3,
+            "frequency_hz": 500.0,
+            "duration_s": 0.48,
+        },
+        duration_s=0.48,
+    )
+    shares = {}
+    for case in (step, sine):
+        rec = run_case(case, truth=True)
+        with tempfile.TemporaryDirectory() as d:
+            rec.save(Path(d) / case.name)
+            p = Processed(load_dataset(Path(d) / f"{case.name}.csv"))
+        assert rec.angle_true_rad is not None
+        # truly stuck: the simulated rotor's speed below 1e-3 rad/s (its friction creep)
+        stuck = p.dec((np.abs(np.gradient(rec.angle_true_rad, rec.time_s)) < 1e-3).astype(float))
+        rest = p.rest_mask()
+        shares[case.name] = rest.mean()
+        if rest.any():
+            assert stuck[rest].mean() > 0.8  # what is marked rest is stuck in truth
+        assert stuck[~rest].mean() < 0.02  # and what is stuck is marked
+    assert shares["step"] > 0.2
+    assert shares["sine"] < 0.02
