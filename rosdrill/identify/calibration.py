@@ -15,13 +15,28 @@ benchmark's published recipe (Janot, Gautier, Brunot 2019):
    at each end (the filters' transients) are dropped;
 4. ordinary least squares; nonlinear parameters (a Stribeck velocity, a delay, a
    lag, a clip level, a cogging period, a disturbance frequency) by a bounded 1-D
-   search around the linear solve.
+   search around the linear solve;
+5. (rosdrill runs; not the published EMPS recipe) samples at rest, and samples whose
+   velocity sign is unsure, are left out of the regression (`Processed.rest_mask`):
+   at rest the friction is whatever balances the applied torque, not F_c sign(q'),
+   and where a loop chattering on the encoder moves the drill in jerks above the
+   filter's cut-off the filtered velocity's sign is not the drill's. The friction
+   columns are functions of a velocity filtered at 0.4 fs (the linear columns are
+   unchanged: the decimation filter bands them either way). This was chosen over
+   modelling stick: the IDIM has no state to carry a stick phase; the output-error
+   refinement (simulation) is what handles stick exactly.
 
 Metric: relative error of the filtered torque, 100 ||y - y_hat|| / ||y|| (percent),
-always on data not used for fitting: ``--validate OTHER``, else the last 30 % of the
-run. Selection: starting from the nominal set, each candidate of the library is fitted
-in turn; the best is added if it lowers the held-out error by at least 3 % of its
-value and lowers the BIC on the estimation data; repeat until none does.
+always on data not used for fitting: ``--validate OTHER``, else 30 % of the run in
+interleaved blocks that span it (`holdout_blocks`: a chirp's last part is its fastest,
+so a hold-out at the end sees other frequencies than the estimation part). Selection:
+starting from the nominal set, each candidate of the library is fitted in turn; the
+best is added if it lowers the held-out error by at least MIN_RELATIVE_DROP of its
+value and MIN_ABSOLUTE_DROP points, lowers the BIC on the estimation data, and its
+coefficients are physical; where none does, the best few are tried in a window of the
+run (an effect present in part of it). Every added effect is then tried in a window,
+and effects a later one made redundant are removed (backward pass). The thresholds
+were tuned on the tuning family (``tests/families/tuning.json``) only.
 """
 
 from __future__ import annotations
@@ -45,7 +60,7 @@ from rosdrill.io.errors import InputError
 
 __all__ = ["CalibrationResult", "Calibrator", "calibrate"]
 
-MIN_RELATIVE_DROP = 0.03
+MIN_RELATIVE_DROP = 0.15
 #: Practical significance, percentage points of the relative torque error: an effect
 #: whose torque is below ~0.1 % of the drive torque is not added (it also keeps the
 #: small structure of a clean simulated run, from friction switching between samples,
@@ -237,8 +252,38 @@ class Calibrator:
                 state.cand_est[n].append(trials[n].error_est if n in trials else None)
             best = _choose(fit, trials, lib)
             if best is None:
-                return
+                best = self._gated_candidate(prob, state, trials)
+                if best is None:
+                    return
+                lib[best] = trials[best].gated_effect  # type: ignore[attr-defined]
             self._add(prob, state, best, trials)
+
+    def _gated_candidate(self, prob: Problem, state: _State, trials: dict[str, Fit]) -> str | None:
+        """Where no candidate passes over the whole run: the GATED_CANDIDATES that lower
+        the held-out error most, each restricted to its best window (an effect in part
+        of a run shows only a fraction of its drop over the whole run); the first that
+        passes the same criterion is added, gated."""
+        fit = state.fit
+        t = prob.est.column("t_plain", prob.est.sig.t, cache=True)
+        order = sorted(trials, key=lambda n: trials[n].error_held)[:GATED_CANDIDATES]
+        gated_trials: dict[str, Fit] = {}
+        for n in order:
+            if trials[n].error_held >= fit.error_held:
+                continue
+            effects = state.current + [state.lib[n]]
+            nl = dict(trials[n].nonlinear)
+            t0, t1 = _best_window(prob, effects, nl, len(effects) - 1, t)
+            gated = Gated(state.lib[n], t0, t1)
+            g = prob.fit(state.current + [gated], start=nl, only=n)
+            g.gated_effect = gated  # type: ignore[attr-defined]
+            gated_trials[n] = g
+        if not gated_trials:
+            return None
+        lib = {n: gated_trials[n].gated_effect for n in gated_trials}  # type: ignore[attr-defined]
+        best = _choose(fit, gated_trials, lib, GATED_MIN_RELATIVE_DROP)
+        if best is not None:
+            trials[best] = gated_trials[best]
+        return best
 
     def _add(self, prob: Problem, state: _State, best: str, trials: dict[str, Fit]) -> None:
         fit, bt, lib = state.fit, trials[best], state.lib
@@ -286,47 +331,10 @@ class Calibrator:
         lower BIC, physical coefficients).
         """
         t = prob.est.column("t_plain", prob.est.sig.t, cache=True)
-        edges = np.linspace(float(t[0]), float(t[-1]) + 1e-9, GATE_SEGMENTS + 1)
         for idx, e in enumerate(list(state.current)):
             if e.name in self.nominal or isinstance(e, Gated) or e.kind == "encoder":
                 continue
-            cost = _window_cost(prob, state, idx, t)
-            pairs = [
-                (i, j)
-                for i in range(GATE_SEGMENTS)
-                for j in range(i + 1, GATE_SEGMENTS + 1)
-                if not (i == 0 and j == GATE_SEGMENTS)
-            ]
-            i, j = min(pairs, key=lambda ij: cost(edges[ij[0]], edges[ij[1]]))
-            t0, t1 = float(edges[i]), float(edges[j])
-            step = float(edges[1] - edges[0])
-
-            def exact(t_start: float, t_end: float, idx: int = idx, e: Effect = e) -> float:
-                trial = list(state.current)
-                trial[idx] = Gated(e, t_start, t_end)
-                return prob.solve(trial, state.fit.nonlinear).error_est
-
-            for _ in range(2):  # each end within a segment of where the grid put it, exactly
-                lo0, hi0 = max(t0 - step, float(edges[0])), min(t0 + step, t1 - step / 4)
-                if hi0 > lo0:
-                    t0 = float(
-                        minimize_scalar(
-                            lambda x, t1=t1: exact(x, t1),
-                            bounds=(lo0, hi0),
-                            method="bounded",
-                            options={"xatol": step * 2e-3, "maxiter": 12},
-                        ).x
-                    )
-                lo1, hi1 = max(t1 - step, t0 + step / 4), min(t1 + step, float(edges[-1]))
-                if hi1 > lo1:
-                    t1 = float(
-                        minimize_scalar(
-                            lambda x, t0=t0: exact(t0, x),
-                            bounds=(lo1, hi1),
-                            method="bounded",
-                            options={"xatol": step * 2e-3, "maxiter": 12},
-                        ).x
-                    )
+            t0, t1 = _best_window(prob, state.current, state.fit.nonlinear, idx, t)
             gated = Gated(e, t0, t1)
             trial = list(state.current)
             trial[idx] = gated
@@ -527,6 +535,11 @@ class _State:
 N_BLOCKS = 40
 #: an added effect may act in a window of this many equal segments of the run
 GATE_SEGMENTS = 20
+#: candidates tried in a window when none passes over the whole run
+GATED_CANDIDATES = 3
+#: the drop a candidate in a window must give: twice the plain margin, as the best of
+#: some 200 windows is chosen after seeing the data
+GATED_MIN_RELATIVE_DROP = 0.3
 MIN_BLOCK = 20
 GUARD = 2
 
@@ -552,16 +565,55 @@ def holdout_blocks(n: int, fraction: float) -> tuple[NDArray[np.bool_], NDArray[
     return held, guard
 
 
-def _window_cost(prob: Problem, state: _State, idx: int, t: NDArray[np.float64]) -> Any:
+def _best_window(
+    prob: Problem, effects: list[Effect], nl: dict[str, float], idx: int, t: NDArray[np.float64]
+) -> tuple[float, float]:
+    """The window [t0, t1) in which effect ``idx`` acts best: every window of
+    GATE_SEGMENTS segments scored fast (`_window_cost`), then each end refined within a
+    segment by the exact estimation error."""
+    edges = np.linspace(float(t[0]), float(t[-1]) + 1e-9, GATE_SEGMENTS + 1)
+    cost = _window_cost(prob, effects, nl, idx, t)
+    pairs = [
+        (i, j)
+        for i in range(GATE_SEGMENTS)
+        for j in range(i + 1, GATE_SEGMENTS + 1)
+        if not (i == 0 and j == GATE_SEGMENTS)
+    ]
+    i, j = min(pairs, key=lambda ij: cost(edges[ij[0]], edges[ij[1]]))
+    t0, t1 = float(edges[i]), float(edges[j])
+    step = float(edges[1] - edges[0])
+    e = effects[idx]
+
+    def exact(t_start: float, t_end: float) -> float:
+        trial = list(effects)
+        trial[idx] = Gated(e, t_start, t_end)
+        return prob.solve(trial, nl).error_est
+
+    opts = {"xatol": step * 2e-3, "maxiter": 12}
+    lo0, hi0 = max(t0 - step, float(edges[0])), min(t0 + step, t1 - step / 4)
+    if hi0 > lo0:
+        t0 = float(
+            minimize_scalar(lambda x: exact(x, t1), bounds=(lo0, hi0), method="bounded", options=opts).x
+        )
+    lo1, hi1 = max(t1 - step, t0 + step / 4), min(t1 + step, float(edges[-1]))
+    if hi1 > lo1:
+        t1 = float(
+            minimize_scalar(lambda x: exact(t0, x), bounds=(lo1, hi1), method="bounded", options=opts).x
+        )
+    return t0, t1
+
+
+def _window_cost(
+    prob: Problem, effects: list[Effect], nl: dict[str, float], idx: int, t: NDArray[np.float64]
+) -> Any:
     """cost(t0, t1): the estimation residual's sum of squares with effect ``idx`` acting
     only in [t0, t1), on the decimated columns (its own columns, or the torque its
     input transform makes, switched by the window at the decimated instants)."""
     from rosdrill.identify.problem import _design
 
-    e = state.current[idx]
-    nl = state.fit.nonlinear
-    names, x, y = _design(prob.est, state.current, nl)
-    others = [x2 for k, x2 in enumerate(state.current) if k != idx]
+    e = effects[idx]
+    names, x, y = _design(prob.est, effects, nl)
+    others = [x2 for k, x2 in enumerate(effects) if k != idx]
     names_wo, _, y_wo = _design(prob.est, others, {k: v for k, v in nl.items() if k != e.name})
     own = set(e.columns(prob.est.sig, nl.get(e.name))) - set(names_wo) if e.kind == "torque" else set()
     gate_cols = np.array([n in own for n in names])
@@ -580,7 +632,9 @@ def _window_cost(prob: Problem, state: _State, idx: int, t: NDArray[np.float64])
     return cost
 
 
-def _choose(fit: Fit, trials: dict[str, Fit], lib: dict[str, Effect]) -> str | None:
+def _choose(
+    fit: Fit, trials: dict[str, Fit], lib: dict[str, Effect], min_relative: float | None = None
+) -> str | None:
     """The candidate to add, or None.
 
     Parsimony: of the candidates reaching half the best improvement, those with the
@@ -601,7 +655,7 @@ def _choose(fit: Fit, trials: dict[str, Fit], lib: dict[str, Effect]) -> str | N
             continue  # e.g. a Stribeck curve below Coulomb, a negative stiffness
         drop = fit.error_held - trials[n].error_held
         if (
-            drop / fit.error_held >= MIN_RELATIVE_DROP
+            drop / fit.error_held >= (MIN_RELATIVE_DROP if min_relative is None else min_relative)
             and drop >= MIN_ABSOLUTE_DROP
             and trials[n].bic < fit.bic
         ):

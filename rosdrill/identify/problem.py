@@ -47,10 +47,9 @@ def _design(p: Processed, effects: list[Effect], nl: dict[str, float]) -> tuple[
         if e.kind != "torque":
             continue
         v = nl.get(e.name)
-        for key, values in e.columns(p.sig, v).items():
+        for key, column in p.effect_columns(e, v).items():
             if key not in cols:
-                cache_key = key if e.nonlinear is None else f"{key}@{v:.9g}"
-                cols[key] = p.column(cache_key, values, cache=e.nonlinear is None)
+                cols[key] = column
     names = list(cols)
     x = np.column_stack([cols[k] for k in names]) if names else np.zeros((len(p.dec(p.sig.t)), 0))
     return names, x, p.torque(inputs)

@@ -8,6 +8,7 @@ sample instants, and every column passed through the same decimation filter.
 from __future__ import annotations
 
 import math
+from collections import OrderedDict
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -25,6 +26,7 @@ F64 = NDArray[np.float64]
 __all__ = ["Dataset", "Processed", "load_dataset"]
 
 #: rest detection (`Processed.rest_mask`); tuned on the tuning family only
+EFFECT_CACHE_SIZE = 256
 REST_SPEED_SHARE = 0.01
 REST_NOISE_SIGMAS = 4.0
 REST_SHARE = 0.05
@@ -214,6 +216,7 @@ class Processed:
         self._cache: dict[str, F64] = {}
         self._sigma_q: float | None = None
         self._unit: dict[str, float] | None = None
+        self._effect_cache: OrderedDict[tuple[str, str, str, str | None], dict[str, F64]] = OrderedDict()
         self.exclusion_ = "not computed"
 
     def rest_speed(self) -> float:
@@ -322,6 +325,20 @@ class Processed:
         out = self.dec(values)
         if cache:
             self._cache[key] = out
+        return out
+
+    def effect_columns(self, e: Effect, v: float | None) -> dict[str, F64]:
+        """An effect's decimated columns at nonlinear value v, from a bounded cache (a
+        search holds every other effect's value fixed, so their columns repeat)."""
+        key = (type(e).__name__, e.name, getattr(e, "suffix", ""), None if v is None else f"{v:.12g}")
+        hit = self._effect_cache.get(key)
+        if hit is not None:
+            self._effect_cache.move_to_end(key)
+            return hit
+        out = {k: self.dec(values) for k, values in e.columns(self.sig, v).items()}
+        self._effect_cache[key] = out
+        if len(self._effect_cache) > EFFECT_CACHE_SIZE:
+            self._effect_cache.popitem(last=False)
         return out
 
     def torque(self, inputs: list[tuple[Effect, float]]) -> F64:
