@@ -10,4 +10,5 @@ imports this package.
 - ``pid``: `controllers.pid.PID`
 - ``adaptive-steps``: `controllers.adaptive.AdaptiveSteps`
 - ``dwell-amplitude``: `controllers.dwell.DwellAmplitude`
+- ``pd-feedforward``: `controllers.pdff.PDFeedForward` (PD plus the set-point's inverse model)
 """
