@@ -35,12 +35,12 @@ def test_clean_step_and_hold_run_with_long_rests_adds_nothing(tmp_path: Path) ->
     """Rest phases (the holds) are left out of the regression: Coulomb sign(q') is not
     the friction of a drill at rest. Before, such runs came back with Stribeck, stiffness
     or cogging added."""
-    levels = [0.0, 12 * DELTA, -6 * DELTA, 10 * DELTA, -12 * DELTA, 4 * DELTA, -9 * DELTA, 0.0]
+    levels = [0.0, 12, -6, 10, -12, 4, -9, 6, -3, 0.0]
     case = BenchCase(
         "steps",
         5,
-        {"kind": "step-hold", "levels_rad": levels, "hold_s": 0.2, "ramp_s": 0.008},
-        controller="pd-ff",
+        {"kind": "step-hold", "levels_rad": [x * DELTA for x in levels], "hold_s": 0.16, "ramp_s": 0.04},
+        controller="pid",
         noise_rad=2e-6,
         offset_over_resolution=0.37,
         duration_s=1.6,

@@ -242,7 +242,9 @@ class Calibrator:
             remaining = [
                 n
                 for n in state.pool
-                if n not in fit.effects and all(r in fit.effects for r in lib[n].requires)
+                if n not in fit.effects
+                and all(r in fit.effects for r in lib[n].requires)
+                and lib[n].applicable(prob.est.sig)
             ]
             if not remaining:
                 return

@@ -136,6 +136,11 @@ class Effect:
         """Intervals of the nonlinear parameter the search must not land in."""
         return []
 
+    def applicable(self, sig: Signals) -> bool:
+        """Whether this run can identify the effect at all (a cogging period needs a
+        stroke of two periods); a candidate that is not is not tried."""
+        return True
+
     def physical(self, coef: dict[str, float], nl: float | None) -> bool:
         """Whether fitted coefficients describe the effect physically (a Stribeck rise
         above Coulomb is >= 0, a spring's stiffness >= 0); an unphysical fit is a
@@ -299,6 +304,9 @@ class Gated(Effect):
 
     def excluded(self, sig: Signals) -> list[tuple[float, float]]:
         return self.inner.excluded(sig)
+
+    def applicable(self, sig: Signals) -> bool:
+        return self.inner.applicable(sig)
 
     def refine_bounds(self, *args: Any, **kwargs: Any) -> tuple[float, float, bool]:
         return self.inner.refine_bounds(*args, **kwargs)

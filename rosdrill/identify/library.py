@@ -201,7 +201,9 @@ class AsymmetricFriction(Effect):
 
     def columns(self, sig: Signals, nl: float | None) -> dict[str, F64]:
         pos = sig.of_speed(lambda v: (v > 0).astype(np.float64))
-        return {"pos": pos, "qd_pos": sig.of_speed(lambda v: v * (v > 0))}
+        # the direction from the friction velocity, the speed from the main one: the
+        # friction velocity's extra noise is not a regressor's value
+        return {"pos": pos, "qd_pos": sig.qd * pos}
 
     def parameters(self, coef: dict[str, float], nl: float | None, units: dict[str, str]) -> dict[str, float]:
         # torque = Fc sign(q') + p 1(q' > 0) + (Fv + pv 1(q' > 0)) q' (+ bias):
@@ -337,9 +339,16 @@ class CoggingTorque(Effect):
     refines_from_residual = True
 
     def bounds(self, sig: Signals) -> tuple[float, float, bool]:
-        # from 2 encoder counts (or 1/400 of the stroke without an encoder) to 4 strokes
+        """From 2 encoder counts (or 1/400 of the stroke without an encoder) to half the
+        stroke: a period the motion does not cover twice is a smooth function of
+        position on this run (a spring, a bias), not something the data can call
+        periodic."""
         low = 2.0 * sig.encoder_resolution if sig.encoder_resolution else sig.stroke / 400.0
-        return max(min(low, sig.stroke / 8.0), 1e-12), 4.0 * sig.stroke, True
+        return max(min(low, sig.stroke / 8.0), 1e-12), 0.5 * sig.stroke, True
+
+    def applicable(self, sig: Signals) -> bool:
+        lo, hi, _ = self.bounds(sig)
+        return hi > 1.5 * lo
 
     def refine_bounds(
         self,

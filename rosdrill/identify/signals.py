@@ -32,7 +32,8 @@ REST_NOISE_SIGMAS = 4.0
 REST_SHARE = 0.05
 REST_SPEED_CAP = 0.2
 SIGN_MARGIN = 2.0
-MIN_KEPT = 0.05
+#: decimated samples (0.1 s at 2 kHz) a rule must leave in the regression to be used
+MIN_KEPT = 200
 #: cut-off of the velocity that friction columns are functions of (share of the
 #: sampling rate; None: the main cut-off). A loop closed on an encoder moves the drill
 #: in jerks above the main cut-off; the friction follows the drill's velocity, not a
@@ -223,10 +224,13 @@ class Processed:
         """Below this speed a sample may be at rest: the larger of REST_SPEED_SHARE of the
         run's typical speed and REST_NOISE_SIGMAS standard deviations of the velocity
         noise (the position noise through the filter and the differentiator), at most
-        REST_SPEED_CAP of the typical speed."""
+        REST_SPEED_CAP of its top speed."""
         noise = REST_NOISE_SIGMAS * self.position_noise() * self._unit_noise()["velocity"]
         scale = self.sig.speed_scale
-        return min(max(REST_SPEED_SHARE * scale, noise), REST_SPEED_CAP * scale)
+        # the cap refers to the top speed (99th percentile): a run at rest for more than
+        # 90 % of the time has a "typical" speed that is noise
+        top = float(np.percentile(np.abs(self.sig.qd), 99))
+        return min(max(REST_SPEED_SHARE * scale, noise), REST_SPEED_CAP * top)
 
     def _nonlinear_cutoff_hz(self) -> float:
         if self.sig.qd_nonlinear is None or FRICTION_CUTOFF_FRACTION is None:
@@ -303,13 +307,13 @@ class Processed:
                 rest[a:b] = 1.0
         unsure = rest.copy()
         unsure[speed < SIGN_MARGIN * self.fast_motion_speed()] = 1.0
-        # Strictest first; relaxed where it would leave less than MIN_KEPT of the run
-        # (a loop that chatters all the time): the level used is in `exclusion_`.
+        # Strictest first; relaxed where it would leave fewer than MIN_KEPT samples (a
+        # loop that chatters all the time): the level used is in `exclusion_`.
         levels = [("rest and unsure sign", unsure, REST_SHARE), ("rest and unsure sign", unsure, 0.5)]
         levels += [("rest only", rest, REST_SHARE), ("rest only", rest, 0.5)]
         for what, marks, share in levels:
             mask = np.abs(self.dec(marks)) > share if marks.any() else np.zeros(n_dec, dtype=bool)
-            if 1.0 - mask.mean() >= MIN_KEPT:
+            if int((~mask).sum()) >= MIN_KEPT:
                 self.exclusion_ = f"{what} (a sample out where over {share:g} of it is)"
                 return mask
         self.exclusion_ = "none: the run is at rest or unsure almost everywhere"
