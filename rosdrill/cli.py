@@ -576,7 +576,9 @@ def build_parser() -> argparse.ArgumentParser:
     cal.add_argument(
         "run", metavar="RUN", help="a run file (NAME.csv with angle_ref_rad) or an EMPS .mat file"
     )
-    cal.add_argument("--validate", metavar="OTHER", help="held-out run (default: the last 30 %% of RUN)")
+    cal.add_argument(
+        "--validate", metavar="OTHER", help="held-out run (default: 30 %% of RUN in interleaved blocks)"
+    )
     cal.add_argument(
         "--nominal",
         metavar="EFFECTS",

@@ -434,7 +434,7 @@ class Calibrator:
 
     # -- fit -------------------------------------------------------------------------------
     def fit(self, dataset: Dataset, validation: Dataset | None = None) -> Calibrator:
-        """Calibrate on ``dataset``; hold out ``validation`` (else the run's last part)."""
+        """Calibrate on ``dataset``; hold out ``validation`` (else interleaved blocks of it)."""
         prob, holdout_desc, raw_est, raw_held = self._problem(dataset, validation)
         lib = library()
         pool = [
@@ -703,7 +703,7 @@ def _residual_verdict(prob: Problem, fit: Fit, validated: bool, units: dict[str,
             f"the residual is not white (Ljung-Box p = {st['ljung_box_p_prewhitened']:.2g}), but its part "
             "predictable from state and input is below the practical floor "
             f"({st['predictable_drop_pp']:.3f} of "
-            f"{MIN_ABSOLUTE_DROP} points): consistent with noise at the level that matters"
+            f"{floor:.3g} points): consistent with noise at the level that matters"
         )
     return {"white": white, "tests": st, "unexplained": unexplained, "note": note}
 
