@@ -254,21 +254,25 @@ class Calibrator:
                 state.cand_est[n].append(trials[n].error_est if n in trials else None)
             best = _choose(fit, trials, lib)
             if best is None:
-                best = self._gated_candidate(prob, state, trials)
-                if best is None:
+                found = self._gated_candidate(prob, state, trials)
+                if found is None:
                     return
-                lib[best] = trials[best].gated_effect  # type: ignore[attr-defined]
+                best, lib[best] = found
             self._add(prob, state, best, trials)
 
-    def _gated_candidate(self, prob: Problem, state: _State, trials: dict[str, Fit]) -> str | None:
+    def _gated_candidate(
+        self, prob: Problem, state: _State, trials: dict[str, Fit]
+    ) -> tuple[str, Gated] | None:
         """Where no candidate passes over the whole run: the GATED_CANDIDATES that lower
         the held-out error most, each restricted to its best window (an effect in part
         of a run shows only a fraction of its drop over the whole run); the first that
-        passes the same criterion is added, gated."""
+        passes the same criterion is returned with its gated effect (and its fit put in
+        ``trials``)."""
         fit = state.fit
         t = prob.est.column("t_plain", prob.est.sig.t, cache=True)
         order = sorted(trials, key=lambda n: trials[n].error_held)[:GATED_CANDIDATES]
         gated_trials: dict[str, Fit] = {}
+        gated_effects: dict[str, Gated] = {}
         for n in order:
             if trials[n].error_held >= fit.error_held:
                 continue
@@ -276,16 +280,15 @@ class Calibrator:
             nl = dict(trials[n].nonlinear)
             t0, t1 = _best_window(prob, effects, nl, len(effects) - 1, t)
             gated = Gated(state.lib[n], t0, t1)
-            g = prob.fit(state.current + [gated], start=nl, only=n)
-            g.gated_effect = gated  # type: ignore[attr-defined]
-            gated_trials[n] = g
+            gated_trials[n] = prob.fit(state.current + [gated], start=nl, only=n)
+            gated_effects[n] = gated
         if not gated_trials:
             return None
-        lib = {n: gated_trials[n].gated_effect for n in gated_trials}  # type: ignore[attr-defined]
-        best = _choose(fit, gated_trials, lib, GATED_MIN_RELATIVE_DROP)
-        if best is not None:
-            trials[best] = gated_trials[best]
-        return best
+        best = _choose(fit, gated_trials, dict(gated_effects), GATED_MIN_RELATIVE_DROP)
+        if best is None:
+            return None
+        trials[best] = gated_trials[best]
+        return best, gated_effects[best]
 
     def _add(self, prob: Problem, state: _State, best: str, trials: dict[str, Fit]) -> None:
         fit, bt, lib = state.fit, trials[best], state.lib
