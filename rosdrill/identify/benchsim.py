@@ -23,7 +23,6 @@ carries the plant's nominal parameters as the model and the whole case as metada
 
 from __future__ import annotations
 
-import math
 from dataclasses import asdict, dataclass, field
 from typing import Any
 
@@ -263,10 +262,3 @@ def run_case(case: BenchCase, *, truth: bool = False) -> RunRecord:
     }
     rec.metadata = {"case": case.as_dict(), "hidden": hidden, "seed": case.seed, "noise_rad": case.noise_rad}
     return rec
-
-
-def effective_inertia(case: BenchCase) -> float:
-    """The rigid-body inertia the calibration should find (the second mode's tip adds to it)."""
-    if case.outside != "second_mode":
-        return case.inertia_kg_m2
-    return math.nan  # two bodies: no single inertia is right

@@ -21,23 +21,14 @@ from typing import Any
 import numpy as np
 
 from rosdrill.identify.bench import DELTA
-from rosdrill.identify.benchsim import NOMINAL_INERTIA, OUTSIDE, BenchCase
+from rosdrill.identify.benchsim import CONTROLLERS, NOMINAL_INERTIA, OUTSIDE, BenchCase
+from rosdrill.identify.library import EFFECTS, NOMINAL
 
 __all__ = ["COMPOSITION", "FAMILY_DIR", "LIBRARY_EFFECTS", "draw_family", "load_family", "save_family"]
 
 FAMILY_DIR = Path(__file__).resolve().parents[2] / "tests" / "families"
-LIBRARY_EFFECTS = (
-    "torque_bias",
-    "torsional_stiffness",
-    "stribeck_friction",
-    "asymmetric_friction",
-    "input_delay",
-    "motor_inductance",
-    "command_saturation",
-    "cogging_torque",
-    "periodic_disturbance",
-    "encoder_hysteresis",
-)
+#: every library effect beyond the nominal model, in the library's order
+LIBRARY_EFFECTS = tuple(name for name in EFFECTS if name not in NOMINAL)
 #: clean runs, runs per library effect, two-effect runs, runs per outside effect
 COMPOSITION = {"clean": 10, "per_effect": 3, "two": 6, "per_outside": 2}
 TRAJECTORIES = ("chirp", "multisine", "step-hold", "ramped-sine")
@@ -141,7 +132,7 @@ def _case(
     fc = kt * float(rng.uniform(0.06, 0.2))
     j_scale = j / NOMINAL_INERTIA
     fv = 2e-5 * j_scale * float(rng.uniform(0.5, 2.0))
-    controller = str(rng.choice(["pd-ff", "pid", "pid-chatter"], p=[0.4, 0.4, 0.2]))
+    controller = str(rng.choice(list(CONTROLLERS), p=[0.4, 0.4, 0.2]))
     hidden = {e: _hidden(e, rng, fc, j_scale) for e in effects}
     windows: dict[str, tuple[float, float]] = {}
     if windowed:
