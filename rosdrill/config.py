@@ -30,6 +30,14 @@ Every key, its unit and default (the Ros-Drill case)::
     name = "pid"                  # a registered controller
     [controller.params]           # keyword parameters of that controller
     kp_V_per_rad = 300.0
+
+    [effects.input_delay]         # optional: effects beyond the MJCF, as loop blocks
+    delay = 5e-5                  # the block's parameters, SI (rosdrill.identify.simmodel)
+    [effects.stribeck_friction]
+    stribeck = 1e-3
+    stribeck_velocity = 2.0
+    start_s = 0.05                # optional: acts for start_s <= t < end_s only
+    end_s = 0.15
 """
 
 from __future__ import annotations
@@ -61,6 +69,8 @@ class ExperimentConfig:
     plant_overrides: dict[str, float] = field(default_factory=dict)
     controller: str = "pid"
     controller_params: dict[str, Any] = field(default_factory=dict)
+    #: effect -> block parameters (SI), simulated beside the MJCF (`rosdrill.identify.simmodel`)
+    effects: dict[str, dict[str, float]] = field(default_factory=dict)
 
     def as_dict(self) -> dict[str, Any]:
         return {
@@ -74,6 +84,7 @@ class ExperimentConfig:
             "loop": {"control_rate_hz": self.control_rate_hz, "duration_s": self.duration_s},
             "plant": {"model": str(self.model) if self.model else None, **self.plant_overrides},
             "controller": {"name": self.controller, "params": dict(self.controller_params)},
+            "effects": {k: dict(v) for k, v in self.effects.items()},
         }
 
 
@@ -108,6 +119,7 @@ _SECTIONS: dict[str, set[str]] = {}
 for _section, _key in SCHEMA:
     _SECTIONS.setdefault(_section, set()).add(_key)
 _SECTIONS["plant"] |= set(OVERRIDABLE)
+_SECTIONS["effects"] = set()  # effect names, checked by `check_effects`
 
 
 def _is_number(value: Any) -> bool:
@@ -120,6 +132,8 @@ def _check_keys(raw: dict[str, Any]) -> None:
             raise InputError(section, f"a known section: {', '.join(_SECTIONS)}")
         if not isinstance(table, dict):
             raise InputError(section, "a table ([section])")
+        if section == "effects":
+            continue
         for key in table:
             if key not in _SECTIONS[section]:
                 raise InputError(
@@ -158,6 +172,9 @@ def parse_config(raw: dict[str, Any], base_dir: Path | None = None) -> Experimen
         if not _is_number(value):
             raise InputError(f"plant.{key}", "a finite number", value)
     cfg.plant_overrides = {k: float(v) for k, v in check_plant_parameters(plant).items()}
+    from rosdrill.identify.simmodel import check_effects
+
+    cfg.effects = check_effects(raw.get("effects", {}))
     return cfg
 
 

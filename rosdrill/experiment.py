@@ -10,6 +10,7 @@ from rosdrill import case
 from rosdrill.analysis.descriptors import RunDescriptors, describe
 from rosdrill.analysis.outcome import judge
 from rosdrill.config import ExperimentConfig
+from rosdrill.identify.simmodel import effect_hook
 from rosdrill.io.errors import InputError
 from rosdrill.io.record import RunRecord
 from rosdrill.io.units import deg_to_rad, rad_to_deg
@@ -49,6 +50,16 @@ class Experiment:
             self.encoder = Encoder(config.counts_per_rev, deg_to_rad(config.offset_angle_deg))
         else:
             self.encoder = Encoder.with_random_offset(config.counts_per_rev, rng)
+        hysteresis = config.effects.get("encoder_hysteresis", {}).get("hysteresis", 0.0)
+        if hysteresis:
+            if not hysteresis < self.encoder.resolution_rad:
+                raise InputError(
+                    "effects.encoder_hysteresis.hysteresis",
+                    f"in [0, resolution) = [0, {self.encoder.resolution_rad:.6g}) rad",
+                    hysteresis,
+                )
+            self.encoder = Encoder(config.counts_per_rev, self.encoder.offset_angle_rad, hysteresis)
+        self.hook = effect_hook(config.effects)
         self.controller = make_controller(config.controller, **config.controller_params)
 
     def run(self, sink: BlockSink | None = None) -> RunRecord:
@@ -61,6 +72,7 @@ class Experiment:
             control_rate_hz=cfg.control_rate_hz,
             duration_s=cfg.duration_s,
             sink=sink,
+            hook=self.hook,
             description=cfg.description,
             metadata={
                 "seed": self.seed,

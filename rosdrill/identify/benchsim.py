@@ -30,6 +30,7 @@ import numpy as np
 
 from rosdrill.identify.bench import DELTA, _second_mode_spec
 from rosdrill.identify.library import EFFECTS
+from rosdrill.identify.simmodel import effect_hook
 from rosdrill.io.errors import InputError
 from rosdrill.io.record import RunRecord
 from rosdrill.sim.blocks import EffectHook
@@ -113,39 +114,6 @@ def make_reference(traj: dict[str, Any]) -> Reference:
     raise InputError("trajectory.kind", "chirp, multisine, step-hold or ramped-sine", kind)
 
 
-class _WindowedTerm:
-    """A joint term that acts only for start <= t < end."""
-
-    def __init__(self, term: Any, start_s: float, end_s: float) -> None:
-        self.term, self.start_s, self.end_s = term, start_s, end_s
-        self._on = False
-
-    def torque(self, q: Any, qd: Any, t: float, sl: slice) -> Any:
-        self._on = self.start_s <= t < self.end_s
-        return self.term.torque(q, qd, t, sl) if self._on else 0.0
-
-    def friction_level(self, qd: Any, sl: slice) -> Any:
-        return self.term.friction_level(qd, sl) if self._on else 0.0
-
-
-class _WindowedStage:
-    """A command stage that acts only for start <= t < end (the loop calls it once per
-    physics step, so it counts the steps; before and after, the command passes)."""
-
-    def __init__(self, stage: Any, start_s: float, end_s: float) -> None:
-        self.stage, self.start_s, self.end_s = stage, start_s, end_s
-
-    def reset(self, n: int, timestep_s: float) -> None:
-        self.stage.reset(n, timestep_s)
-        self.h, self.k = timestep_s, 0
-
-    def apply(self, command_V: Any, sl: slice) -> Any:
-        t = self.k * self.h
-        self.k += 1
-        out = self.stage.apply(command_V, sl)  # stateful stages keep their state
-        return out if self.start_s <= t < self.end_s else command_V
-
-
 class _QuadraticDrag:
     """Outside the library: -c q'|q'| (air or fluid drag on the pipette)."""
 
@@ -160,50 +128,44 @@ class _QuadraticDrag:
 
 
 def _hook(case: BenchCase, hidden: dict[str, dict[str, float]]) -> EffectHook | None:
-    effects = [(EFFECTS[n](), p, n) for n, p in hidden.items() if EFFECTS[n].acts_on != "encoder"]
-    stages, terms = [], []
-    for e, p, n in sorted(effects, key=lambda x: x[0].stage_order):
-        block = e.block(p)
-        w = case.windows_s.get(n)
-        if e.acts_on == "command":
-            stages.append(block if w is None else _WindowedStage(block, *w))
-        else:
-            terms.append(block if w is None else _WindowedTerm(block, *w))
-    if case.outside == "quadratic_drag":
-        terms.append(_QuadraticDrag(case.outside_params["drag_Nm_s2_per_rad2"]))
-    if not stages and not terms:
-        return None
-    return EffectHook(stages=stages, terms=terms)
+    effects = {
+        n: {**p, **dict(zip(("start_s", "end_s"), case.windows_s.get(n, ()), strict=False))}
+        for n, p in hidden.items()
+    }
+    drag = case.outside_params["drag_Nm_s2_per_rad2"] if case.outside == "quadratic_drag" else None
+    return effect_hook(effects, [_QuadraticDrag(drag)] if drag is not None else None)
 
 
-def _controller(case: BenchCase) -> Any:
-    """The case's controller, its gains scaled to the plant (the same loop bandwidth)."""
+def declared_controller(case: BenchCase) -> tuple[str, dict[str, float]]:
+    """The case's controller (a registered name and its parameters), its gains scaled to
+    the plant (the same loop bandwidth): what the run's sidecar declares."""
     g = (case.inertia_kg_m2 / case.torque_per_volt_Nm_per_V) / (NOMINAL_INERTIA / NOMINAL_KT)
     if case.controller == "pid":
-        return make_controller(
-            "pid", kp_V_per_rad=300.0 * g, ki_V_per_rad_s=3.0e4 * g, kd_V_s_per_rad=0.25 * g
-        )
+        return "pid", {"kp_V_per_rad": 300.0 * g, "ki_V_per_rad_s": 3.0e4 * g, "kd_V_s_per_rad": 0.25 * g}
     if case.controller == "pid-chatter":
-        return make_controller(
-            "pid",
-            kp_V_per_rad=600.0 * g,
-            ki_V_per_rad_s=6.0e4 * g,
-            kd_V_s_per_rad=0.6 * g,
-            derivative_filter_s=1.0e-5,
-        )
+        return "pid", {
+            "kp_V_per_rad": 600.0 * g,
+            "ki_V_per_rad_s": 6.0e4 * g,
+            "kd_V_s_per_rad": 0.6 * g,
+            "derivative_filter_s": 1.0e-5,
+        }
     if case.controller == "pd-ff":
         rng = np.random.default_rng(case.seed + 7)  # the feed-forward model is a bit off
         err = rng.uniform(0.85, 1.15, 3)
-        return make_controller(
-            "pd-feedforward",
-            kp_V_per_rad=300.0 * g,
-            kd_V_s_per_rad=0.25 * g,
-            inertia_kg_m2=case.inertia_kg_m2 * err[0],
-            viscous_Nm_s_per_rad=case.viscous_Nm_s_per_rad * err[1],
-            coulomb_Nm=case.coulomb_Nm * err[2],
-            torque_per_volt_Nm_per_V=case.torque_per_volt_Nm_per_V,
-        )
+        return "pd-feedforward", {
+            "kp_V_per_rad": 300.0 * g,
+            "kd_V_s_per_rad": 0.25 * g,
+            "inertia_kg_m2": case.inertia_kg_m2 * float(err[0]),
+            "viscous_Nm_s_per_rad": case.viscous_Nm_s_per_rad * float(err[1]),
+            "coulomb_Nm": case.coulomb_Nm * float(err[2]),
+            "torque_per_volt_Nm_per_V": case.torque_per_volt_Nm_per_V,
+        }
     raise InputError("case.controller", f"one of {', '.join(CONTROLLERS)}", case.controller)
+
+
+def _controller(case: BenchCase) -> Any:
+    name, params = declared_controller(case)
+    return make_controller(name, **params)
 
 
 def _simulate(case: BenchCase, hidden: dict[str, dict[str, float]]) -> RunRecord:
@@ -260,5 +222,14 @@ def run_case(case: BenchCase, *, truth: bool = False) -> RunRecord:
         "coulomb_Nm": case.coulomb_Nm,
         "joint": "hinge",
     }
-    rec.metadata = {"case": case.as_dict(), "hidden": hidden, "seed": case.seed, "noise_rad": case.noise_rad}
+    name, params = declared_controller(case)
+    rec.metadata = {
+        "case": case.as_dict(),
+        "hidden": hidden,
+        "seed": case.seed,
+        "noise_rad": case.noise_rad,
+        "controller_name": name,
+        "controller_params": params,
+        "reference": rec.metadata.get("reference", {}),
+    }
     return rec

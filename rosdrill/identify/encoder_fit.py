@@ -13,7 +13,7 @@ from rosdrill.sim.encoder import Encoder
 
 F64 = NDArray[np.float64]
 
-__all__ = ["fit_encoder"]
+__all__ = ["fit_encoder", "offset_from_counts"]
 
 
 def _transition_midpoints(theta: F64, counts: NDArray[np.int64], delta: float) -> tuple[F64, F64]:
@@ -105,3 +105,12 @@ def fit_encoder(
             }
         )
     return out
+
+
+def offset_from_counts(theta: F64, counts: NDArray[np.int64], delta: float) -> float | None:
+    """The offset angle a in (0, delta) from count changes against an angle (None where
+    the counts change fewer than 5 times each way)."""
+    fitted = _offset_and_hysteresis(theta, counts, delta)
+    if fitted is None:
+        return None
+    return min(max(fitted[0], 1e-12 * delta), delta * (1 - 1e-12))

@@ -227,7 +227,8 @@ class AsymmetricFriction(Effect):
         return np.where(qd > 0, -p.get("viscous_extra_pos", 0.0) * qd, 0.0)
 
     def friction_level(self, qd: Any, p: dict[str, Any]) -> Any:
-        return np.where(qd > 0, p["coulomb_extra_pos"], 0.0)
+        neg = p.get("coulomb_extra_neg", 0.0)
+        return np.where(qd > 0, p["coulomb_extra_pos"], np.where(qd < 0, neg, 0.0))
 
 
 def _spectral_peak(r: F64, dt: float, f_lo: float, f_hi: float, exclude: list[float] | None = None) -> float:
@@ -452,6 +453,7 @@ class PeriodicDisturbance(Effect):
     def parameters(self, coef: dict[str, float], nl: float | None, units: dict[str, str]) -> dict[str, float]:
         return {
             f"disturbance_{units['torque']}": math.hypot(coef["dist_sin"], coef["dist_cos"]),
+            "disturbance_phase_rad": math.atan2(coef["dist_cos"], coef["dist_sin"]),
             "disturbance_frequency_hz": float(nl or 0.0),
         }
 

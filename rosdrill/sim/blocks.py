@@ -24,7 +24,16 @@ import mujoco
 import numpy as np
 from numpy.typing import NDArray
 
-__all__ = ["ClipStage", "CommandStage", "DelayStage", "EffectHook", "JointTerm", "LagStage"]
+__all__ = [
+    "ClipStage",
+    "CommandStage",
+    "DelayStage",
+    "EffectHook",
+    "JointTerm",
+    "LagStage",
+    "WindowedStage",
+    "WindowedTerm",
+]
 
 F64 = NDArray[np.float64]
 
@@ -158,3 +167,42 @@ class LagStage:
         mean = command_V + (state - command_V) * tau / self.h * (1.0 - decay)
         self.state[sl] = command_V + (state - command_V) * decay
         return mean
+
+
+class WindowedTerm:
+    """A joint term that acts only for start <= t < end (a load put on part way through)."""
+
+    def __init__(self, term: Any, start_s: float, end_s: float) -> None:
+        self.term, self.start_s, self.end_s = term, start_s, end_s
+        self._on = False
+
+    def torque(self, q: Any, qd: Any, t: float, sl: slice) -> Any:
+        self._on = self.start_s <= t < self.end_s
+        return self.term.torque(q, qd, t, sl) if self._on else 0.0
+
+    def friction_level(self, qd: Any, sl: slice) -> Any:
+        return self.term.friction_level(qd, sl) if self._on else 0.0
+
+
+class WindowedStage:
+    """A command stage that acts only for start <= t < end (the loop calls it once per
+    physics step, so it counts the steps from ``reset``, or from `start_at`; before and
+    after the window the command passes, and a stateful stage keeps its state)."""
+
+    def __init__(self, stage: Any, start_s: float, end_s: float) -> None:
+        self.stage, self.start_s, self.end_s = stage, start_s, end_s
+        self.h, self.k = 0.0, 0
+
+    def reset(self, n: int, timestep_s: float) -> None:
+        self.stage.reset(n, timestep_s)
+        self.h, self.k = timestep_s, 0
+
+    def start_at(self, step: int) -> None:
+        """The next call is physics step ``step`` of the run (a replay window's start)."""
+        self.k = int(step)
+
+    def apply(self, command_V: Any, sl: slice) -> Any:
+        t = self.k * self.h
+        self.k += 1
+        out = self.stage.apply(command_V, sl)
+        return out if self.start_s <= t < self.end_s else command_V
