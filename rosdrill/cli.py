@@ -483,6 +483,60 @@ def cmd_calibrate(args: argparse.Namespace) -> int:
     return 0
 
 
+def cmd_replay(args: argparse.Namespace) -> int:
+    from rosdrill.config import load_config
+    from rosdrill.identify.replay import load_replay_run, model_from_config, model_from_run, replay
+    from rosdrill.io.rerun_log import ReplayRecording, parse_mode, viewer_command
+
+    _check_out_file(args.json, "--json")
+    if args.rerun != "none":
+        kind, target = parse_mode(args.rerun)
+        if kind == "save":
+            _check_out_file(target, "--rerun")
+    run = load_replay_run(args.run)
+    model = model_from_config(load_config(args.config), args.config) if args.config else model_from_run(run)
+    t0 = time.perf_counter()
+    result = replay(run, model, args.mode, args.window_s)
+    wall = time.perf_counter() - t0
+    report = {**result.public(), "run": args.run, "wall_s": wall}
+    if args.rerun != "none":
+        sink = ReplayRecording(
+            args.rerun,
+            fallback_path=Path(args.run).with_suffix(".replay.rrd"),
+            notify=lambda msg: print(msg, file=sys.stderr),
+            recording_name="rosdrill-replay",
+        )
+        try:
+            sink.log_replay(result, run.joint)
+        except BaseException:
+            sink.abort()
+            raise
+        sink.close()
+    e = result.errors
+
+    def pct(key: str) -> str:
+        v = e[key]
+        return "n/a" if v is None else f"{v:.4g} %"
+
+    window = f", windows of {result.window_s:g} s" if result.window_s else ""
+    print(f"rosdrill replay: {args.run} through {model.source} ({result.mode}{window}), {wall:.1f} s")
+    print(
+        f"  position {pct('position_error_pct')}   velocity {pct('velocity_error_pct')}   "
+        f"acceleration {pct('acceleration_error_pct')}   command {pct('torque_error_pct')}"
+    )
+    if e["counts_agreement"] is not None:
+        print(f"  counts agree on {100 * e['counts_agreement']:.3f} % of the samples")
+    if e["edge_time_error_rms_s"] is not None:
+        print(f"  edge times: rms error {e['edge_time_error_rms_s']:.3g} s")
+    for note in result.notes:
+        print(f"  note: {note}")
+    if args.json:
+        _write_json(args.json, report, indent="  ")
+    if args.rerun.startswith("save:"):
+        print(f"  recording {args.rerun[5:]} (open with: {viewer_command(args.rerun[5:])})")
+    return 0
+
+
 def _positive_float(name: str) -> Callable[[str], float]:
     def parse(text: str) -> float:
         try:
@@ -588,6 +642,37 @@ def build_parser() -> argparse.ArgumentParser:
         "--report", default="calibration", metavar="DIR", help="report directory (default: calibration)"
     )
     cal.set_defaults(func=cmd_calibrate)
+
+    rp = sub.add_parser("replay", help="simulate a run through a model and report the simulation error")
+    rp.add_argument(
+        "run", metavar="RUN", help="a run file (NAME.csv with NAME.json beside it) or an EMPS .mat file"
+    )
+    rp.add_argument(
+        "--config",
+        metavar="MODEL.toml",
+        help="the model: an experiment config (default: the model the run's sidecar records; "
+        "assets/emps/emps.toml for an EMPS file)",
+    )
+    rp.add_argument(
+        "--mode",
+        choices=("closed-loop", "shooting"),
+        help="closed-loop (the run's controller on the simulated sensor) or shooting (windows from the "
+        "measured state, driven by the measured command); default: closed-loop where the run declares "
+        "its controller",
+    )
+    rp.add_argument(
+        "--window-s",
+        type=_positive_float("--window-s"),
+        help="shooting window (default: 0.01 s for a rotary run, 1 s for a linear one)",
+    )
+    rp.add_argument("--json", metavar="OUT", help="write the errors as JSON")
+    rp.add_argument(
+        "--rerun",
+        default="none",
+        metavar="MODE",
+        help="recording of measured against simulated: save:PATH, spawn, serve or serve:PORT (default: none)",
+    )
+    rp.set_defaults(func=cmd_replay)
 
     return parser
 

@@ -9,9 +9,8 @@ Two modes (`replay`):
   command inputs the run records (the EMPS pulses) are added to the controller's
   output, as on the bench.
 - ``shooting`` (multiple shooting): windows of ``window_s``, each started from the
-  measured position, with the initial speed that fits the window's first
-  `FIT_SAMPLES` positions through the model, and driven by the measured command.
-  Command stages (a delay, a lag) are primed with the commands before the window.
+  measured position, with the initial speed that fits the window's first samples
+  through the model, and driven by the measured command (`rosdrill.identify.shooting`).
   It needs a measured position (``angle_ref_rad`` or ``angle_true_rad``, or the
   EMPS ``qm``).
 
@@ -39,10 +38,11 @@ import numpy as np
 from numpy.typing import NDArray
 
 from rosdrill.config import ExperimentConfig, load_config, parse_config
+from rosdrill.identify.shooting import shoot, window_bounds
 from rosdrill.identify.simmodel import effect_hook
 from rosdrill.io.errors import InputError
 from rosdrill.io.record import EdgeEvents
-from rosdrill.sim.blocks import EffectHook, WindowedStage
+from rosdrill.sim.blocks import EffectHook
 from rosdrill.sim.control import LoopContext, make_controller
 from rosdrill.sim.encoder import Encoder
 from rosdrill.sim.loop import control_substeps, run_closed_loop
@@ -65,10 +65,6 @@ F64 = NDArray[np.float64]
 MODES = ("closed-loop", "shooting")
 #: default shooting window by joint type (s); see the README's replay figures
 WINDOW_S = {"hinge": 0.01, "slide": 1.0}
-#: samples of command history fed through the command stages before a window
-PRIME_SAMPLES = 64
-#: samples at a window's start its initial speed is fitted to (`_fit_initial_speed`)
-FIT_SAMPLES = 8
 #: the EMPS pulses enter the command in volts as 1.01 x pulses_N (the data's README)
 EMPS_PULSE_GAIN_V_PER_N = 1.01
 EMPS_CONFIG = "emps/emps.toml"
@@ -168,10 +164,11 @@ def load_replay_run(path: str | Path) -> ReplayRun:
 
     rec = load_run(path)
     meta = rec.metadata or {}
+    # the simulation's truth where the run has it, else the bench sensor's angle
     position, channel = (
-        (rec.angle_ref_rad, "angle_ref_rad")
-        if rec.angle_ref_rad is not None
-        else (rec.angle_true_rad, "angle_true_rad")
+        (rec.angle_true_rad, "angle_true_rad")
+        if rec.angle_true_rad is not None
+        else (rec.angle_ref_rad, "angle_ref_rad")
     )
     controller = None
     if isinstance(meta.get("controller_name"), str):
@@ -458,68 +455,6 @@ def _position_loop(
     return q, u
 
 
-def _central_velocity(position: F64, dt: float) -> F64:
-    return np.asarray(np.gradient(position, dt), dtype=np.float64)
-
-
-def _window_start(
-    plant: Plant, hook: EffectHook | None, run: ReplayRun, a: int, v0: float, n_sub: int
-) -> None:
-    """Put the plant at the measured position of sample ``a`` with speed ``v0``, and the
-    command stages in the state the commands before ``a`` leave them in."""
-    m, d, drv = plant.models[0], plant.datas[0], plant.drives[0]
-    assert run.position is not None
-    mujoco.mj_resetData(m, d)
-    d.qpos[drv.qpos] = run.position[a]
-    d.qvel[drv.dof] = v0
-    mujoco.mj_forward(m, d)
-    if hook is not None:
-        hook.reset(plant)
-        _prime(hook, run.command_V, a, n_sub)
-
-
-def _simulate_window(
-    plant: Plant, hook: EffectHook | None, run: ReplayRun, a: int, b: int, n_sub: int, out: F64
-) -> None:
-    d, drv = plant.datas[0], plant.drives[0]
-    theta, omega = np.empty((n_sub, 1)), np.empty((n_sub, 1))
-    cmd = np.empty(1)
-    dt = run.dt
-    for k in range(a, b):
-        out[k - a] = d.qpos[drv.qpos][0]
-        cmd[0] = run.command_V[k]
-        plant.advance(cmd, n_sub, theta, omega, k * dt, hook)
-
-
-def _fit_initial_speed(
-    plant: Plant, hook: EffectHook | None, run: ReplayRun, a: int, b: int, n_sub: int, guess: float
-) -> float:
-    """The window's initial speed that best fits its first `FIT_SAMPLES` measured
-    positions through the model (two Gauss-Newton steps on one parameter; the speed
-    is not measured, and a central difference misses it by (w dt)^2/6 of the speed at
-    500 Hz and 20 kHz, which the undamped rotor integrates into a drift)."""
-    assert run.position is not None
-    m = min(FIT_SAMPLES, b - a)
-    if m < 3:
-        return guess
-    target = run.position[a : a + m]
-    scale = max(abs(guess), float(np.ptp(target)) / (m * run.dt), 1e-12)
-    eps = 1e-4 * scale
-    q0, q1 = np.empty(m), np.empty(m)
-    v = guess
-    for _ in range(2):
-        _window_start(plant, hook, run, a, v, n_sub)
-        _simulate_window(plant, hook, run, a, a + m, n_sub, q0)
-        _window_start(plant, hook, run, a, v + eps, n_sub)
-        _simulate_window(plant, hook, run, a, a + m, n_sub, q1)
-        s = (q1 - q0) / eps
-        ss = float(s @ s)
-        if ss == 0.0:
-            break
-        v += float(s @ (target - q0)) / ss
-    return v
-
-
 def _shooting(run: ReplayRun, model: SimModel, window_s: float) -> ReplayResult:
     if run.position is None:
         raise InputError(
@@ -528,26 +463,18 @@ def _shooting(run: ReplayRun, model: SimModel, window_s: float) -> ReplayResult:
         )
     plant = model.plant()
     _check_model(run, plant)
-    hook = model.hook()
+    plant.close()
     dt = run.dt
-    h = float(plant.model.opt.timestep)
-    n_sub = control_substeps(1.0 / dt, h)
     n = len(run.time_s)
     w = max(2, int(round(window_s / dt)))
-    bounds = [(a, min(a + w, n)) for a in range(0, n, w)]
-    guess = _central_velocity(run.position, dt)
-    q = np.empty(n)
-    for a, b in bounds:
-        v0 = _fit_initial_speed(plant, hook, run, a, b, n_sub, float(guess[a]))
-        _window_start(plant, hook, run, a, v0, n_sub)
-        _simulate_window(plant, hook, run, a, b, n_sub, q[a:b])
+    bounds = window_bounds(n, w)
+    q = shoot(model.spec, run.position, run.command_V, dt, bounds, model.overrides, model.effects)[:, 0]
     counts_sim = None
     if run.counts is not None and run.counts_per_rev is not None and run.joint == "hinge":
         enc = _encoder(run, model)
         counts_sim = np.empty(n, dtype=np.int64)
         for a, b in bounds:
             counts_sim[a:b] = enc.count_sequence(q[a:b], np.array([run.counts[a]]))
-    plant.close()
     errors = simulation_errors(run.position, q, dt, bounds, counts=run.counts, simulated_counts=counts_sim)
     return ReplayResult(
         "shooting",
@@ -563,22 +490,6 @@ def _shooting(run: ReplayRun, model: SimModel, window_s: float) -> ReplayResult:
         model.source,
         ["torque_error_pct is null in shooting: the command is the measured one"],
     )
-
-
-def _prime(hook: EffectHook, command: F64, start: int, n_sub: int) -> None:
-    """Feed the commands before ``start`` through the stages (no physics), and put
-    windowed stages at the window's step."""
-    first = max(0, start - PRIME_SAMPLES)
-    for stage in hook.stages:
-        if isinstance(stage, WindowedStage):
-            stage.start_at(first * n_sub)
-    sl = slice(0, 1)
-    for k in range(first, start):
-        u = np.array([command[k]])
-        for _ in range(n_sub):
-            x = u
-            for stage in hook.stages:
-                x = stage.apply(x, sl)
 
 
 def replay(

@@ -45,6 +45,7 @@ from rosdrill.io.errors import InputError
 from rosdrill.io.record import EdgeEvents
 
 __all__ = [
+    "ReplayRecording",
     "RerunSink",
     "ViewWindow",
     "has_display",
@@ -461,3 +462,52 @@ def log_record(sink: RerunSink, record: Any, block_samples: int = 2000) -> None:
             },
             block_edges,
         )
+
+
+class ReplayRecording(RerunSink):
+    """A replay's recording: measured and simulated side by side (position, counts,
+    command), on one time axis. Positions in degrees for a hinge, mm for a slide."""
+
+    SERIES = {
+        "position/measured": ("measured position", [31, 119, 180]),
+        "position/simulated": ("simulated position", [214, 39, 40]),
+        "counts/measured": ("measured counts", [31, 119, 180]),
+        "counts/simulated": ("simulated counts", [214, 39, 40]),
+        "command/measured": ("measured command (V)", [31, 119, 180]),
+        "command/simulated": ("simulated command (V)", [214, 39, 40]),
+        "position/error": ("simulated - measured", [120, 120, 120]),
+    }
+
+    def _log_static(self) -> None:
+        rr = self._rr
+        for path, (name, color) in self.SERIES.items():
+            self.rec.log(path, rr.SeriesLines(names=name, colors=[color], widths=[1.5]), static=True)
+
+    def log_replay(self, result: Any, joint: str, block_samples: int = 20000) -> None:
+        rr = self._rr
+        scale, unit = (_DEG, "deg") if joint == "hinge" else (1e3, "mm")
+        self.rec.log(
+            "run",
+            rr.TextDocument(f"replay ({result.mode}), model {result.model_source}; position in {unit}"),
+            static=True,
+        )
+        series: dict[str, Any] = {
+            "position/simulated": result.simulated_position * scale,
+            "command/measured": result.command_V,
+            "command/simulated": result.simulated_command_V,
+        }
+        if result.position is not None:
+            series["position/measured"] = result.position * scale
+            series["position/error"] = (result.simulated_position - result.position) * scale
+        if result.counts is not None:
+            series["counts/measured"] = result.counts.astype(np.float64)
+        if result.simulated_counts is not None:
+            series["counts/simulated"] = result.simulated_counts.astype(np.float64)
+        n = len(result.time_s)
+        for start in range(0, n, block_samples):
+            sl = slice(start, min(n, start + block_samples))
+            idx = [rr.TimeColumn("time", duration=result.time_s[sl])]
+            for path, values in series.items():
+                rr.send_columns(
+                    path, indexes=idx, columns=rr.Scalars.columns(scalars=values[sl]), recording=self.rec
+                )

@@ -1,0 +1,164 @@
+"""Multiple shooting of K models at once: the windows of a run, each from the measured state.
+
+K variants of one model (per-drill inertia, damping, Coulomb friction and effect
+parameters) run as the K drills of one batched MuJoCo model (`rosdrill.sim.plant.Plant`)
+under the same measured command: one call gives the K simulated trajectories, which is
+what a finite-difference Jacobian needs (the parameter refinement,
+`rosdrill.identify.refine`) and, for K = 1, what a replay reports.
+
+Each window starts at the measured position. Its initial speed is not measured: it
+is the one whose simulated first `FIT_SAMPLES` positions fit the measured ones best
+(Gauss-Newton steps on one parameter per drill, the best iterate kept). A central difference of the
+positions misses the speed by about (w dt)^2 / 6 of its value (0.4 % at 500 Hz and
+20 kHz), and the nearly undamped rotor integrates that into a drift of several
+percent of the stroke over a window; the fit reproduces a simulated run to 1e-13.
+Command stages (a delay, a lag) start from the state the commands before the window
+leave them in (`PRIME_SAMPLES` samples fed through them, without physics).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping
+from typing import Any
+
+import mujoco
+import numpy as np
+from numpy.typing import NDArray
+
+from rosdrill.identify.simmodel import effect_hook
+from rosdrill.sim.blocks import EffectHook, WindowedStage
+from rosdrill.sim.loop import control_substeps
+from rosdrill.sim.plant import Plant
+
+__all__ = ["FIT_SAMPLES", "PRIME_SAMPLES", "shoot", "window_bounds"]
+
+F64 = NDArray[np.float64]
+#: samples at a window's start its initial speed is fitted to
+FIT_SAMPLES = 8
+#: Gauss-Newton steps of the initial-speed fit (the best iterate is kept: friction
+#: makes the fit non-smooth where the rotor reverses or sticks in the first samples)
+FIT_ITERATIONS = 4
+#: samples of command history fed through the command stages before a window
+PRIME_SAMPLES = 64
+
+
+def window_bounds(
+    n: int, window_samples: int, keep: NDArray[np.bool_] | None = None
+) -> list[tuple[int, int]]:
+    """[a, b) windows of ``window_samples`` over n samples; with ``keep``, only the
+    windows whose every sample is kept."""
+    w = max(2, int(window_samples))
+    out = [(a, min(a + w, n)) for a in range(0, n, w)]
+    out = [(a, b) for a, b in out if b - a >= 2]
+    if keep is not None:
+        out = [(a, b) for a, b in out if bool(np.all(keep[a:b]))]
+    return out
+
+
+class _Batch:
+    """K drills of one model under one command sequence."""
+
+    def __init__(
+        self,
+        spec: mujoco.MjSpec,
+        k: int,
+        overrides: Mapping[str, Any],
+        effects: Mapping[str, Mapping[str, Any]],
+        dt: float,
+    ) -> None:
+        self.k = k
+        self.plant = Plant(k, spec.copy(), overrides=dict(overrides) or None, threads=1)
+        self.hook: EffectHook | None = effect_hook(effects)
+        h = float(self.plant.model.opt.timestep)
+        self.n_sub = control_substeps(1.0 / dt, h)
+        self.dt = dt
+        self.m, self.d, self.drv = self.plant.models[0], self.plant.datas[0], self.plant.drives[0]
+        self._theta = np.empty((self.n_sub, k))
+        self._omega = np.empty((self.n_sub, k))
+        self._cmd = np.empty(k)
+
+    def start(self, position: float, speed: F64, command: F64, a: int) -> None:
+        m, d, drv = self.m, self.d, self.drv
+        mujoco.mj_resetData(m, d)
+        d.qpos[drv.qpos] = position
+        d.qvel[drv.dof] = speed
+        mujoco.mj_forward(m, d)
+        if self.hook is not None:
+            self.hook.reset(self.plant)
+            self._prime(command, a)
+
+    def _prime(self, command: F64, start: int) -> None:
+        assert self.hook is not None
+        first = max(0, start - PRIME_SAMPLES)
+        for stage in self.hook.stages:
+            if isinstance(stage, WindowedStage):
+                stage.start_at(first * self.n_sub)
+        if not self.hook.stages:
+            return
+        sl = slice(0, self.k)
+        for j in range(first, start):
+            u = np.full(self.k, command[j])
+            for _ in range(self.n_sub):
+                x = u
+                for stage in self.hook.stages:
+                    x = stage.apply(x, sl)
+
+    def run(self, command: F64, a: int, b: int, out: F64) -> None:
+        """Samples a..b-1 into out[(b - a), K]: the state at each sample's start."""
+        d, drv = self.d, self.drv
+        for j in range(a, b):
+            out[j - a] = d.qpos[drv.qpos]
+            self._cmd[:] = command[j]
+            self.plant.advance(self._cmd, self.n_sub, self._theta, self._omega, j * self.dt, self.hook)
+
+    def close(self) -> None:
+        self.plant.close()
+
+
+def shoot(
+    spec: mujoco.MjSpec,
+    position: F64,
+    command: F64,
+    dt: float,
+    bounds: list[tuple[int, int]],
+    overrides: Mapping[str, Any] | None = None,
+    effects: Mapping[str, Mapping[str, Any]] | None = None,
+    k: int = 1,
+) -> F64:
+    """The simulated positions (len(position), K) over the windows ``bounds`` (NaN outside).
+
+    ``overrides`` and the ``effects``' parameters are scalars or (K,) arrays (one model
+    per drill).
+    """
+    batch = _Batch(spec, k, overrides or {}, effects or {}, dt)
+    guess = np.gradient(position, dt)
+    out = np.full((len(position), k), np.nan)
+    fit_q0 = np.empty((FIT_SAMPLES, k))
+    fit_q1 = np.empty((FIT_SAMPLES, k))
+    try:
+        for a, b in bounds:
+            v = np.full(k, float(guess[a]))
+            m = min(FIT_SAMPLES, b - a)
+            if m >= 3:
+                target = position[a : a + m, None]
+                scale = max(float(np.max(np.abs(v))), float(np.ptp(target)) / (m * dt), 1e-12)
+                eps = 1e-4 * scale
+                best_v, best_cost = v.copy(), np.full(k, np.inf)
+                for _ in range(FIT_ITERATIONS):
+                    batch.start(position[a], v, command, a)
+                    batch.run(command, a, a + m, fit_q0[:m])
+                    r = target - fit_q0[:m]
+                    cost = np.sum(r * r, axis=0)
+                    better = cost < best_cost
+                    best_v, best_cost = np.where(better, v, best_v), np.where(better, cost, best_cost)
+                    batch.start(position[a], v + eps, command, a)
+                    batch.run(command, a, a + m, fit_q1[:m])
+                    s = (fit_q1[:m] - fit_q0[:m]) / eps
+                    ss = np.sum(s * s, axis=0)
+                    v = v + np.where(ss > 0, np.sum(s * r, axis=0) / np.where(ss > 0, ss, 1.0), 0.0)
+                v = best_v
+            batch.start(position[a], v, command, a)
+            batch.run(command, a, b, out[a:b])
+    finally:
+        batch.close()
+    return out
