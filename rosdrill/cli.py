@@ -479,8 +479,43 @@ def cmd_calibrate(args: argparse.Namespace) -> int:
     )
     for note in report["look_alike"]:
         print(f"  note: {note}")
-    print(f"  wrote {out / 'report.md'}, {out / 'report.json'}, {out / 'calibrated.xml'}")
+    _print_simulation(report)
+    toml = f", {out / 'calibrated.toml'}" if report.get("sim_effects") is not None else ""
+    print(f"  wrote {out / 'report.md'}, {out / 'report.json'}, {out / 'calibrated.xml'}{toml}")
     return 0
+
+
+def _print_simulation(report: dict[str, Any]) -> None:
+    if report.get("sim_mode") is None:
+        return
+
+    def line(e: dict[str, Any] | None) -> str:
+        if e is None:
+            return "not simulated"
+        parts = [f"position {e['position_error_pct']:.4g} %", f"velocity {e['velocity_error_pct']:.4g} %"]
+        if e.get("torque_error_pct") is not None:
+            parts.append(f"command {e['torque_error_pct']:.4g} %")
+        if e.get("counts_agreement") is not None:
+            parts.append(f"counts agree {100 * e['counts_agreement']:.2f} %")
+        return ", ".join(parts)
+
+    print("  simulation error (multiple shooting, held out):")
+    print(f"    before: {line(report['sim_error_before'])}")
+    print(f"    after:  {line(report['sim_error_after'])}")
+    cl = report.get("sim_error_closed_loop") or {}
+    if cl.get("before") is not None:
+        print("  simulation error (closed loop with the run's controller, whole run):")
+        print(f"    before: {line(cl['before'])}")
+        print(f"    after:  {line(cl['after'])}")
+    if cl.get("before_held_out") is not None:
+        print("  simulation error (closed loop, validation run):")
+        print(f"    before: {line(cl['before_held_out'])}")
+        print(f"    after:  {line(cl['after_held_out'])}")
+    ref = report.get("refinement")
+    if ref:
+        print(
+            f"  refinement by output error: {ref['reason']} ({ref['iterations']} iterations, {ref['wall_s']:.1f} s)"
+        )
 
 
 def cmd_replay(args: argparse.Namespace) -> int:

@@ -4,10 +4,11 @@
 <mujoco model="emps">
   <compiler angle="radian" autolimits="true" inertiafromgeom="false"/>
 
-  <!-- source: rosdrill's calibrated EMPS models before this asset (1/10 of the 1 kHz
-       sample period, RK4); the replay measurements of issue 13 are to confirm it. A
-       horizontal axis: no gravity; one body, no contacts. -->
-  <option timestep="1e-4" integrator="RK4" solver="PGS" gravity="0 0 0">
+  <!-- source: scripts/emps_timestep.py (README): the closed-loop replay of both EMPS
+       runs with RK4 at 2e-4 s (5 steps per 1 kHz sample) gives every error within
+       0.2 % (relative) of the 1e-5 s reference; Euler at 5e-4 s is 11 % off on the
+       pulses run. A horizontal axis: no gravity; one body, no contacts. -->
+  <option timestep="2e-4" integrator="RK4" solver="PGS" gravity="0 0 0">
     <flag contact="disable"/>
   </option>
 
@@ -17,7 +18,7 @@
            solreffriction = 2 x timestep, solimpfriction at MuJoCo's maximum impedance,
            as in the Ros-Drill model (creep under half the friction force: README). -->
       <joint type="slide" axis="1 0 0" damping="203.5034" frictionloss="20.3935"
-             solreffriction="2e-4 1" solimpfriction="0.9999 0.9999 0.001 0.5 2"/>
+             solreffriction="4e-4 1" solimpfriction="0.9999 0.9999 0.001 0.5 2"/>
       <geom contype="0" conaffinity="0" group="1"/>
     </default>
   </default>

@@ -127,6 +127,20 @@ class CalibrationResult:
     look_alike: list[str]
     criterion: str
     processing: dict[str, Any]
+    #: the simulation error (`rosdrill.identify.refine.close_loop`; None where not simulated):
+    #: dicts of `rosdrill.identify.replay.ERROR_KEYS` on the held-out and estimation data
+    sim_error_before: dict[str, Any] | None = None
+    sim_error_after: dict[str, Any] | None = None
+    sim_error_before_estimation: dict[str, Any] | None = None
+    sim_error_after_estimation: dict[str, Any] | None = None
+    sim_error_closed_loop: dict[str, Any] | None = None
+    sim_mode: str | None = None
+    refinement: dict[str, Any] | None = None
+    sim_notes: list[str] = field(default_factory=list)
+    #: the simulated model's effects as loop blocks, and the run's controller (calibrated.toml)
+    sim_effects: dict[str, dict[str, float]] | None = None
+    sim_controller: list[Any] | None = None
+    sim_wall_s: float | None = None
     #: the fits in order (nominal first), the problem and the data set, for the report
     history: list[Fit] = field(repr=False, default_factory=list)
     problem: Problem | None = field(repr=False, default=None)
@@ -504,6 +518,7 @@ class Calibrator:
                 "trim_decimated_samples": est.trim,
                 "zoh_alignment": dataset.zoh,
                 "rest_excluded": dataset.exclude_rest,
+                "holdout_fraction": self.holdout_fraction,
                 **self.split_,
             },
             history=state.history,
@@ -717,8 +732,14 @@ def calibrate(
     nominal: list[str] | None = None,
     candidates: list[str] | None = None,
     holdout_fraction: float = 0.3,
+    simulate: bool = True,
+    refine: bool = True,
 ) -> CalibrationResult:
-    """Load the run (and the validation run) and calibrate: `Calibrator(...).fit(...).result_`."""
+    """Load the run (and the validation run) and calibrate: `Calibrator(...).fit(...).result_`.
+
+    ``simulate``: then replay the nominal and the calibrated model against the run and
+    report the simulation error (`rosdrill.identify.refine.close_loop`); ``refine``:
+    refine the chosen structure's parameters by that error (output error)."""
     calibrator = Calibrator(nominal, candidates, holdout_fraction)
     ds = load_dataset(run)
     ds.meta["path"] = str(run)
@@ -731,4 +752,9 @@ def calibrate(
                 raise
             raise InputError("--validate", exc.allowed, exc.got) from None
         vds.meta["path"] = str(validate)
-    return calibrator.fit(ds, vds).result_
+    result = calibrator.fit(ds, vds).result_
+    if simulate:
+        from rosdrill.identify.refine import close_loop
+
+        close_loop(result, do_refine=refine)
+    return result

@@ -11,7 +11,8 @@ express (kept in the report, not simulated).
 from __future__ import annotations
 
 import json
-from typing import TYPE_CHECKING
+import math
+from typing import TYPE_CHECKING, Any
 
 import mujoco
 
@@ -23,7 +24,7 @@ from rosdrill.sim.plant import DEFAULT_MODEL_PATH, asset_path
 if TYPE_CHECKING:
     from rosdrill.identify.calibration import CalibrationResult
 
-__all__ = ["calibrated_mjcf", "calibrated_spec"]
+__all__ = ["IN_MJCF", "calibrated_mjcf", "calibrated_spec", "calibrated_toml", "clip_in_mjcf"]
 
 
 def _asset(joint: str) -> mujoco.MjSpec:
@@ -31,28 +32,54 @@ def _asset(joint: str) -> mujoco.MjSpec:
     return mujoco.MjSpec.from_file(str(path))
 
 
-def calibrated_spec(result: CalibrationResult) -> mujoco.MjSpec:
-    """The asset with the result's fitted values applied (an `mujoco.MjSpec`)."""
+#: effects the MJCF holds (the rest are loop blocks in calibrated.toml)
+IN_MJCF = ("inertia", "viscous_damping", "coulomb_friction", "torque_bias", "torsional_stiffness")
+
+
+def clip_in_mjcf(structure: list[str]) -> bool:
+    """A clip goes in the amplifier's ctrlrange unless a lag is in the model: MuJoCo
+    clips the control after every command stage, and a clip commutes with a delay but
+    not with a lag (the loop's order is delay, clip, lag)."""
+    return "command_saturation" in structure and "motor_inductance" not in structure
+
+
+def calibrated_spec(result: CalibrationResult, parameters: dict[str, float] | None = None) -> mujoco.MjSpec:
+    """The asset with the result's fitted values (or ``parameters``) applied (an `mujoco.MjSpec`)."""
+    from rosdrill.identify.simmodel import coulomb_base
+
     ds = result.dataset
     assert ds is not None
+    values = dict(result.parameters if parameters is None else parameters)
     spec = _asset(result.joint)
     amplifier = spec.actuator("amplifier")
     joint = spec.joint(amplifier.target)
     units = describe_units(result.joint)
+    structure = list(dict.fromkeys([*result.nominal, *result.effects_added]))
+    if "asymmetric_friction" in structure:  # the joint keeps the lower level; the block adds the rest
+        base = coulomb_base(values, result.joint)
+        if base is not None:
+            values[units["coulomb"]] = base
     applied: list[str] = []
-    kept: list[str] = []
-    in_model = set(result.nominal) | set(result.effects_added)
+    blocks: list[str] = []
     for name, cls in EFFECTS.items():
-        present = name in in_model
-        if present and f"{name}_start_s" in result.parameters:  # in part of the run only:
-            cls().apply_to_spec(spec, joint, None, units)  # MJCF has no time windows
-            kept.append(name)
+        present = name in structure
+        windowed = present and f"{name}_start_s" in values
+        if name not in IN_MJCF or windowed:  # MJCF has no time windows
+            cls().apply_to_spec(spec, joint, None, units)
+            if present:
+                blocks.append(name)
             continue
-        written = cls().apply_to_spec(spec, joint, result.parameters if present else None, units)
+        cls().apply_to_spec(spec, joint, values if present else None, units)
         if present:
-            (applied if written else kept).append(name)
+            applied.append(name)
+    if clip_in_mjcf(structure) and "command_saturation_start_s" not in values:
+        level = float(values["saturation_V"])
+        top = float(max(abs(x) for x in amplifier.ctrlrange)) if amplifier.ctrllimited else float("inf")
+        amplifier.ctrlrange = [-min(level, top), min(level, top)]
+        amplifier.ctrllimited = 1
+        applied.append("command_saturation")
+        blocks.remove("command_saturation")
     amplifier.gear[0] = ds.torque_per_volt
-    params = {s["effect"]: s["parameters"] for s in result.steps if s["effect"] in kept}
     spec.comment = "\n".join(
         [
             " Calibrated model written by `rosdrill calibrate`: the asset "
@@ -60,24 +87,24 @@ def calibrated_spec(result: CalibrationResult) -> mujoco.MjSpec:
             f" with the values calibrated from {result.run} by rosdrill calibrate applied (MjSpec).",
             f" Metric: {result.metric}; error before {result.error_before:.4g} %, after "
             f"{result.error_after:.4g} %.",
-            f" Fitted and applied: {', '.join(applied)}; drive gain {ds.torque_per_volt:.9g} from "
+            f" Fitted and applied here: {', '.join(applied)}; drive gain {ds.torque_per_volt:.9g} from "
             "the run (not fitted).",
-            " Values: " + json.dumps({k: round(v, 12) for k, v in result.parameters.items()}),
-            " Effects the MJCF cannot express (kept in the report, not simulated): "
-            + (json.dumps(params) if kept else "none"),
+            " Values: " + json.dumps({k: round(v, 12) for k, v in values.items()}),
+            " Effects beyond this MJCF, simulated as loop blocks by calibrated.toml beside it: "
+            + (", ".join(blocks) if blocks else "none"),
             " ",
         ]
     )
     return spec
 
 
-def calibrated_mjcf(result: CalibrationResult) -> str:
+def calibrated_mjcf(result: CalibrationResult, parameters: dict[str, float] | None = None) -> str:
     """The calibrated model as MJCF text (`calibrated_spec`, then ``to_xml``).
 
     Raises `InputError` naming the run where the fitted values are not a physical
     model (a non-positive inertia, say): MuJoCo refuses to compile them.
     """
-    spec = calibrated_spec(result)
+    spec = calibrated_spec(result, parameters)
     try:
         return str(spec.to_xml())
     except ValueError as exc:
@@ -88,3 +115,53 @@ def calibrated_mjcf(result: CalibrationResult) -> str:
             "a run that identifies a physical model (MuJoCo compiles the fitted values)",
             f"{reason}; fitted {fitted}",
         ) from None
+
+
+def _toml_value(v: Any) -> str:
+    if isinstance(v, bool):
+        return "true" if v else "false"
+    if isinstance(v, (int, float)):
+        return repr(float(v)) if isinstance(v, float) else str(v)
+    return json.dumps(str(v))
+
+
+def calibrated_toml(
+    result: CalibrationResult,
+    effects: dict[str, dict[str, float]],
+    controller: tuple[str, dict[str, Any]] | None,
+) -> str:
+    """The experiment config that runs the calibrated model: calibrated.xml and the
+    effects beyond it as loop blocks (``effects``: block parameters, SI)."""
+    ds = result.dataset
+    assert ds is not None
+    structure = list(dict.fromkeys([*result.nominal, *result.effects_added]))
+    lines = [
+        f"# Written by rosdrill calibrate from {result.run}: the calibrated model (calibrated.xml) with",
+        "# the effects MuJoCo's MJCF does not express as loop blocks ([effects], SI).",
+        "# rosdrill replay RUN --config calibrated.toml"
+        + ("; rosdrill simulate --config calibrated.toml" if result.joint == "hinge" else ""),
+        "",
+        "[run]",
+        f"description = {_toml_value('calibrated model of ' + str(result.run))}",
+        "",
+        "[loop]",
+        f"control_rate_hz = {_toml_value(1.0 / ds.dt)}",
+        "",
+        "[plant]",
+        'model = "calibrated.xml"',
+    ]
+    if result.joint == "hinge" and ds.counts_per_rev:
+        lines += ["", "[encoder]", f"counts_per_rev = {int(ds.counts_per_rev)}"]
+        a = result.parameters.get("offset_angle_rad")
+        if a is not None and 0 < a < 2 * math.pi / ds.counts_per_rev:
+            lines.append(f"offset_angle_deg = {_toml_value(math.degrees(a))}")
+    if controller is not None:
+        lines += ["", "[controller]", f"name = {_toml_value(controller[0])}", "", "[controller.params]"]
+        lines += [f"{k} = {_toml_value(v)}" for k, v in controller[1].items() if v is not None]
+    for name, params in effects.items():
+        if name in IN_MJCF and f"{name}_start_s" not in result.parameters:
+            continue
+        if name == "command_saturation" and clip_in_mjcf(structure) and "start_s" not in params:
+            continue
+        lines += ["", f"[effects.{name}]"] + [f"{k} = {_toml_value(v)}" for k, v in params.items()]
+    return "\n".join(lines) + "\n"

@@ -12,7 +12,7 @@ from scipy import signal
 
 from rosdrill.identify.calibration import CalibrationResult
 from rosdrill.identify.library import EFFECTS
-from rosdrill.identify.mjcf import calibrated_mjcf
+from rosdrill.identify.mjcf import calibrated_mjcf, calibrated_toml
 
 __all__ = ["public_report", "write_report"]
 
@@ -164,7 +164,8 @@ def public_report(result: CalibrationResult) -> dict[str, Any]:
 
 
 def write_report(result: CalibrationResult, out: Path) -> list[Path]:
-    """report.json, report.md, figures, calibration.rrd and calibrated.xml into out, all or nothing.
+    """report.json, report.md, figures, calibration.rrd, calibrated.xml and (where the
+    model was simulated) calibrated.toml into out, all or nothing.
 
     Every file is made in memory first (the MJCF is compiled, which refuses a fitted
     model that is not physical); only then is out created and the files renamed in.
@@ -173,12 +174,17 @@ def write_report(result: CalibrationResult, out: Path) -> list[Path]:
 
     xml = calibrated_mjcf(result)
     figs = _figures(result)
+    toml = None
+    if result.sim_effects is not None:
+        ctrl = result.sim_controller
+        toml = calibrated_toml(result, result.sim_effects, None if ctrl is None else (ctrl[0], ctrl[1]))
     pub = public_report(result)
     pub["figures"] = list(figs)
     files: dict[Path, str | bytes] = {
         out / "report.json": json.dumps(pub, indent=2, default=float) + "\n",
         out / "report.md": _markdown(pub),
         out / "calibrated.xml": xml,
+        **({out / "calibrated.toml": toml} if toml is not None else {}),
         out / "calibration.rrd": _recording(result),
         **{out / name: data for name, data in figs.items()},
     }
@@ -262,5 +268,78 @@ def _markdown(r: dict[str, Any]) -> str:
             f"- count mismatch before: {100 * r['encoder_mismatch_before']:.3f} %, "
             f"after: {100 * r['encoder_mismatch_after']:.3f} % (held out)",
         ]
+    lines += _simulation_markdown(r)
     lines += ["", "## Figures", ""] + [f"![{f}]({f})" for f in r.get("figures", [])]
     return "\n".join(lines) + "\n"
+
+
+def _fmt_errors(e: dict[str, Any] | None) -> list[str]:
+    if e is None:
+        return ["-"] * 5
+
+    def pct(key: str) -> str:
+        v = e.get(key)
+        return "-" if v is None else f"{v:.4g} %"
+
+    c = e.get("counts_agreement")
+    return [
+        pct("position_error_pct"),
+        pct("velocity_error_pct"),
+        pct("acceleration_error_pct"),
+        pct("torque_error_pct"),
+        "-" if c is None else f"{100 * c:.2f} %",
+    ]
+
+
+def _simulation_markdown(r: dict[str, Any]) -> list[str]:
+    """The simulation error before and after, and the output-error refinement."""
+    if r.get("sim_mode") is None:
+        return []
+    lines = [
+        "",
+        "## Simulation error (the model simulated against the run)",
+        "",
+        f"Mode: {r['sim_mode']}. Selection of the effects used the IDIM torque error above; the "
+        "simulation error is reported, and refines the chosen structure's parameters.",
+        "",
+        "| model | data | position | velocity | acceleration | command | counts agree |",
+        "|---|---|---|---|---|---|---|",
+    ]
+    rows = [
+        ("nominal", "held out", r.get("sim_error_before")),
+        ("calibrated", "held out", r.get("sim_error_after")),
+        ("nominal", "estimation", r.get("sim_error_before_estimation")),
+        ("calibrated", "estimation", r.get("sim_error_after_estimation")),
+    ]
+    cl = r.get("sim_error_closed_loop") or {}
+    if cl.get("before") is not None:
+        rows += [
+            ("nominal", "closed loop, whole run", cl.get("before")),
+            ("calibrated", "closed loop, whole run", cl.get("after")),
+        ]
+    if cl.get("before_held_out") is not None:
+        rows += [
+            ("nominal", "closed loop, validation run", cl.get("before_held_out")),
+            ("calibrated", "closed loop, validation run", cl.get("after_held_out")),
+        ]
+    for model, data, e in rows:
+        lines.append(f"| {model} | {data} | " + " | ".join(_fmt_errors(e)) + " |")
+    ref = r.get("refinement")
+    if ref:
+        lines += [
+            "",
+            f"Refinement: {ref['method']}; {ref['iterations']} iterations, {ref['evaluations']} model "
+            f"evaluations, {ref['windows']} windows, {ref['wall_s']:.1f} s. {ref['reason']}.",
+            "",
+            "| parameter | IDIM | refined | 95 % interval (half-width) |",
+            "|---|---|---|---|",
+        ]
+        for k, v in ref["before"].items():
+            after = ref["after"].get(k)
+            half = ref["intervals"].get(k)
+            lines.append(
+                f"| {k} | {v:.6g} | {'-' if after is None else f'{after:.6g}'} | "
+                f"{'-' if half is None else f'{half:.3g}'} |"
+            )
+    lines += [f"- {n}" for n in r.get("sim_notes") or []]
+    return lines

@@ -18,6 +18,7 @@ leave them in (`PRIME_SAMPLES` samples fed through them, without physics).
 
 from __future__ import annotations
 
+import copy
 from collections.abc import Mapping
 from typing import Any
 
@@ -76,8 +77,12 @@ class _Batch:
         self._theta = np.empty((self.n_sub, k))
         self._omega = np.empty((self.n_sub, k))
         self._cmd = np.empty(k)
+        self._primed: list[Any] = []
+        self._primed_at = -1
 
     def start(self, position: float, speed: F64, command: F64, a: int) -> None:
+        """The plant at (position, speed) and the stages primed for window start ``a``
+        (primed once per window, then restored from a copy)."""
         m, d, drv = self.m, self.d, self.drv
         mujoco.mj_resetData(m, d)
         d.qpos[drv.qpos] = position
@@ -85,7 +90,14 @@ class _Batch:
         mujoco.mj_forward(m, d)
         if self.hook is not None:
             self.hook.reset(self.plant)
-            self._prime(command, a)
+            if not self.hook.stages:
+                return
+            if self._primed_at != a:
+                self._prime(command, a)
+                self._primed = copy.deepcopy(self.hook.stages)
+                self._primed_at = a
+            else:
+                self.hook.stages = copy.deepcopy(self._primed)
 
     def _prime(self, command: F64, start: int) -> None:
         assert self.hook is not None

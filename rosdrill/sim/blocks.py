@@ -123,9 +123,17 @@ class DelayStage:
     def apply(self, command_V: Any, sl: slice) -> Any:
         length = self.buffer.shape[1]
         p = self.position.get(sl.start, 0)
+        self.position[sl.start] = (p + 1) % length
+        if sl.stop - sl.start == 1:  # one drill: scalar indexing (the same arithmetic, cheaper)
+            i = sl.start
+            row = self.buffer[i]
+            row[p] = command_V[0] if isinstance(command_V, np.ndarray) else command_V
+            k = int(self.steps[i])
+            newer = row[(p - k) % length]
+            older = row[(p - k - 1) % length]
+            return np.array([newer + float(self.fraction[i]) * (older - newer)])
         self.buffer[sl, p] = command_V
         rows = np.arange(sl.start, sl.stop)
-        self.position[sl.start] = (p + 1) % length
         k, f = self.steps[sl], self.fraction[sl]
         newer = self.buffer[rows, (p - k) % length]
         older = self.buffer[rows, (p - k - 1) % length]

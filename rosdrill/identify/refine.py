@@ -1,0 +1,520 @@
+"""The calibrated model in simulation: its simulation error, and refinement by output error.
+
+`simulation_model` turns a calibration's parameters (reported names, SI) into a model the
+testbed simulates: the asset for the run's joint, the nominal terms as plant parameters,
+and every other effect as a loop block (`rosdrill.identify.simmodel`). `sim_errors`
+replays the run through it (multiple shooting on the held-out and estimation samples,
+and the closed loop where the run declares its controller). `refine` fits the
+parameters of the chosen structure by the multiple-shooting error on the estimation
+windows (output error), from the IDIM fit, with `scipy.optimize.least_squares`. Its
+Jacobian comes from one batched simulation: the p perturbed models are the p drills
+of one MuJoCo model (`rosdrill.identify.shooting.shoot`). The refined parameters are
+kept only where they lower the shooting error on the held-out windows.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from dataclasses import dataclass, field
+from typing import TYPE_CHECKING, Any
+
+import mujoco
+import numpy as np
+from numpy.typing import NDArray
+from scipy.optimize import least_squares
+
+from rosdrill.identify.effects import describe_units
+from rosdrill.identify.library import EFFECTS, library
+from rosdrill.identify.replay import WINDOW_S, ReplayRun, SimModel, load_replay_run, replay, simulation_errors
+from rosdrill.identify.shooting import shoot, window_bounds
+from rosdrill.identify.simmodel import EFFECT_PARAMETERS, block_parameters, coulomb_base
+from rosdrill.io.errors import InputError
+from rosdrill.sim.plant import DEFAULT_MODEL_PATH, asset_path
+
+if TYPE_CHECKING:
+    from rosdrill.identify.calibration import CalibrationResult
+
+__all__ = ["REFINE_SAMPLES", "Refinement", "nominal_parameters", "refine", "sim_errors", "simulation_model"]
+
+F64 = NDArray[np.float64]
+NOMINAL_TERMS = ("inertia", "viscous_damping", "coulomb_friction")
+#: samples the refinement fits: windows evenly spread over the estimation data (at
+#: least 4 windows; all where there are fewer)
+REFINE_SAMPLES = 4800
+#: least-squares budget: residual evaluations (each Jacobian is one more, batched)
+REFINE_MAX_NFEV = 8
+#: block parameters the refinement leaves at their IDIM values: a period or a frequency
+#: has minima too narrow for a local fit, and window ends are not smooth parameters
+FIXED = {"cogging_period", "disturbance_frequency", "start_s", "end_s"}
+
+
+def _asset_spec(joint: str, torque_per_volt: float) -> mujoco.MjSpec:
+    path = DEFAULT_MODEL_PATH if joint == "hinge" else asset_path("emps/emps.xml")
+    spec = mujoco.MjSpec.from_file(str(path))
+    for a in list(spec.actuators):  # the asset's own offset: the fitted model has its own
+        if a.name in ("torque_bias", "force_offset"):
+            spec.delete(a)
+    spec.actuator("amplifier").gear[0] = torque_per_volt
+    return spec
+
+
+def nominal_parameters(result: CalibrationResult) -> dict[str, float]:
+    """The nominal structure's fitted parameters (the model before any effect is added)."""
+    lib = library()
+    units = describe_units(result.joint)
+    fit = result.history[0]
+    out: dict[str, float] = {}
+    for name in result.nominal:
+        out.update(lib[name].parameters(fit.coef, fit.nonlinear.get(name), units))
+    if "offset_angle_rad" in result.parameters:
+        out["offset_angle_rad"] = result.parameters["offset_angle_rad"]
+    return out
+
+
+def _structure(result: CalibrationResult, after: bool) -> list[str]:
+    if not after:
+        return list(result.nominal)
+    return list(dict.fromkeys([*result.nominal, *result.effects_added]))
+
+
+def simulation_model(
+    result: CalibrationResult, parameters: dict[str, float], structure: list[str], source: str
+) -> SimModel:
+    """The model ``structure`` with ``parameters`` (reported names), as the testbed simulates it.
+
+    Raises `InputError` where the parameters are not a model MuJoCo can simulate (an
+    inertia <= 0)."""
+    ds = result.dataset
+    assert ds is not None
+    units = describe_units(result.joint)
+    p = parameters
+    inertia = p.get(units["inertia"], math.nan)
+    if not inertia > 0:
+        raise InputError(
+            result.run, "a run that identifies a positive inertia (to simulate the model)", inertia
+        )
+    overrides = {
+        "inertia_kg_m2": inertia,
+        "viscous_Nm_s_per_rad": max(p.get(units["viscous"], 0.0), 0.0)
+        if "viscous_damping" in structure
+        else 0.0,
+        "coulomb_Nm": max(p.get(units["coulomb"], 0.0), 0.0) if "coulomb_friction" in structure else 0.0,
+        "torque_per_volt_Nm_per_V": ds.torque_per_volt,
+    }
+    if "asymmetric_friction" in structure:
+        base = coulomb_base(p, result.joint)
+        overrides["coulomb_Nm"] = 0.0 if base is None else base
+    effects: dict[str, dict[str, float]] = {}
+    for name in structure:
+        if name in NOMINAL_TERMS or EFFECTS[name].kind == "encoder":
+            continue
+        block = block_parameters(name, p, result.joint)
+        if f"{name}_start_s" in p:
+            block.update(start_s=p[f"{name}_start_s"], end_s=p[f"{name}_end_s"])
+        effects[name] = block
+    if "encoder_hysteresis_rad" in p:
+        effects["encoder_hysteresis"] = {"hysteresis": p["encoder_hysteresis_rad"]}
+    return SimModel(
+        _asset_spec(result.joint, ds.torque_per_volt), source, overrides, effects, p.get("offset_angle_rad")
+    )
+
+
+def _replay_run(result: CalibrationResult, path: str) -> ReplayRun:
+    """The run as calibration saw it: the bench sensor's angle, never a simulation's truth."""
+    from rosdrill.identify.signals import load_dataset
+
+    run = load_replay_run(path)
+    ds = load_dataset(path)
+    run.position, run.position_channel = ds.position, "angle_ref_rad" if result.joint == "hinge" else "qm"
+    return run
+
+
+def _full_rate_masks(result: CalibrationResult, n: int) -> tuple[NDArray[np.bool_], NDArray[np.bool_]]:
+    """(estimation, held-out) masks over the run's n samples: the calibration's
+    interleaved blocks mapped back to full rate (rest samples in both: simulation
+    handles stick)."""
+    from rosdrill.identify.calibration import holdout_blocks
+
+    prob = result.problem
+    assert prob is not None
+    est = prob.est
+    n_dec = len(est.dec(est.sig.t))
+    held_dec, guard_dec = holdout_blocks(n_dec, float(result.processing.get("holdout_fraction", 0.3)))
+    idx = np.clip(np.arange(n) // est.decimation - est.trim, 0, n_dec - 1)
+    held, guard = held_dec[idx], guard_dec[idx]
+    return ~held & ~guard, held & ~guard
+
+
+def _window_samples(run: ReplayRun, keep: NDArray[np.bool_] | None) -> int:
+    w = int(round(WINDOW_S[run.joint] / run.dt))
+    if keep is not None:  # a window must fit in a block of the hold-out
+        change = np.flatnonzero(np.diff(keep.astype(np.int8)) != 0)
+        if len(change) > 1:
+            w = min(w, int(np.min(np.diff(change))) // 2)
+    return max(w, 20)
+
+
+def _shooting_errors(run: ReplayRun, model: SimModel, bounds: list[tuple[int, int]]) -> dict[str, Any]:
+    from rosdrill.identify.replay import _encoder
+
+    assert run.position is not None
+    q = shoot(model.spec, run.position, run.command_V, run.dt, bounds, model.overrides, model.effects)[:, 0]
+    sel = np.concatenate([np.arange(a, b) for a, b in bounds])
+    local = []
+    start = 0
+    for a, b in bounds:
+        local.append((start, start + b - a))
+        start += b - a
+    counts = sim_counts = None
+    if run.joint == "hinge" and run.counts is not None and run.counts_per_rev is not None:
+        enc = _encoder(run, model)
+        counts = run.counts[sel]
+        sim_counts = np.concatenate(
+            [enc.count_sequence(q[a:b], np.array([run.counts[a]])) for a, b in bounds]
+        )
+    return simulation_errors(
+        run.position[sel], q[sel], run.dt, local, counts=counts, simulated_counts=sim_counts
+    )
+
+
+def sim_errors(
+    result: CalibrationResult, model: SimModel, validate: str | None, closed_loop: bool = True
+) -> dict[str, dict[str, Any] | None]:
+    """Shooting errors on the held-out data and on the estimation data, and closed-loop
+    errors on the estimation run (and the validation run) where the run declares its
+    controller."""
+    out: dict[str, dict[str, Any] | None] = {}
+    run = _replay_run(result, result.run)
+    n = len(run.time_s)
+    if validate is None:
+        est_mask, held_mask = _full_rate_masks(result, n)
+        w = _window_samples(run, est_mask)
+        out["held_out"] = _shooting_errors(run, model, window_bounds(n, w, held_mask))
+        out["estimation"] = _shooting_errors(run, model, window_bounds(n, w, est_mask))
+    else:
+        vrun = _replay_run(result, validate)
+        w = _window_samples(run, None)
+        out["held_out"] = _shooting_errors(vrun, model, window_bounds(len(vrun.time_s), w))
+        out["estimation"] = _shooting_errors(run, model, window_bounds(n, w))
+    out["window_s"] = {"window_s": w * run.dt}
+    if closed_loop:
+        out.update(closed_loop_errors(result, model, validate))
+    return out
+
+
+def closed_loop_errors(
+    result: CalibrationResult, model: SimModel, validate: str | None
+) -> dict[str, dict[str, Any] | None]:
+    """Closed-loop errors on the estimation run (whole) and the validation run, where
+    each declares its controller."""
+    out: dict[str, dict[str, Any] | None] = {}
+    run = _replay_run(result, result.run)
+    out["closed_loop_estimation"] = replay(run, model, "closed-loop").errors if run.controller else None
+    out["closed_loop_held_out"] = None
+    if validate is not None:
+        vrun = _replay_run(result, validate)
+        out["closed_loop_held_out"] = replay(vrun, model, "closed-loop").errors if vrun.controller else None
+    return out
+
+
+# -- refinement ----------------------------------------------------------------------------
+@dataclass
+class _Vector:
+    """The refined parameters as one scaled vector x (theta = scale * x)."""
+
+    names: list[tuple[str, str]]  # (effect or "plant", parameter)
+    scale: F64
+    lower: F64
+    upper: F64
+    x0: F64
+
+
+def _vector(model: SimModel) -> _Vector:
+    names: list[tuple[str, str]] = []
+    scale, lower, x0 = [], [], []
+    for key in ("inertia_kg_m2", "viscous_Nm_s_per_rad", "coulomb_Nm"):
+        v = model.overrides[key]
+        if key != "inertia_kg_m2" and v <= 0:
+            continue
+        names.append(("plant", key))
+        scale.append(abs(v))
+        lower.append(1e-3 if key == "inertia_kg_m2" else 0.0)
+        x0.append(1.0)
+    for eff, params in model.effects.items():
+        if eff == "encoder_hysteresis":
+            continue
+        for key, v in params.items():
+            if key in FIXED or key not in EFFECT_PARAMETERS[eff]:
+                continue
+            rule = EFFECT_PARAMETERS[eff][key][1]
+            s = abs(v) if v != 0 else (1.0 if key.endswith("phase") else 0.0)
+            if s == 0.0:
+                continue  # a parameter at zero is the effect's absence: not refined from there
+            names.append((eff, key))
+            scale.append(s)
+            lower.append(-np.inf if rule == "any" else (1e-3 if rule == ">0" else 0.0))
+            x0.append(v / s)
+    n = len(names)
+    return _Vector(names, np.array(scale), np.array(lower), np.full(n, np.inf), np.array(x0))
+
+
+def _models(model: SimModel, vec: _Vector, xs: F64) -> tuple[dict[str, Any], dict[str, dict[str, Any]]]:
+    """Overrides and effects for K parameter vectors (rows of xs): one per drill."""
+    theta = xs * vec.scale[None, :]
+    overrides: dict[str, Any] = dict(model.overrides)
+    effects: dict[str, dict[str, Any]] = {
+        k: dict(v) for k, v in model.effects.items() if k != "encoder_hysteresis"
+    }
+    for j, (owner, key) in enumerate(vec.names):
+        if owner == "plant":
+            overrides[key] = theta[:, j]
+        else:
+            effects[owner][key] = theta[:, j]
+    return overrides, effects
+
+
+@dataclass
+class Refinement:
+    method: str
+    iterations: int
+    evaluations: int
+    before: dict[str, float]
+    after: dict[str, float]
+    intervals: dict[str, float]
+    shooting_error_estimation_before: float | None
+    shooting_error_estimation_after: float | None
+    kept: bool
+    reason: str
+    wall_s: float
+    windows: int
+    notes: list[str] = field(default_factory=list)
+
+    def public(self) -> dict[str, Any]:
+        return dict(self.__dict__)
+
+
+def refine(result: CalibrationResult, model: SimModel) -> tuple[SimModel, Refinement]:
+    """Output-error refinement of ``model`` on the estimation windows (see the module)."""
+    t0 = time.perf_counter()
+    run = _replay_run(result, result.run)
+    n = len(run.time_s)
+    assert run.position is not None
+    est_mask = None if result.validate is not None else _full_rate_masks(result, n)[0]
+    w = _window_samples(run, est_mask)
+    bounds = window_bounds(n, w, est_mask)
+    n_windows = max(4, REFINE_SAMPLES // w)
+    if len(bounds) > n_windows:
+        pick = np.unique(np.linspace(0, len(bounds) - 1, n_windows).round().astype(int))
+        bounds = [bounds[i] for i in pick]
+    sel = np.concatenate([np.arange(a, b) for a, b in bounds])
+    scale_q = float(np.sqrt(np.mean((run.position[sel] - run.position[sel].mean()) ** 2))) or 1.0
+    vec = _vector(model)
+    evals = {"n": 0}
+
+    def sim(xs: F64) -> F64:
+        overrides, effects = _models(model, vec, xs)
+        evals["n"] += xs.shape[0]
+        q = shoot(model.spec, run.position, run.command_V, run.dt, bounds, overrides, effects, k=xs.shape[0])
+        return (q[sel] - run.position[sel, None]) / scale_q
+
+    cache: dict[bytes, F64] = {}
+
+    def fun(x: F64) -> F64:
+        key = x.tobytes()
+        if key not in cache:
+            cache.clear()
+            cache[key] = sim(x[None, :])[:, 0]
+        return cache[key]
+
+    def jac(x: F64) -> F64:
+        r0 = fun(x)
+        h = 1e-3 * np.maximum(np.abs(x), 1e-2)
+        xs = x[None, :] + np.diag(h)
+        return (sim(xs) - r0[:, None]) / h[None, :]
+
+    before = {f"{o}.{k}": float(v * s) for (o, k), v, s in zip(vec.names, vec.x0, vec.scale, strict=True)}
+    r_start = fun(vec.x0)
+    cost0 = float(np.sqrt(np.mean(r_start**2)))
+    norm_q = float(np.linalg.norm(run.position[sel]))
+    err_before = 100 * float(np.linalg.norm(r_start)) * scale_q / norm_q if norm_q else None
+    if len(vec.names) == 0:
+        return model, Refinement(
+            "none",
+            0,
+            evals["n"],
+            {},
+            {},
+            {},
+            err_before,
+            err_before,
+            False,
+            "no parameters to refine",
+            time.perf_counter() - t0,
+            len(bounds),
+        )
+    sol = least_squares(
+        fun,
+        np.clip(vec.x0, vec.lower, vec.upper),
+        jac=jac,
+        bounds=(vec.lower, vec.upper),
+        method="trf",
+        x_scale="jac",
+        max_nfev=REFINE_MAX_NFEV,
+    )
+    r_end = fun(sol.x)
+    err_after = 100 * float(np.linalg.norm(r_end)) * scale_q / norm_q if norm_q else None
+    after = {f"{o}.{k}": float(v * s) for (o, k), v, s in zip(vec.names, sol.x, vec.scale, strict=True)}
+    intervals = _intervals(sol, vec, len(r_end))
+    overrides, effects = _models(model, vec, sol.x[None, :])
+    refined = SimModel(
+        model.spec,
+        model.source + ", refined by output error",
+        {k: float(np.ravel(v)[0]) for k, v in overrides.items()},
+        {e: {k: float(np.ravel(v)[0]) for k, v in p.items()} for e, p in effects.items()},
+        model.offset_angle_rad,
+    )
+    if "encoder_hysteresis" in model.effects:
+        refined.effects["encoder_hysteresis"] = dict(model.effects["encoder_hysteresis"])
+    info = Refinement(
+        "scipy.optimize.least_squares (trf) on the multiple-shooting error, Jacobian from one batched "
+        "MuJoCo simulation of the perturbed models",
+        int(sol.nfev),
+        evals["n"],
+        before,
+        after,
+        intervals,
+        err_before,
+        err_after,
+        False,
+        "",
+        0.0,
+        len(bounds),
+        [f"start cost (rms of the scaled residual) {cost0:.4g}, end {float(np.sqrt(np.mean(r_end**2))):.4g}"],
+    )
+    info.wall_s = time.perf_counter() - t0
+    return refined, info
+
+
+def _intervals(sol: Any, vec: _Vector, m: int) -> dict[str, float]:
+    """95 % half-widths from the Gauss-Newton covariance s^2 (J^T J)^-1 (SI)."""
+    j = np.asarray(sol.jac)
+    p = j.shape[1]
+    dof = max(m - p, 1)
+    s2 = 2 * float(sol.cost) / dof
+    try:
+        cov = np.linalg.pinv(j.T @ j) * s2
+    except np.linalg.LinAlgError:
+        return {}
+    half = 1.96 * np.sqrt(np.maximum(np.diag(cov), 0.0)) * vec.scale
+    return {f"{o}.{k}": float(h) for (o, k), h in zip(vec.names, half, strict=True)}
+
+
+def reported_parameters(result: CalibrationResult, model: SimModel) -> dict[str, float]:
+    """The calibration's parameters (reported names) with ``model``'s values written back."""
+    u = describe_units(result.joint)
+    out = dict(result.parameters)
+    o, e = model.overrides, model.effects
+    out[u["inertia"]] = o["inertia_kg_m2"]
+    if u["viscous"] in out:
+        out[u["viscous"]] = o["viscous_Nm_s_per_rad"]
+    if "asymmetric_friction" in e:
+        a = e["asymmetric_friction"]
+        c, v = u["coulomb"].split("_", 1)[1], u["viscous"].split("_", 1)[1]
+        base = o["coulomb_Nm"]
+        out[f"coulomb_pos_{c}"] = base + a.get("coulomb_extra_pos", 0.0)
+        out[f"coulomb_neg_{c}"] = base + a.get("coulomb_extra_neg", 0.0)
+        out[u["coulomb"]] = out[f"coulomb_neg_{c}"]
+        out[f"viscous_neg_{v}"] = o["viscous_Nm_s_per_rad"]
+        out[f"viscous_pos_{v}"] = o["viscous_Nm_s_per_rad"] + a.get("viscous_extra_pos", 0.0)
+    elif u["coulomb"] in out:
+        out[u["coulomb"]] = o["coulomb_Nm"]
+    names = {
+        "torque_bias": {"torque_bias": f"torque_bias_{u['torque']}"},
+        "torsional_stiffness": {
+            "stiffness": f"stiffness_{u['stiffness']}",
+            "neutral": f"neutral_{u['position']}",
+        },
+        "stribeck_friction": {
+            "stribeck": f"stribeck_{u['torque']}",
+            "stribeck_velocity": f"stribeck_velocity_{u['speed']}",
+        },
+        "input_delay": {"delay": "input_delay_s"},
+        "motor_inductance": {"electrical_time_constant": "electrical_time_constant_s"},
+        "command_saturation": {"saturation": "saturation_V"},
+        "cogging_torque": {"cogging": f"cogging_{u['torque']}", "cogging_phase": "cogging_phase_rad"},
+        "periodic_disturbance": {
+            "disturbance": f"disturbance_{u['torque']}",
+            "disturbance_phase": "disturbance_phase_rad",
+        },
+    }
+    for eff, params in e.items():
+        for key, value in params.items():
+            target = names.get(eff, {}).get(key)
+            if target is not None and target in out:
+                out[target] = float(value)
+    return out
+
+
+def _position(errors: dict[str, Any] | None) -> float:
+    v = None if errors is None else errors.get("position_error_pct")
+    return math.inf if v is None else float(v)
+
+
+def close_loop(result: CalibrationResult, do_refine: bool = True) -> None:
+    """Simulate the nominal and the calibrated model against the run, refine the chosen
+    structure by output error, and keep the refined values where they lower the
+    held-out shooting error. Fills the result's ``sim_*`` and ``refinement`` fields
+    and, where the refinement is kept, its parameters."""
+    t0 = time.perf_counter()
+    run = _replay_run(result, result.run)
+    structure = _structure(result, True)
+    notes: list[str] = []
+    try:
+        nominal = simulation_model(
+            result, nominal_parameters(result), list(result.nominal), "the nominal IDIM fit"
+        )
+        before = sim_errors(result, nominal, result.validate)
+    except InputError as exc:
+        before = {}
+        notes.append(f"the nominal fit is not simulated: {exc.allowed} (got {exc.got})")
+    idim = simulation_model(result, result.parameters, structure, "the calibrated IDIM fit")
+    after = sim_errors(result, idim, result.validate, closed_loop=False)
+    chosen = idim
+    refinement: dict[str, Any] | None = None
+    if do_refine:
+        refined, info = refine(result, idim)
+        if info.after:
+            refined_errors = sim_errors(result, refined, result.validate, closed_loop=False)
+            held_idim, held_ref = _position(after.get("held_out")), _position(refined_errors.get("held_out"))
+            info.kept = held_ref < held_idim
+            info.reason = (
+                f"held-out shooting position error {held_idim:.4g} % (IDIM) -> {held_ref:.4g} % (refined): "
+                + ("kept" if info.kept else "not kept, the IDIM values stand")
+            )
+            if info.kept:
+                chosen, after = refined, refined_errors
+                result.parameters = reported_parameters(result, refined)
+        refinement = info.public()
+    after.update(closed_loop_errors(result, chosen, result.validate))
+    result.sim_error_before = before.get("held_out")
+    result.sim_error_after = after.get("held_out")
+    result.sim_error_before_estimation = before.get("estimation")
+    result.sim_error_after_estimation = after.get("estimation")
+    result.sim_error_closed_loop = {
+        "before": before.get("closed_loop_estimation"),
+        "after": after.get("closed_loop_estimation"),
+        "before_held_out": before.get("closed_loop_held_out"),
+        "after_held_out": after.get("closed_loop_held_out"),
+    }
+    window = (after.get("window_s") or {}).get("window_s")
+    result.sim_mode = (
+        f"multiple shooting: windows of {window:.4g} s, each from the measured position (speed fitted to its "
+        "first samples), driven by the measured command"
+        + ("; closed loop with the run's controller as well" if run.controller else "")
+    )
+    result.refinement = refinement
+    result.sim_notes = notes
+    result.sim_effects = {k: dict(v) for k, v in chosen.effects.items()}
+    result.sim_controller = None if run.controller is None else [run.controller[0], dict(run.controller[1])]
+    result.sim_wall_s = time.perf_counter() - t0
