@@ -449,7 +449,13 @@ def cmd_calibrate(args: argparse.Namespace) -> int:
     if not parent.is_dir() or not os.access(parent, os.W_OK):
         raise InputError("--report", "a directory in a writable place", str(out))
     t0 = time.perf_counter()
-    result = calibrate(args.run, validate=args.validate, nominal=nominal)
+    result = calibrate(
+        args.run,
+        validate=args.validate,
+        nominal=nominal,
+        simulate=not args.no_simulate,
+        refine=not args.no_refine,
+    )
     wall = time.perf_counter() - t0
     write_report(result, out)  # every file made first; out created only then
     report = result.public()
@@ -514,7 +520,8 @@ def _print_simulation(report: dict[str, Any]) -> None:
     ref = report.get("refinement")
     if ref:
         print(
-            f"  refinement by output error: {ref['reason']} ({ref['iterations']} iterations, {ref['wall_s']:.1f} s)"
+            f"  refinement by output error: {ref['reason']} "
+            f"({ref['iterations']} iterations, {ref['wall_s']:.1f} s)"
         )
 
 
@@ -675,6 +682,14 @@ def build_parser() -> argparse.ArgumentParser:
     )
     cal.add_argument(
         "--report", default="calibration", metavar="DIR", help="report directory (default: calibration)"
+    )
+    cal.add_argument(
+        "--no-simulate",
+        action="store_true",
+        help="skip the simulation error and the refinement (the IDIM fit only; no calibrated.toml)",
+    )
+    cal.add_argument(
+        "--no-refine", action="store_true", help="report the simulation error, but keep the IDIM values"
     )
     cal.set_defaults(func=cmd_calibrate)
 

@@ -61,12 +61,14 @@ def _one(args: tuple[dict[str, Any], str, bool]) -> dict[str, Any]:
         if not tpath.exists():
             run_case(twin).save(Path(root) / twin.name)
         try:
-            clean_error = public_report(calibrate(tpath, candidates=["torque_bias"]))["error_after"]
+            clean_error = public_report(calibrate(tpath, candidates=["torque_bias"], simulate=False))[
+                "error_after"
+            ]
         except InputError:
             clean_error = None
     t0 = time.perf_counter()
     try:
-        rep = public_report(calibrate(path))
+        rep = public_report(calibrate(path, simulate=False))
     except InputError as exc:  # a refusal is a failure of the case, not of the table
         return {"case": case.name, "refused": str(exc), "calibration_s": time.perf_counter() - t0}
     wall = time.perf_counter() - t0
@@ -187,7 +189,7 @@ def legacy(out: str | None) -> None:
         rec = bench_run(hidden, seed=4, second_mode=name == "second_mode")
         rec.save(root / name)
         t0 = time.perf_counter()
-        r = public_report(calibrate(root / f"{name}.csv"))
+        r = public_report(calibrate(root / f"{name}.csv", simulate=False))
         wall = time.perf_counter() - t0
         hid = (
             "; ".join(f"{k}: " + ", ".join(f"{a} = {b:.4g}" for a, b in v.items()) for k, v in hidden.items())

@@ -26,7 +26,9 @@ needs_emps = pytest.mark.skipif(not EMPS.exists(), reason="../shared/data/emps n
 
 @needs_emps
 def test_emps_finds_coulomb_and_offset_and_lands_on_the_published_parameters() -> None:
-    r = public_report(calibrate(EMPS, validate=PULSES, nominal=["inertia", "viscous_damping"]))
+    r = public_report(
+        calibrate(EMPS, validate=PULSES, nominal=["inertia", "viscous_damping"], simulate=False)
+    )
     assert r["effects_added"][:1] == ["coulomb_friction"]
     added = [s for s in r["steps"] if s["action"] == "added"]
     assert [s["effect"] for s in added[:2]] == ["coulomb_friction", "torque_bias"]
@@ -85,7 +87,11 @@ def bench(tmp_path_factory: pytest.TempPathFactory) -> dict[str, Any]:
     for name, hidden in [*cases.items(), ("second_mode", None)]:
         rec = bench_run(hidden or {}, seed=4, second_mode=name == "second_mode")
         rec.save(root / name)
-        out[name] = (hidden, public_report(calibrate(root / f"{name}.csv")), root / f"{name}.csv")
+        out[name] = (
+            hidden,
+            public_report(calibrate(root / f"{name}.csv", simulate=False)),
+            root / f"{name}.csv",
+        )
     return out
 
 
@@ -358,7 +364,7 @@ def test_hysteretic_encoder_closed_form() -> None:
 
 def test_write_report_is_complete(tmp_path: Path) -> None:
     csv = _good_run(tmp_path)
-    report = calibrate(csv)
+    report = calibrate(csv, simulate=False)
     paths = write_report(report, tmp_path / "rep")
     assert {p.name for p in paths} >= {"report.json", "report.md", "calibrated.xml", "residual.png"}
     assert not any(p.name.startswith(".") for p in (tmp_path / "rep").iterdir())

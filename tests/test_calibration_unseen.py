@@ -27,7 +27,7 @@ MULTISINE = {
 
 def _calibrated(tmp_path: Path, case: BenchCase) -> dict:
     run_case(case).save(tmp_path / case.name)
-    return public_report(calibrate(tmp_path / f"{case.name}.csv"))
+    return public_report(calibrate(tmp_path / f"{case.name}.csv", simulate=False))
 
 
 @pytest.mark.slow

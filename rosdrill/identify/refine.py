@@ -312,11 +312,13 @@ def refine(result: CalibrationResult, model: SimModel) -> tuple[SimModel, Refine
     vec = _vector(model)
     evals = {"n": 0}
 
+    position = run.position
+
     def sim(xs: F64) -> F64:
         overrides, effects = _models(model, vec, xs)
         evals["n"] += xs.shape[0]
-        q = shoot(model.spec, run.position, run.command_V, run.dt, bounds, overrides, effects, k=xs.shape[0])
-        return (q[sel] - run.position[sel, None]) / scale_q
+        q = shoot(model.spec, position, run.command_V, run.dt, bounds, overrides, effects, k=xs.shape[0])
+        return (q[sel] - position[sel, None]) / scale_q
 
     cache: dict[bytes, F64] = {}
 

@@ -47,6 +47,7 @@ from rosdrill.sim.control import LoopContext, make_controller
 from rosdrill.sim.encoder import Encoder
 from rosdrill.sim.loop import control_substeps, run_closed_loop
 from rosdrill.sim.plant import DEFAULT_MODEL_PATH, Plant, asset_path
+from rosdrill.sim.reference import SampledReference
 
 __all__ = [
     "MODES",
@@ -351,21 +352,6 @@ def simulation_errors(
 
 
 # -- the two modes -------------------------------------------------------------------------
-class _SampledReference:
-    """The run's recorded reference at the control instants (held between them)."""
-
-    def __init__(self, values: F64, period_s: float, description: dict[str, Any]) -> None:
-        self.values, self.period_s = values, period_s
-        self.amplitude_rad = float(
-            description.get("amplitude_rad", np.max(np.abs(values)) if len(values) else 0.0)
-        )
-        self.frequency_hz = float(description.get("frequency_hz", 0.0))
-
-    def __call__(self, t: float) -> float:
-        k = min(max(int(round(t / self.period_s)), 0), len(self.values) - 1)
-        return float(self.values[k])
-
-
 def _encoder(run: ReplayRun, model: SimModel) -> Encoder:
     assert run.counts_per_rev is not None
     delta = 2 * math.pi / run.counts_per_rev
@@ -402,7 +388,7 @@ def _closed_loop(run: ReplayRun, model: SimModel, controller: tuple[str, dict[st
             plant,
             encoder,
             law,
-            _SampledReference(run.reference, dt, run.reference_description),
+            SampledReference(run.reference, dt, run.reference_description),
             control_rate_hz=1.0 / dt,
             duration_s=n * dt,
             capture_edges=run.edges is not None,

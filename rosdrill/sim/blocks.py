@@ -128,9 +128,9 @@ class DelayStage:
             i = sl.start
             row = self.buffer[i]
             row[p] = command_V[0] if isinstance(command_V, np.ndarray) else command_V
-            k = int(self.steps[i])
-            newer = row[(p - k) % length]
-            older = row[(p - k - 1) % length]
+            ki = int(self.steps[i])
+            newer = row[(p - ki) % length]
+            older = row[(p - ki - 1) % length]
             return np.array([newer + float(self.fraction[i]) * (older - newer)])
         self.buffer[sl, p] = command_V
         rows = np.arange(sl.start, sl.stop)

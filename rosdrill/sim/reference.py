@@ -8,6 +8,9 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
 
 from rosdrill.io.errors import InputError
 
@@ -16,6 +19,7 @@ __all__ = [
     "MultisineReference",
     "RampedSineReference",
     "Reference",
+    "SampledReference",
     "SinusoidReference",
     "StepHoldReference",
 ]
@@ -238,4 +242,30 @@ class RampedSineReference:
         }
 
 
-Reference = SinusoidReference | MultisineReference | ChirpReference | StepHoldReference | RampedSineReference
+class SampledReference:
+    """The run's recorded reference at the control instants (held between them)."""
+
+    def __init__(self, values: Any, period_s: float, description: dict[str, Any] | None = None) -> None:
+        description = description or {}
+        self.values, self.period_s = values, period_s
+        self.amplitude_rad = float(
+            description.get("amplitude_rad", np.max(np.abs(values)) if len(values) else 0.0)
+        )
+        self.frequency_hz = float(description.get("frequency_hz", 0.0))
+
+    def describe(self) -> dict[str, object]:
+        return {"kind": "sampled", "samples": len(self.values), "period_s": self.period_s}
+
+    def __call__(self, t: float) -> float:
+        k = min(max(int(round(t / self.period_s)), 0), len(self.values) - 1)
+        return float(self.values[k])
+
+
+Reference = (
+    SinusoidReference
+    | MultisineReference
+    | ChirpReference
+    | StepHoldReference
+    | RampedSineReference
+    | SampledReference
+)

@@ -1,0 +1,282 @@
+"""Replay (issue 13): a run simulated through a model, the effects as blocks, the EMPS anchor."""
+
+from __future__ import annotations
+
+import json
+import math
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from rosdrill.config import parse_config
+from rosdrill.identify.benchsim import BenchCase, run_case
+from rosdrill.identify.effects import Signals, describe_units
+from rosdrill.identify.library import EFFECTS
+from rosdrill.identify.replay import load_replay_run, model_from_config, model_from_run, replay
+from rosdrill.identify.simmodel import block_parameters, coulomb_base
+from rosdrill.io.record import load_run
+from rosdrill.sim.control import LoopContext, make_controller
+
+ROOT = Path(__file__).resolve().parent.parent
+SHARED = ROOT.parent / "shared" / "data" / "emps"
+needs_emps = pytest.mark.skipif(not (SHARED / "DATA_EMPS.mat").exists(), reason="../shared/data/emps absent")
+
+
+def rosdrill(*args: str, cwd: Path) -> subprocess.CompletedProcess[str]:
+    return subprocess.run(
+        [sys.executable, "-m", "rosdrill", *args], cwd=cwd, capture_output=True, text=True, timeout=300
+    )
+
+
+@pytest.fixture(scope="module")
+def simulated(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    """A default simulate run (PID at 500 Hz, edges captured), 0.1 s."""
+    root = tmp_path_factory.mktemp("sim")
+    (root / "c.toml").write_text("[loop]\nduration_s = 0.1\n[run]\nseed = 3\n")
+    res = rosdrill("simulate", "--config", "c.toml", "--out", "runs", "--rerun", "none", cwd=root)
+    assert res.returncode == 0, res.stderr
+    return root / "runs" / "run.csv"
+
+
+def test_replaying_a_simulated_run_through_its_own_model_reproduces_it(simulated: Path) -> None:
+    """The issue's test: position error <= 1e-4 %, identical counts, through the CLI."""
+    res = rosdrill("replay", str(simulated), "--json", "rep.json", cwd=simulated.parent)
+    assert res.returncode == 0, res.stderr
+    rep = json.loads((simulated.parent / "rep.json").read_text())
+    assert rep["mode"] == "closed-loop"
+    assert rep["position_error_pct"] <= 1e-4
+    assert rep["counts_agreement"] == 1.0
+    assert rep["edge_time_error_rms_s"] <= 1e-12
+    assert rep["torque_error_pct"] <= 1e-4
+    for key in ("velocity_error_pct", "acceleration_error_pct"):
+        assert rep[key] <= 1e-4
+
+
+def test_multiple_shooting_of_a_simulated_run_reproduces_it(simulated: Path) -> None:
+    """Each window from the true position, its speed fitted to the first samples: the
+    windows' simulation is the run's own, to rounding."""
+    run = load_replay_run(simulated)
+    r = replay(run, model_from_run(run), "shooting", 0.005)
+    assert r.errors["position_error_pct"] is not None and r.errors["position_error_pct"] <= 1e-4
+    assert r.errors["counts_agreement"] == 1.0
+    assert r.errors["torque_error_pct"] is None  # the command is the measured one
+
+
+def _bench_case() -> BenchCase:
+    return BenchCase(
+        name="replay-bench",
+        seed=11,
+        trajectory={
+            "kind": "multisine",
+            "components": [[4e-3, 31.0], [1e-3, 170.0], [3e-4, 480.0]],
+            "main": 2,
+        },
+        controller="pd-ff",
+        duration_s=0.2,
+        hidden={
+            "input_delay": {"delay": 4e-5},
+            "stribeck_friction": {"stribeck": 2e-3, "stribeck_velocity": 1.5},
+            "command_saturation": {"saturation": 2.5},
+            "cogging_torque": {"cogging": 1e-3, "cogging_period": 0.012, "cogging_phase": 0.4},
+        },
+        windows_s={"stribeck_friction": (0.05, 0.15)},
+    )
+
+
+def test_a_bench_run_replays_exactly_through_its_true_effects_and_not_without(tmp_path: Path) -> None:
+    case = _bench_case()
+    rec = run_case(case, truth=True)
+    rec.save(tmp_path / "b")
+    run = load_replay_run(tmp_path / "b.csv")
+    effects = {
+        n: {**p, **dict(zip(("start_s", "end_s"), case.windows_s.get(n, ()), strict=False))}
+        for n, p in case.hidden.items()
+    }
+    plant = {
+        "inertia_kg_m2": case.inertia_kg_m2,
+        "viscous_Nm_s_per_rad": case.viscous_Nm_s_per_rad,
+        "coulomb_Nm": case.coulomb_Nm,
+        "torque_per_volt_Nm_per_V": case.torque_per_volt_Nm_per_V,
+    }
+    truth = model_from_config(parse_config({"plant": plant, "effects": effects}), "truth")
+    for mode in ("closed-loop", "shooting"):
+        exact = replay(run, truth, mode).errors
+        assert exact["position_error_pct"] is not None and exact["position_error_pct"] <= 1e-4, mode
+        assert exact["counts_agreement"] == 1.0, mode
+        nominal = replay(run, model_from_run(run), mode).errors
+        assert nominal["position_error_pct"] is not None and nominal["position_error_pct"] > 1.0, mode
+
+
+def test_the_sidecar_declares_the_controller_and_the_reference(tmp_path: Path) -> None:
+    run_case(_bench_case()).save(tmp_path / "b")
+    meta = load_run(tmp_path / "b.csv").metadata
+    assert meta["controller_name"] == "pd-feedforward"
+    assert meta["controller_params"]["kp_V_per_rad"] == pytest.approx(300.0)
+    assert meta["reference"]["kind"] == "multisine"
+
+
+def test_cascade_law_against_its_closed_form() -> None:
+    law = make_controller("cascade", kp_per_s=160.18, kv_V_s_per_unit=243.45, command_limit_V=10.0)
+    law.reset(LoopContext(1e-3, 0.0, math.inf, 0.0, 0.0))
+    ys, rs = [0.0, 1e-4, 3e-4, 2e-4], [1e-3, 1e-3, 2e-3, -5.0]
+    prev = None
+    for k, (y, r) in enumerate(zip(ys, rs, strict=True)):
+        v = 0.0 if prev is None else (y - prev) / 1e-3
+        expected = min(max(243.45 * (160.18 * (r - y) - v), -10.0), 10.0)
+        assert law.step(k * 1e-3, y, r, None) == pytest.approx(expected, rel=1e-12)
+        prev = y
+    assert law.step(4e-3, 0.0, -5.0, None) == -10.0
+
+
+def _signals(n: int = 400) -> Signals:
+    rng = np.random.default_rng(4)
+    t = np.arange(n) * 5e-5
+    q = 3e-3 * np.sin(2 * np.pi * 40 * t) + 1e-4 * rng.normal(size=n)
+    qd = 0.8 * np.cos(2 * np.pi * 40 * t) + 0.3 * rng.normal(size=n)
+    return Signals(t, q, qd, np.zeros(n), np.zeros(n), 5e-5, 0.012, "hinge", float(np.ptp(q)), 0.8)
+
+
+@pytest.mark.parametrize(
+    "name",
+    [
+        "torque_bias",
+        "torsional_stiffness",
+        "stribeck_friction",
+        "asymmetric_friction",
+        "cogging_torque",
+        "periodic_disturbance",
+    ],
+)
+@pytest.mark.parametrize("sign", [1.0, -1.0])
+def test_a_block_from_the_reported_parameters_applies_the_torque_the_regression_explains(
+    name: str, sign: float
+) -> None:
+    """Sign conventions end to end: the motor torque the IDIM columns explain with the
+    fitted coefficients equals what the simulated block needs the motor to supply
+    (friction levels resist motion: the motor supplies level x sign(q'))."""
+    sig = _signals()
+    effect = EFFECTS[name]()
+    nl = {"stribeck_friction": 1.3, "cogging_torque": 0.004, "periodic_disturbance": 210.0}.get(name)
+    cols = effect.columns(sig, nl)
+    rng = np.random.default_rng(len(name))
+    coef = {k: sign * float(rng.uniform(0.5, 2.0)) * 1e-3 for k in cols}
+    if name == "stribeck_friction":
+        coef["stribeck"] = abs(coef["stribeck"])  # a physical Stribeck rise is >= 0
+    if name == "torsional_stiffness":
+        coef["q"] = abs(coef["q"]) * 100
+    base = {"sign_qd": 1.5e-3, "qd": 2e-5}  # the nominal terms asymmetric friction refers to
+    units = describe_units("hinge")
+    reported = effect.parameters({**base, **coef}, nl, units)
+    block = block_parameters(name, reported)
+    explained = sum(cols[k] * coef[k] for k in cols)
+    term = effect.block(block)
+    applied = np.array(
+        [
+            float(np.ravel(term.friction_level(v, slice(0, 1)))[0]) * np.sign(v)
+            - float(np.ravel(term.torque(q, v, t, slice(0, 1)))[0])
+            for q, v, t in zip(sig.q, sig.qd, sig.t, strict=True)
+        ]
+    )
+    if name == "asymmetric_friction":  # the joint keeps the lower Coulomb level
+        low = coulomb_base(reported)
+        assert low is not None
+        applied += (low - base["sign_qd"]) * np.sign(sig.qd)
+    np.testing.assert_allclose(applied, explained, rtol=1e-9, atol=1e-12)
+
+
+BAD_EFFECTS = {
+    "unknown effect": ("[effects.magic]\nx = 1.0\n", "effects.magic"),
+    "unknown parameter": ("[effects.input_delay]\nlag = 1.0\n", "effects.input_delay.lag"),
+    "negative delay": ("[effects.input_delay]\ndelay = -1e-5\n", "effects.input_delay.delay"),
+    "missing parameter": (
+        "[effects.stribeck_friction]\nstribeck = 1e-3\n",
+        "effects.stribeck_friction.stribeck_velocity",
+    ),
+    "start without end": ("[effects.input_delay]\ndelay = 1e-5\nstart_s = 0.1\n", "effects.input_delay"),
+    "end before start": (
+        "[effects.input_delay]\ndelay = 1e-5\nstart_s = 0.1\nend_s = 0.05\n",
+        "effects.input_delay.end_s",
+    ),
+    "hysteresis beyond a count": (
+        "[effects.encoder_hysteresis]\nhysteresis = 0.01\n",
+        "effects.encoder_hysteresis.hysteresis",
+    ),
+}
+
+
+@pytest.mark.parametrize("case", sorted(BAD_EFFECTS))
+def test_bad_effects_in_a_config_get_one_line_exit_2(tmp_path: Path, case: str) -> None:
+    text, field = BAD_EFFECTS[case]
+    (tmp_path / "bad.toml").write_text(text)
+    res = rosdrill("simulate", "--config", "bad.toml", "--out", "out", cwd=tmp_path)
+    assert res.returncode == 2, res.stdout + res.stderr
+    lines = res.stderr.strip().splitlines()
+    assert len(lines) == 1 and field in lines[0] and "Traceback" not in res.stderr
+    assert not (tmp_path / "out").exists()
+
+
+def test_a_config_with_effects_simulates_them(tmp_path: Path) -> None:
+    (tmp_path / "a.toml").write_text("[loop]\nduration_s = 0.05\n[encoder]\noffset_angle_deg = 0.03\n")
+    (tmp_path / "b.toml").write_text(
+        "[loop]\nduration_s = 0.05\n[encoder]\noffset_angle_deg = 0.03\n"
+        "[effects.command_saturation]\nsaturation = 0.5\n"
+    )
+    for name in ("a", "b"):
+        res = rosdrill("simulate", "--config", f"{name}.toml", "--out", name, "--rerun", "none", cwd=tmp_path)
+        assert res.returncode == 0, res.stderr
+    peak_a = np.max(np.abs(load_run(tmp_path / "a" / "run.csv").command_V))
+    assert peak_a > 0.5  # the clip acts: the loop (logged command) works harder, the motion is smaller
+    ra, rb = load_run(tmp_path / "a" / "run.csv"), load_run(tmp_path / "b" / "run.csv")
+    assert ra.angle_true_rad is not None and rb.angle_true_rad is not None
+    assert np.ptp(rb.angle_true_rad[-400:]) < 0.9 * np.ptp(ra.angle_true_rad[-400:])
+
+
+def test_replay_bad_input_gets_one_line_exit_2_and_nothing_written(simulated: Path, tmp_path: Path) -> None:
+    cases = [
+        (["--config", str(ROOT / "assets" / "emps" / "emps.toml")], "--config"),
+        (["--mode", "shooting", "--window-s", "-1"], "--window-s"),
+    ]
+    # a run that declares no controller, for closed loop; and one with no angle, for shooting
+    rec = load_run(simulated)
+    rec.metadata = {}
+    rec.save(tmp_path / "bare")
+    rec.angle_true_rad = None
+    rec.save(tmp_path / "blind")
+    for args, field in cases:
+        res = rosdrill("replay", str(simulated), *args, "--json", "x.json", cwd=tmp_path)
+        assert res.returncode == 2 and field in res.stderr and len(res.stderr.strip().splitlines()) == 1, args
+    res = rosdrill("replay", "bare.csv", "--mode", "closed-loop", "--json", "x.json", cwd=tmp_path)
+    assert res.returncode == 2 and "controller" in res.stderr, res.stderr
+    res = rosdrill("replay", "blind.csv", "--mode", "shooting", "--json", "x.json", cwd=tmp_path)
+    assert res.returncode == 2 and "angle_ref_rad" in res.stderr, res.stderr
+    assert not (tmp_path / "x.json").exists()
+
+
+@needs_emps
+@pytest.mark.parametrize(
+    ("name", "published_velocity", "published_force"),
+    [("DATA_EMPS.mat", 0.229, 5.85), ("DATA_EMPS_PULSES.mat", 0.48, 8.94)],
+)
+def test_emps_published_model_replays_at_or_below_the_published_errors(
+    tmp_path: Path, name: str, published_velocity: float, published_force: float
+) -> None:
+    """The issue's check of the simulated loop: the published IDIM-LS model under the
+    published cascade, replayed in closed loop (pulses added in the validation run)."""
+    res = rosdrill(
+        "replay",
+        str(SHARED / name),
+        "--config",
+        str(ROOT / "assets/emps/emps.toml"),
+        "--json",
+        "r.json",
+        cwd=tmp_path,
+    )
+    assert res.returncode == 0, res.stderr
+    rep = json.loads((tmp_path / "r.json").read_text())
+    assert rep["mode"] == "closed-loop"
+    assert rep["velocity_error_pct"] <= published_velocity
+    assert rep["torque_error_pct"] <= published_force
+    assert rep["position_error_pct"] < 0.01
