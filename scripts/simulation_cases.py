@@ -116,7 +116,8 @@ def main() -> None:
         f"\n{len(ok)} cases calibrated ({len(rows) - len(ok)} refused), {total:.0f} s with {args.jobs} jobs"
     )
     print(
-        f"held-out shooting error lower after than before: {sum(r['shoot_after'] < r['shoot_before'] for r in lower)}/{len(lower)}"
+        "held-out shooting error lower after than before: "
+        f"{sum(r['shoot_after'] < r['shoot_before'] for r in lower)}/{len(lower)}"
     )
     ratios = [r["shoot_after"] / r["shoot_before"] for r in lower if r["shoot_before"]]
     print(f"median after/before: {np.median(ratios):.3g}" if ratios else "no ratios")

@@ -280,3 +280,88 @@ def test_emps_published_model_replays_at_or_below_the_published_errors(
     assert rep["velocity_error_pct"] <= published_velocity
     assert rep["torque_error_pct"] <= published_force
     assert rep["position_error_pct"] < 0.01
+
+
+@pytest.fixture(scope="module")
+def calibrated(tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, dict, BenchCase]:
+    """A bench run with a transport delay the model does not declare, calibrated by the
+    CLI (IDIM selection, simulation error, output-error refinement)."""
+    root = tmp_path_factory.mktemp("cal")
+    case = BenchCase(
+        name="delay",
+        seed=5,
+        trajectory={
+            "kind": "multisine",
+            "components": [[6e-3, 13.0], [1.5e-3, 61.0], [4e-4, 230.0], [2e-4, 510.0]],
+            "main": 3,
+            "phases_rad": [0.0, 1.1, 2.3, 0.4],
+            "fade_s": 0.02,
+        },
+        controller="pd-ff",
+        duration_s=0.6,
+        noise_rad=2e-6,
+        offset_over_resolution=0.37,
+        hidden={"input_delay": {"delay": 5e-5}},
+    )
+    run_case(case).save(root / "delay")
+    res = rosdrill("calibrate", "delay.csv", "--report", "rep", cwd=root)
+    assert res.returncode == 0, res.stderr
+    assert "simulation error" in res.stdout
+    return root, json.loads((root / "rep" / "report.json").read_text()), case
+
+
+def test_calibrate_reports_the_simulation_error_before_and_after(
+    calibrated: tuple[Path, dict, BenchCase],
+) -> None:
+    _, rep, _ = calibrated
+    assert "input_delay" in rep["effects_added"]
+    keys = {
+        "position_error_pct",
+        "velocity_error_pct",
+        "acceleration_error_pct",
+        "torque_error_pct",
+        "counts_agreement",
+        "edge_time_error_rms_s",
+    }
+    for key in (
+        "sim_error_before",
+        "sim_error_after",
+        "sim_error_before_estimation",
+        "sim_error_after_estimation",
+    ):
+        assert set(rep[key]) == keys, key
+    # the model without the delay drifts in every window; with it the windows follow the run
+    assert rep["sim_error_after"]["position_error_pct"] < 0.5 * rep["sim_error_before"]["position_error_pct"]
+    assert rep["sim_error_after"]["counts_agreement"] > rep["sim_error_before"]["counts_agreement"]
+    assert "multiple shooting" in rep["sim_mode"]
+    ref = rep["refinement"]
+    for key in ("method", "iterations", "before", "after", "intervals", "kept", "reason"):
+        assert key in ref, key
+    assert set(ref["before"]) == set(ref["after"]) >= {"plant.inertia_kg_m2", "input_delay.delay"}
+
+
+def test_calibrated_toml_replays_to_the_reported_closed_loop_error(
+    calibrated: tuple[Path, dict, BenchCase],
+) -> None:
+    """calibrated.toml (calibrated.xml and the blocks beyond it) is the model the report
+    measured: replaying the run through it gives the reported closed-loop figures, to
+    the 6 significant digits MuJoCo writes MJCF numbers with (1e-6 relative in each
+    parameter; measured 1e-6 relative in the errors)."""
+    root, rep, _ = calibrated
+    toml = (root / "rep" / "calibrated.toml").read_text()
+    assert 'model = "calibrated.xml"' in toml and "[effects.input_delay]" in toml
+    res = rosdrill("replay", "delay.csv", "--config", "rep/calibrated.toml", "--json", "r.json", cwd=root)
+    assert res.returncode == 0, res.stderr
+    again = json.loads((root / "r.json").read_text())
+    after = rep["sim_error_closed_loop"]["after"]
+    for key in ("position_error_pct", "velocity_error_pct", "torque_error_pct", "counts_agreement"):
+        assert again[key] == pytest.approx(after[key], rel=1e-4, abs=1e-9), key
+    sim = rosdrill("simulate", "--config", "rep/calibrated.toml", "--out", "s", "--rerun", "none", cwd=root)
+    assert sim.returncode == 0, sim.stderr
+
+
+def test_calibrated_parameters_stay_near_the_truth(calibrated: tuple[Path, dict, BenchCase]) -> None:
+    _, rep, case = calibrated
+    p = rep["parameters"]
+    assert p["inertia_kg_m2"] == pytest.approx(case.inertia_kg_m2, rel=0.05)
+    assert p["input_delay_s"] == pytest.approx(5e-5, rel=0.15)

@@ -233,14 +233,19 @@ class _Vector:
 def _vector(model: SimModel) -> _Vector:
     names: list[tuple[str, str]] = []
     scale, lower, x0 = [], [], []
+    inertia = model.overrides["inertia_kg_m2"]
+    # scales where the IDIM value is 0 (a fit clipped at the bound): a damping time
+    # constant of 1 ms, and a friction level that stops the rotor from 1 rad/s in 1 ms
+    floor = {"inertia_kg_m2": inertia, "viscous_Nm_s_per_rad": inertia * 1e3, "coulomb_Nm": inertia * 1e3}
     for key in ("inertia_kg_m2", "viscous_Nm_s_per_rad", "coulomb_Nm"):
         v = model.overrides[key]
-        if key != "inertia_kg_m2" and v <= 0:
-            continue
+        if key == "coulomb_Nm" and v <= 0 and "asymmetric_friction" in model.effects:
+            continue  # the lower level of an asymmetric friction: kept where the fit put it
+        s = abs(v) if v > 0 else floor[key]
         names.append(("plant", key))
-        scale.append(abs(v))
+        scale.append(s)
         lower.append(1e-3 if key == "inertia_kg_m2" else 0.0)
-        x0.append(1.0)
+        x0.append(v / s)
     for eff, params in model.effects.items():
         if eff == "encoder_hysteresis":
             continue
@@ -294,12 +299,9 @@ class Refinement:
         return dict(self.__dict__)
 
 
-def refine(result: CalibrationResult, model: SimModel) -> tuple[SimModel, Refinement]:
-    """Output-error refinement of ``model`` on the estimation windows (see the module)."""
-    t0 = time.perf_counter()
-    run = _replay_run(result, result.run)
+def refine_windows(result: CalibrationResult, run: ReplayRun) -> list[tuple[int, int]]:
+    """The estimation windows the refinement fits: `REFINE_SAMPLES` samples, evenly spread."""
     n = len(run.time_s)
-    assert run.position is not None
     est_mask = None if result.validate is not None else _full_rate_masks(result, n)[0]
     w = _window_samples(run, est_mask)
     bounds = window_bounds(n, w, est_mask)
@@ -307,6 +309,15 @@ def refine(result: CalibrationResult, model: SimModel) -> tuple[SimModel, Refine
     if len(bounds) > n_windows:
         pick = np.unique(np.linspace(0, len(bounds) - 1, n_windows).round().astype(int))
         bounds = [bounds[i] for i in pick]
+    return bounds
+
+
+def refine(result: CalibrationResult, model: SimModel) -> tuple[SimModel, Refinement]:
+    """Output-error refinement of ``model`` on the estimation windows (see the module)."""
+    t0 = time.perf_counter()
+    run = _replay_run(result, result.run)
+    assert run.position is not None
+    bounds = refine_windows(result, run)
     sel = np.concatenate([np.arange(a, b) for a, b in bounds])
     scale_q = float(np.sqrt(np.mean((run.position[sel] - run.position[sel].mean()) ** 2))) or 1.0
     vec = _vector(model)

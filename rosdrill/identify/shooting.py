@@ -136,11 +136,12 @@ def shoot(
     overrides: Mapping[str, Any] | None = None,
     effects: Mapping[str, Mapping[str, Any]] | None = None,
     k: int = 1,
+    speeds: list[F64] | None = None,
 ) -> F64:
     """The simulated positions (len(position), K) over the windows ``bounds`` (NaN outside).
 
     ``overrides`` and the ``effects``' parameters are scalars or (K,) arrays (one model
-    per drill).
+    per drill). ``speeds``, where given, receives each window's fitted initial speeds.
     """
     batch = _Batch(spec, k, overrides or {}, effects or {}, dt)
     guess = np.gradient(position, dt)
@@ -169,6 +170,8 @@ def shoot(
                     ss = np.sum(s * s, axis=0)
                     v = v + np.where(ss > 0, np.sum(s * r, axis=0) / np.where(ss > 0, ss, 1.0), 0.0)
                 v = best_v
+            if speeds is not None:
+                speeds.append(v.copy())
             batch.start(position[a], v, command, a)
             batch.run(command, a, b, out[a:b])
     finally:
