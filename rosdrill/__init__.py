@@ -7,7 +7,8 @@ Layers, each importing only those below it:
   the controller protocol, the loop (one drill or N);
 - `rosdrill.analysis`: the paper's closed forms, per-cycle descriptors, the outcome
   judge, the paper's claims reproduced;
-- `rosdrill.identify`: the effect library, the calibration, the simulated bench;
+- `rosdrill.identify`: the effect library, the calibration, the simulated bench, the
+  replay of a run through a model and the refinement by simulation error;
 - `rosdrill.scale`: sweeps, Monte Carlo, throughput;
 - `rosdrill.config`, `rosdrill.experiment`, `rosdrill.cli`: composition.
 
@@ -15,7 +16,8 @@ Layers, each importing only those below it:
 package (``controllers``), found only through the ``rosdrill.controllers`` entry
 points. The names below are imported on first use, so ``import rosdrill`` stays cheap.
 
-Scripted experiments: `rosdrill.run`, `rosdrill.run_many` (`rosdrill.api`), and the
+Scripted experiments: `rosdrill.run`, `rosdrill.run_many` (`rosdrill.api`); a measured
+run against a model: `rosdrill.calibrate`, `rosdrill.replay`; and the
 assertions of `rosdrill.testing` with the pytest plugin (`rosdrill.pytest_plugin`).
 """
 
@@ -42,6 +44,11 @@ _EXPORTS = {
     "Run": "rosdrill.api",
     "run": "rosdrill.api",
     "run_many": "rosdrill.api",
+    "calibrate": "rosdrill.identify.calibration",
+    "replay": "rosdrill.identify.replay",
+    "load_replay_run": "rosdrill.identify.replay",
+    "model_from_config": "rosdrill.identify.replay",
+    "model_from_run": "rosdrill.identify.replay",
 }
 __all__ = sorted(_EXPORTS)
 

@@ -24,7 +24,7 @@ from rosdrill.sim.plant import DEFAULT_MODEL_PATH, asset_path
 if TYPE_CHECKING:
     from rosdrill.identify.calibration import CalibrationResult
 
-__all__ = ["IN_MJCF", "calibrated_mjcf", "calibrated_spec", "calibrated_toml", "clip_in_mjcf"]
+__all__ = ["IN_MJCF", "calibrated_mjcf", "calibrated_spec", "calibrated_toml"]
 
 
 def _asset(joint: str) -> mujoco.MjSpec:
@@ -32,15 +32,12 @@ def _asset(joint: str) -> mujoco.MjSpec:
     return mujoco.MjSpec.from_file(str(path))
 
 
-#: effects the MJCF holds (the rest are loop blocks in calibrated.toml)
+#: effects the MJCF holds (the rest are loop blocks in calibrated.toml). A clip is a block,
+#: not the amplifier's ctrlrange: the loop tells the controller the ctrlrange as the
+#: amplifier's range (`LoopContext.command_limit_V`), and a law that clips or winds up
+#: against it would change; the clip calibration finds sits below the range the
+#: controller knows (README, issue 13).
 IN_MJCF = ("inertia", "viscous_damping", "coulomb_friction", "torque_bias", "torsional_stiffness")
-
-
-def clip_in_mjcf(structure: list[str]) -> bool:
-    """A clip goes in the amplifier's ctrlrange unless a lag is in the model: MuJoCo
-    clips the control after every command stage, and a clip commutes with a delay but
-    not with a lag (the loop's order is delay, clip, lag)."""
-    return "command_saturation" in structure and "motor_inductance" not in structure
 
 
 def calibrated_spec(result: CalibrationResult, parameters: dict[str, float] | None = None) -> mujoco.MjSpec:
@@ -72,13 +69,6 @@ def calibrated_spec(result: CalibrationResult, parameters: dict[str, float] | No
         cls().apply_to_spec(spec, joint, values if present else None, units)
         if present:
             applied.append(name)
-    if clip_in_mjcf(structure) and "command_saturation_start_s" not in values:
-        level = float(values["saturation_V"])
-        top = float(max(abs(x) for x in amplifier.ctrlrange)) if amplifier.ctrllimited else float("inf")
-        amplifier.ctrlrange = [-min(level, top), min(level, top)]
-        amplifier.ctrllimited = 1
-        applied.append("command_saturation")
-        blocks.remove("command_saturation")
     amplifier.gear[0] = ds.torque_per_volt
     spec.comment = "\n".join(
         [
@@ -134,7 +124,6 @@ def calibrated_toml(
     effects beyond it as loop blocks (``effects``: block parameters, SI)."""
     ds = result.dataset
     assert ds is not None
-    structure = list(dict.fromkeys([*result.nominal, *result.effects_added]))
     lines = [
         f"# Written by rosdrill calibrate from {result.run}: the calibrated model (calibrated.xml) with",
         "# the effects MuJoCo's MJCF does not express as loop blocks ([effects], SI).",
@@ -160,8 +149,6 @@ def calibrated_toml(
         lines += [f"{k} = {_toml_value(v)}" for k, v in controller[1].items() if v is not None]
     for name, params in effects.items():
         if name in IN_MJCF and f"{name}_start_s" not in result.parameters:
-            continue
-        if name == "command_saturation" and clip_in_mjcf(structure) and "start_s" not in params:
             continue
         lines += ["", f"[effects.{name}]"] + [f"{k} = {_toml_value(v)}" for k, v in params.items()]
     return "\n".join(lines) + "\n"
