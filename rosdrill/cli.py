@@ -117,6 +117,40 @@ def _seed(text: str) -> int:
     return value
 
 
+def _sensor(text: str) -> tuple[str, float]:
+    """'truth' | 'none' | 'bench:NOISE_RAD' -> (kind, noise)."""
+    if text in ("truth", "none"):
+        return text, 0.0
+    if text.startswith("bench:"):
+        try:
+            noise = float(text[6:])
+        except ValueError:
+            noise = -1.0
+        if noise >= 0 and noise == noise and noise != float("inf"):
+            return "bench", noise
+    raise argparse.ArgumentTypeError(
+        f"--sensor must be truth, none or bench:NOISE_RAD with NOISE_RAD a number >= 0 (got {text!r})"
+    )
+
+
+def _apply_sensor(record: Any, sensor: tuple[str, float], seed: int) -> None:
+    """What the run file holds of the angle: the simulation's truth, a bench sensor's
+    reading (the truth plus white noise, seeded by the run's seed), or nothing (the
+    encoder only, as on a Ros-Drill)."""
+    kind, noise = sensor
+    if kind == "truth":
+        return
+    if kind == "bench":
+        import numpy as np
+
+        rng = np.random.default_rng([seed, 7])  # the noise stream: the run's seed, stream 7
+        record.angle_ref_rad = record.angle_true_rad + (
+            rng.normal(0.0, noise, len(record.time_s)) if noise else 0.0
+        )
+        record.metadata["bench_sensor_noise_rad"] = noise
+    record.angle_true_rad = None
+
+
 def cmd_simulate(args: argparse.Namespace) -> int:
     from rosdrill.config import ExperimentConfig, load_config
     from rosdrill.experiment import Experiment
@@ -168,6 +202,7 @@ def cmd_simulate(args: argparse.Namespace) -> int:
         summary["wall_time_s"] = wall
         summary["startup_s"] = startup
         summary["simulated_s"] = float(record.time_s[-1] + record.sample_period_s)
+        _apply_sensor(record, args.sensor, experiment.seed)
         extra = {}
         if args.summary_json:  # written with the run files, all or nothing
             extra[Path(args.summary_json)] = (json.dumps(summary, indent=2) + "\n", "--summary-json")
@@ -612,6 +647,15 @@ def build_parser() -> argparse.ArgumentParser:
     )
     sim.add_argument("--seed", type=_seed, help="seed of the offset-angle draw (overrides [run] seed)")
     sim.add_argument("--summary-json", metavar="PATH", help="also write the summary as JSON")
+    sim.add_argument(
+        "--sensor",
+        type=_sensor,
+        default=("truth", 0.0),
+        metavar="truth|none|bench:NOISE_RAD",
+        help="what the run file holds of the angle: angle_true_rad (truth, the default), a bench "
+        "sensor's angle_ref_rad with white noise of NOISE_RAD (no truth: a bench run to calibrate), or "
+        "none (the encoder only)",
+    )
     sim.set_defaults(func=cmd_simulate)
 
     desc = sub.add_parser(

@@ -365,3 +365,23 @@ def test_calibrated_parameters_stay_near_the_truth(calibrated: tuple[Path, dict,
     p = rep["parameters"]
     assert p["inertia_kg_m2"] == pytest.approx(case.inertia_kg_m2, rel=0.05)
     assert p["input_delay_s"] == pytest.approx(5e-5, rel=0.15)
+
+
+def test_simulate_writes_bench_like_runs(tmp_path: Path) -> None:
+    """--sensor bench:NOISE: the truth plus white noise of that level as angle_ref_rad,
+    no truth; --sensor none: the encoder only. The same seed gives the same motion."""
+    runs = {}
+    for name, sensor in (("truth", "truth"), ("bench", "bench:5e-6"), ("none", "none")):
+        res = rosdrill("simulate", "--out", name, "--rerun", "none", "--sensor", sensor, cwd=tmp_path)
+        assert res.returncode == 0, res.stderr
+        runs[name] = load_run(tmp_path / name / "run.csv")
+    truth, bench, none = runs["truth"], runs["bench"], runs["none"]
+    assert bench.angle_true_rad is None and bench.angle_ref_rad is not None
+    assert none.angle_true_rad is None and none.angle_ref_rad is None
+    np.testing.assert_array_equal(bench.encoder_counts, truth.encoder_counts)
+    assert truth.angle_true_rad is not None
+    noise = bench.angle_ref_rad - truth.angle_true_rad
+    assert abs(float(np.std(noise)) / 5e-6 - 1) < 0.05  # 4000 samples: the std within 5 %
+    assert abs(float(np.mean(noise))) < 5 * 5e-6 / math.sqrt(len(noise))
+    bad = rosdrill("simulate", "--out", "x", "--sensor", "bench:-1", cwd=tmp_path)
+    assert bad.returncode == 2 and "--sensor" in bad.stderr and not (tmp_path / "x").exists()
