@@ -419,25 +419,37 @@ def _position_loop(
     run: ReplayRun, plant: Plant, law: Any, hook: EffectHook | None, dt: float
 ) -> tuple[F64, F64]:
     """The loop on a position sensor (EMPS): sample, control, add the recorded input, hold."""
+    q, u = position_loop(run, plant, [law], hook, dt)
+    return q[:, 0], u[:, 0]
+
+
+def position_loop(
+    run: ReplayRun, plant: Plant, laws: list[Any], hook: EffectHook | None, dt: float
+) -> tuple[F64, F64]:
+    """The position-sensor loop for the plant's K drills (one law each): (n, K) positions
+    and commands."""
+    from rosdrill.sim.control import ScalarBank
+
     assert run.reference is not None
     h = float(plant.model.opt.timestep)
     n_sub = control_substeps(1.0 / dt, h)
-    n = len(run.time_s)
+    n, k = len(run.time_s), plant.n
     p0 = float(run.position[0]) if run.position is not None else 0.0
     plant.reset(p0, 0.0)
     if hook is not None:
         hook.reset(plant)
-    law.reset(LoopContext(dt, 0.0, plant.parameters.command_limit_V, 0.0, 0.0))
+    bank = ScalarBank(laws)
+    bank.reset(LoopContext(dt, 0.0, plant.parameters.command_limit_V, 0.0, 0.0), k)
     added = run.added_command_V if run.added_command_V is not None else np.zeros(n)
-    q, u = np.empty(n), np.empty(n)
-    theta, omega = np.empty((n_sub, 1)), np.empty((n_sub, 1))
-    cmd = np.empty(1)
-    for k in range(n):
-        y = float(plant.angle_rad[0])
-        q[k] = y
-        cmd[0] = float(law.step(k * dt, y, float(run.reference[k]), EdgeEvents())) + added[k]
-        u[k] = cmd[0]
-        plant.advance(cmd, n_sub, theta, omega, k * dt, hook)
+    q, u = np.empty((n, k)), np.empty((n, k))
+    theta, omega = np.empty((n_sub, k)), np.empty((n_sub, k))
+    none = EdgeEvents()
+    for j in range(n):
+        y = plant.angle_rad
+        q[j] = y
+        cmd = bank.step(j * dt, y, float(run.reference[j]), none) + added[j]
+        u[j] = cmd
+        plant.advance(cmd, n_sub, theta, omega, j * dt, hook)
     return q, u
 
 
