@@ -81,6 +81,7 @@ def _bench_case() -> BenchCase:
             "stribeck_friction": {"stribeck": 2e-3, "stribeck_velocity": 1.5},
             "command_saturation": {"saturation": 2.5},
             "cogging_torque": {"cogging": 1e-3, "cogging_period": 0.012, "cogging_phase": 0.4},
+            "encoder_hysteresis": {"hysteresis": 0.2 * 2 * math.pi / 4000},
         },
         windows_s={"stribeck_friction": (0.05, 0.15)},
     )

@@ -170,9 +170,7 @@ def _shooting_errors(run: ReplayRun, model: SimModel, bounds: list[tuple[int, in
     if run.joint == "hinge" and run.counts is not None and run.counts_per_rev is not None:
         enc = _encoder(run, model)
         counts = run.counts[sel]
-        sim_counts = np.concatenate(
-            [enc.count_sequence(q[a:b], np.array([run.counts[a]])) for a, b in bounds]
-        )
+        sim_counts = np.concatenate([enc.count_sequence(q[a:b], int(run.counts[a])) for a, b in bounds])
     return simulation_errors(
         run.position[sel], q[sel], run.dt, local, counts=counts, simulated_counts=sim_counts
     )

@@ -472,7 +472,7 @@ def _shooting(run: ReplayRun, model: SimModel, window_s: float) -> ReplayResult:
         enc = _encoder(run, model)
         counts_sim = np.empty(n, dtype=np.int64)
         for a, b in bounds:
-            counts_sim[a:b] = enc.count_sequence(q[a:b], np.array([run.counts[a]]))
+            counts_sim[a:b] = enc.count_sequence(q[a:b], int(run.counts[a]))
     errors = simulation_errors(run.position, q, dt, bounds, counts=run.counts, simulated_counts=counts_sim)
     return ReplayResult(
         "shooting",
