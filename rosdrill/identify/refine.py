@@ -17,6 +17,7 @@ from __future__ import annotations
 import math
 import time
 from dataclasses import dataclass, field
+from functools import lru_cache
 from typing import TYPE_CHECKING, Any
 
 import mujoco
@@ -121,12 +122,21 @@ def simulation_model(
 
 
 def _replay_run(result: CalibrationResult, path: str) -> ReplayRun:
-    """The run as calibration saw it: the bench sensor's angle, never a simulation's truth."""
+    """The run as calibration saw it: the bench sensor's angle, never a simulation's truth
+    (loaded once per file version: the replays of one calibration share it)."""
+    from pathlib import Path
+
+    p = Path(path)
+    return _load_as_calibrated(str(p.resolve()), p.stat().st_mtime_ns, result.joint)
+
+
+@lru_cache(maxsize=4)
+def _load_as_calibrated(path: str, mtime_ns: int, joint: str) -> ReplayRun:
     from rosdrill.identify.signals import load_dataset
 
     run = load_replay_run(path)
     ds = load_dataset(path)
-    run.position, run.position_channel = ds.position, "angle_ref_rad" if result.joint == "hinge" else "qm"
+    run.position, run.position_channel = ds.position, "angle_ref_rad" if joint == "hinge" else "qm"
     return run
 
 
