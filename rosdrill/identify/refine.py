@@ -485,7 +485,8 @@ def _position(errors: dict[str, Any] | None) -> float:
 def close_loop(result: CalibrationResult, do_refine: bool = True) -> None:
     """Simulate the nominal and the calibrated model against the run, refine the chosen
     structure by output error, and keep the refined values where they lower the
-    held-out shooting error. Fills the result's ``sim_*`` and ``refinement`` fields
+    held-out shooting error without raising the closed-loop position error (where the
+    run declares its controller). Fills the result's ``sim_*`` and ``refinement`` fields
     and, where the refinement is kept, its parameters."""
     t0 = time.perf_counter()
     run = _replay_run(result, result.run)
@@ -501,6 +502,8 @@ def close_loop(result: CalibrationResult, do_refine: bool = True) -> None:
         notes.append(f"the nominal fit is not simulated: {exc.allowed} (got {exc.got})")
     idim = simulation_model(result, result.parameters, structure, "the calibrated IDIM fit")
     after = sim_errors(result, idim, result.validate, closed_loop=False)
+    loop_idim = closed_loop_errors(result, idim, result.validate)
+    after.update(loop_idim)
     chosen = idim
     refinement: dict[str, Any] | None = None
     if do_refine:
@@ -508,16 +511,34 @@ def close_loop(result: CalibrationResult, do_refine: bool = True) -> None:
         if info.after:
             refined_errors = sim_errors(result, refined, result.validate, closed_loop=False)
             held_idim, held_ref = _position(after.get("held_out")), _position(refined_errors.get("held_out"))
-            info.kept = held_ref < held_idim
+            loop_ref = closed_loop_errors(result, refined, result.validate)
+            # the closed loop must not get worse either (where the run declares its
+            # controller): a structure that lacks an effect can buy a lower shooting
+            # error with parameters far off (seen on the second held-out family)
+            loop_worse = [
+                key
+                for key in ("closed_loop_estimation", "closed_loop_held_out")
+                if loop_idim.get(key) is not None
+                and _position(loop_ref.get(key)) > _position(loop_idim.get(key))
+            ]
+            info.kept = held_ref < held_idim and not loop_worse
+            verdict = "kept" if info.kept else "not kept, the IDIM values stand"
+            if held_ref < held_idim and loop_worse:
+                rises = []
+                for k in loop_worse:
+                    which = k.removeprefix("closed_loop_").replace("_", "-")
+                    a, b = _position(loop_idim.get(k)), _position(loop_ref.get(k))
+                    rises.append(f"{which} run {a:.4g} % -> {b:.4g} %")
+                verdict += f" (the closed-loop position error rises: {', '.join(rises)})"
             info.reason = (
-                f"held-out shooting position error {held_idim:.4g} % (IDIM) -> {held_ref:.4g} % (refined): "
-                + ("kept" if info.kept else "not kept, the IDIM values stand")
+                f"held-out shooting position error {held_idim:.4g} % (IDIM) -> {held_ref:.4g} % "
+                f"(refined): {verdict}"
             )
             if info.kept:
-                chosen, after = refined, refined_errors
+                after = {**refined_errors, **loop_ref}
                 result.parameters = reported_parameters(result, refined)
+                chosen = refined
         refinement = info.public()
-    after.update(closed_loop_errors(result, chosen, result.validate))
     result.sim_error_before = before.get("held_out")
     result.sim_error_after = after.get("held_out")
     result.sim_error_before_estimation = before.get("estimation")
