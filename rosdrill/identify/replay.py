@@ -178,8 +178,6 @@ def load_replay_run(path: str | Path) -> ReplayRun:
     if isinstance(meta.get("config"), dict):
         raw = {k: v for k, v in meta["config"].items() if isinstance(v, dict)}
         raw = {s: {k: v for k, v in t.items() if v is not None} for s, t in raw.items()}
-        if isinstance(raw.get("plant", {}).get("model"), str):
-            raw["plant"]["model"] = str(raw["plant"]["model"])
         config = parse_config(raw)
     offset = rec.offset_angle_rad
     return ReplayRun(
