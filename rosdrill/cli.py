@@ -151,6 +151,24 @@ def _apply_sensor(record: Any, sensor: tuple[str, float], seed: int) -> None:
     record.angle_true_rad = None
 
 
+def _quantise_edges(record: Any, resolution_s: float | None) -> None:
+    """Edge times as a capture timer of ``resolution_s`` latches them: at the first tick
+    at or after the edge (an edge never moves before the sample that reads it). A tick
+    that reaches the next sample lands on that sample's time exactly."""
+    if resolution_s is None or record.edges is None or not len(record.edges):
+        return
+    import numpy as np
+
+    t = record.edges.time_s
+    grid = record.time_s
+    period = float(grid[1] - grid[0])
+    k = np.clip(np.searchsorted(grid, t, side="left") - 1, 0, len(grid) - 1)
+    after = grid[k] + np.ceil((t - grid[k]) / resolution_s - 1e-9) * resolution_s
+    nxt = np.minimum(k + 1, len(grid) - 1)
+    record.edges.time_s = np.where(after >= grid[k] + period - 1e-12, grid[nxt], after)
+    record.metadata["edge_resolution_s"] = resolution_s
+
+
 def cmd_simulate(args: argparse.Namespace) -> int:
     from rosdrill.config import ExperimentConfig, load_config
     from rosdrill.experiment import Experiment
@@ -203,6 +221,7 @@ def cmd_simulate(args: argparse.Namespace) -> int:
         summary["startup_s"] = startup
         summary["simulated_s"] = float(record.time_s[-1] + record.sample_period_s)
         _apply_sensor(record, args.sensor, experiment.seed)
+        _quantise_edges(record, args.edge_resolution_s)
         extra = {}
         if args.summary_json:  # written with the run files, all or nothing
             extra[Path(args.summary_json)] = (json.dumps(summary, indent=2) + "\n", "--summary-json")
@@ -655,6 +674,12 @@ def build_parser() -> argparse.ArgumentParser:
         help="what the run file holds of the angle: angle_true_rad (truth, the default), a bench "
         "sensor's angle_ref_rad with white noise of NOISE_RAD (no truth: a bench run to calibrate), or "
         "none (the encoder only)",
+    )
+    sim.add_argument(
+        "--edge-resolution-s",
+        type=_positive_float("--edge-resolution-s"),
+        metavar="S",
+        help="edge times latched by a capture timer of this resolution (default: exact)",
     )
     sim.set_defaults(func=cmd_simulate)
 

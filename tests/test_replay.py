@@ -386,3 +386,21 @@ def test_simulate_writes_bench_like_runs(tmp_path: Path) -> None:
     assert abs(float(np.mean(noise))) < 5 * 5e-6 / math.sqrt(len(noise))
     bad = rosdrill("simulate", "--out", "x", "--sensor", "bench:-1", cwd=tmp_path)
     assert bad.returncode == 2 and "--sensor" in bad.stderr and not (tmp_path / "x").exists()
+
+
+def test_simulate_quantises_edges_to_a_capture_timer(tmp_path: Path) -> None:
+    """--edge-resolution-s: each edge at the first tick at or after it (never before the
+    sample that reads it: the run still loads, its edges agreeing with its counts)."""
+    for name, extra in (("exact", []), ("timer", ["--edge-resolution-s", "1e-6"])):
+        res = rosdrill("simulate", "--out", name, "--rerun", "none", *extra, cwd=tmp_path)
+        assert res.returncode == 0, res.stderr
+    exact = load_run(tmp_path / "exact" / "run.csv").edges
+    timer = load_run(tmp_path / "timer" / "run.csv").edges
+    assert exact is not None and timer is not None and len(exact) == len(timer) > 100
+    lag = timer.time_s - exact.time_s
+    assert np.all(lag >= -1e-12) and np.all(lag <= 1e-6 + 1e-12)
+    ticks = timer.time_s / 1e-6
+    assert np.max(np.abs(ticks - np.round(ticks))) < 1e-6
+    np.testing.assert_array_equal(timer.counts_after, exact.counts_after)
+    bad = rosdrill("simulate", "--out", "x", "--edge-resolution-s", "0", cwd=tmp_path)
+    assert bad.returncode == 2 and "--edge-resolution-s" in bad.stderr and not (tmp_path / "x").exists()
