@@ -43,9 +43,16 @@ def simulated(tmp_path_factory: pytest.TempPathFactory) -> Path:
 
 def test_replaying_a_simulated_run_through_its_own_model_reproduces_it(simulated: Path) -> None:
     """The issue's test: position error <= 1e-4 %, identical counts, through the CLI."""
-    res = rosdrill("replay", str(simulated), "--json", "rep.json", cwd=simulated.parent)
+    res = rosdrill(
+        "replay", str(simulated), "--json", "rep.json", "--rerun", "save:rep.rrd", cwd=simulated.parent
+    )
     assert res.returncode == 0, res.stderr
     rep = json.loads((simulated.parent / "rep.json").read_text())
+    from rerun.chunk import RrdReader
+
+    entities = {str(c.entity_path) for c in RrdReader(simulated.parent / "rep.rrd").stream()}
+    for side in ("measured", "simulated"):  # side by side
+        assert {f"/position/{side}", f"/counts/{side}", f"/command/{side}"} <= entities
     assert rep["mode"] == "closed-loop"
     assert rep["position_error_pct"] <= 1e-4
     assert rep["counts_agreement"] == 1.0
