@@ -187,24 +187,29 @@ def _shooting_errors(run: ReplayRun, model: SimModel, bounds: list[tuple[int, in
 
 
 def sim_errors(
-    result: CalibrationResult, model: SimModel, validate: str | None, closed_loop: bool = True
+    result: CalibrationResult,
+    model: SimModel,
+    validate: str | None,
+    closed_loop: bool = True,
+    parts: tuple[str, ...] = ("held_out", "estimation"),
 ) -> dict[str, dict[str, Any] | None]:
-    """Shooting errors on the held-out data and on the estimation data, and closed-loop
-    errors on the estimation run (and the validation run) where the run declares its
-    controller."""
+    """Shooting errors on the held-out data and on the estimation data (``parts``), and
+    closed-loop errors on the estimation run (and the validation run) where the run
+    declares its controller."""
     out: dict[str, dict[str, Any] | None] = {}
     run = _replay_run(result, result.run)
     n = len(run.time_s)
+    data: dict[str, tuple[ReplayRun, NDArray[np.bool_] | None]]
     if validate is None:
         est_mask, held_mask = _full_rate_masks(result, n)
         w = _window_samples(run, est_mask)
-        out["held_out"] = _shooting_errors(run, model, window_bounds(n, w, held_mask))
-        out["estimation"] = _shooting_errors(run, model, window_bounds(n, w, est_mask))
+        data = {"held_out": (run, held_mask), "estimation": (run, est_mask)}
     else:
-        vrun = _replay_run(result, validate)
         w = _window_samples(run, None)
-        out["held_out"] = _shooting_errors(vrun, model, window_bounds(len(vrun.time_s), w))
-        out["estimation"] = _shooting_errors(run, model, window_bounds(n, w))
+        data = {"held_out": (_replay_run(result, validate), None), "estimation": (run, None)}
+    for part in parts:
+        r, mask = data[part]
+        out[part] = _shooting_errors(r, model, window_bounds(len(r.time_s), w, mask))
     out["window_s"] = {"window_s": w * run.dt}
     if closed_loop:
         out.update(closed_loop_errors(result, model, validate))
@@ -500,7 +505,11 @@ def close_loop(result: CalibrationResult, do_refine: bool = True) -> None:
     except InputError as exc:
         before = {}
         notes.append(f"the nominal fit is not simulated: {exc.allowed} (got {exc.got})")
-    idim = simulation_model(result, result.parameters, structure, "the calibrated IDIM fit")
+    try:
+        idim = simulation_model(result, result.parameters, structure, "the calibrated IDIM fit")
+    except InputError as exc:  # not a model MuJoCo simulates: reported, not simulated
+        result.sim_notes = [*notes, f"the calibrated fit is not simulated: {exc.allowed} (got {exc.got})"]
+        return
     after = sim_errors(result, idim, result.validate, closed_loop=False)
     loop_idim = closed_loop_errors(result, idim, result.validate)
     after.update(loop_idim)
@@ -509,9 +518,12 @@ def close_loop(result: CalibrationResult, do_refine: bool = True) -> None:
     if do_refine:
         refined, info = refine(result, idim)
         if info.after:
-            refined_errors = sim_errors(result, refined, result.validate, closed_loop=False)
+            refined_errors = sim_errors(
+                result, refined, result.validate, closed_loop=False, parts=("held_out",)
+            )
             held_idim, held_ref = _position(after.get("held_out")), _position(refined_errors.get("held_out"))
-            loop_ref = closed_loop_errors(result, refined, result.validate)
+            # the closed loop only where the shooting error falls (else it is not kept anyway)
+            loop_ref = closed_loop_errors(result, refined, result.validate) if held_ref < held_idim else {}
             # the closed loop must not get worse either (where the run declares its
             # controller): a structure that lacks an effect can buy a lower shooting
             # error with parameters far off (seen on the second held-out family)
@@ -535,6 +547,7 @@ def close_loop(result: CalibrationResult, do_refine: bool = True) -> None:
                 f"(refined): {verdict}"
             )
             if info.kept:
+                refined_errors.update(sim_errors(result, refined, result.validate, False, ("estimation",)))
                 after = {**refined_errors, **loop_ref}
                 result.parameters = reported_parameters(result, refined)
                 chosen = refined
