@@ -31,7 +31,6 @@ from rosdrill.identify.replay import WINDOW_S, ReplayRun, SimModel, load_replay_
 from rosdrill.identify.shooting import shoot, window_bounds
 from rosdrill.identify.simmodel import EFFECT_PARAMETERS, block_parameters, coulomb_base
 from rosdrill.io.errors import InputError
-from rosdrill.sim.plant import DEFAULT_MODEL_PATH, asset_path
 
 if TYPE_CHECKING:
     from rosdrill.identify.calibration import CalibrationResult
@@ -51,9 +50,12 @@ FIXED = {"cogging_period", "disturbance_frequency", "start_s", "end_s"}
 
 
 def _asset_spec(joint: str, torque_per_volt: float) -> mujoco.MjSpec:
-    path = DEFAULT_MODEL_PATH if joint == "hinge" else asset_path("emps/emps.xml")
-    spec = mujoco.MjSpec.from_file(str(path))
-    for a in list(spec.actuators):  # the asset's own offset: the fitted model has its own
+    """The asset for the joint, without its own offset (the fitted model has its own:
+    simulated as a block), with the run's drive gain."""
+    from rosdrill.identify.mjcf import _asset
+
+    spec = _asset(joint)
+    for a in list(spec.actuators):
         if a.name in ("torque_bias", "force_offset"):
             spec.delete(a)
     spec.actuator("amplifier").gear[0] = torque_per_volt
