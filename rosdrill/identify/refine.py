@@ -9,7 +9,8 @@ parameters of the chosen structure by the multiple-shooting error on the estimat
 windows (output error), from the IDIM fit, with `scipy.optimize.least_squares`. Its
 Jacobian comes from one batched simulation: the p perturbed models are the p drills
 of one MuJoCo model (`rosdrill.identify.shooting.shoot`). The refined parameters are
-kept only where they lower the shooting error on the held-out windows.
+kept only where they lower the shooting error on the held-out windows and do not
+raise the closed-loop position error (where the run declares its controller).
 """
 
 from __future__ import annotations
