@@ -169,7 +169,7 @@ def _window_samples(run: ReplayRun, keep: NDArray[np.bool_] | None) -> int:
 
 
 def _shooting_errors(run: ReplayRun, model: SimModel, bounds: list[tuple[int, int]]) -> dict[str, Any]:
-    from rosdrill.identify.replay import _encoder
+    from rosdrill.identify.replay import run_encoder
 
     assert run.position is not None
     q = shoot(model.spec, run.position, run.command_V, run.dt, bounds, model.overrides, model.effects)[:, 0]
@@ -181,7 +181,7 @@ def _shooting_errors(run: ReplayRun, model: SimModel, bounds: list[tuple[int, in
         start += b - a
     counts = sim_counts = None
     if run.joint == "hinge" and run.counts is not None and run.counts_per_rev is not None:
-        enc = _encoder(run, model)
+        enc = run_encoder(run, model)
         counts = run.counts[sel]
         sim_counts = np.concatenate([enc.count_sequence(q[a:b], int(run.counts[a])) for a, b in bounds])
     return simulation_errors(

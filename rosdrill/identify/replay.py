@@ -59,6 +59,7 @@ __all__ = [
     "model_from_config",
     "model_from_run",
     "replay",
+    "run_encoder",
     "simulation_errors",
 ]
 
@@ -350,7 +351,9 @@ def simulation_errors(
 
 
 # -- the two modes -------------------------------------------------------------------------
-def _encoder(run: ReplayRun, model: SimModel) -> Encoder:
+def run_encoder(run: ReplayRun, model: SimModel) -> Encoder:
+    """The run's encoder with the model's offset angle (else the sidecar's, else fitted
+    from the counts against the position) and the model's hysteresis."""
     assert run.counts_per_rev is not None
     delta = 2 * math.pi / run.counts_per_rev
     a = model.offset_angle_rad if model.offset_angle_rad is not None else run.offset_angle_rad
@@ -381,7 +384,7 @@ def _closed_loop(run: ReplayRun, model: SimModel, controller: tuple[str, dict[st
         counts_sim = None
         edges_sim = None
     else:
-        encoder = _encoder(run, model)
+        encoder = run_encoder(run, model)
         rec = run_closed_loop(
             plant,
             encoder,
@@ -467,7 +470,7 @@ def _shooting(run: ReplayRun, model: SimModel, window_s: float) -> ReplayResult:
     q = shoot(model.spec, run.position, run.command_V, dt, bounds, model.overrides, model.effects)[:, 0]
     counts_sim = None
     if run.counts is not None and run.counts_per_rev is not None and run.joint == "hinge":
-        enc = _encoder(run, model)
+        enc = run_encoder(run, model)
         counts_sim = np.empty(n, dtype=np.int64)
         for a, b in bounds:
             counts_sim[a:b] = enc.count_sequence(q[a:b], int(run.counts[a]))
