@@ -151,24 +151,6 @@ def _apply_sensor(record: Any, sensor: tuple[str, float], seed: int) -> None:
     record.angle_true_rad = None
 
 
-def _quantise_edges(record: Any, resolution_s: float | None) -> None:
-    """Edge times as a capture timer of ``resolution_s`` latches them: at the first tick
-    at or after the edge (an edge never moves before the sample that reads it). A tick
-    that reaches the next sample lands on that sample's time exactly."""
-    if resolution_s is None or record.edges is None or not len(record.edges):
-        return
-    import numpy as np
-
-    t = record.edges.time_s
-    grid = record.time_s
-    period = float(grid[1] - grid[0])
-    k = np.clip(np.searchsorted(grid, t, side="left") - 1, 0, len(grid) - 1)
-    after = grid[k] + np.ceil((t - grid[k]) / resolution_s - 1e-9) * resolution_s
-    nxt = np.minimum(k + 1, len(grid) - 1)
-    record.edges.time_s = np.where(after >= grid[k] + period - 1e-12, grid[nxt], after)
-    record.metadata["edge_resolution_s"] = resolution_s
-
-
 def cmd_simulate(args: argparse.Namespace) -> int:
     from rosdrill.config import ExperimentConfig, load_config
     from rosdrill.experiment import Experiment
@@ -221,7 +203,9 @@ def cmd_simulate(args: argparse.Namespace) -> int:
         summary["startup_s"] = startup
         summary["simulated_s"] = float(record.time_s[-1] + record.sample_period_s)
         _apply_sensor(record, args.sensor, experiment.seed)
-        _quantise_edges(record, args.edge_resolution_s)
+        from rosdrill.io.record import quantise_edges
+
+        quantise_edges(record, args.edge_resolution_s)
         extra = {}
         if args.summary_json:  # written with the run files, all or nothing
             extra[Path(args.summary_json)] = (json.dumps(summary, indent=2) + "\n", "--summary-json")

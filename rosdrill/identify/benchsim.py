@@ -32,7 +32,7 @@ from rosdrill.identify.bench import DELTA, _second_mode_spec
 from rosdrill.identify.library import EFFECTS
 from rosdrill.identify.simmodel import effect_hook
 from rosdrill.io.errors import InputError
-from rosdrill.io.record import RunRecord
+from rosdrill.io.record import RunRecord, quantise_edges
 from rosdrill.sim.blocks import EffectHook
 from rosdrill.sim.control import make_controller
 from rosdrill.sim.encoder import Encoder
@@ -77,10 +77,21 @@ class BenchCase:
     duration_s: float = 2.0
     #: a clip level given as a share of the clean run's peak command (resolved at run time)
     saturation_share: float | None = None
+    #: the reference sensor: "bench" (angle_ref_rad with noise_rad) or "none" (an
+    #: encoder-only run, the Ros-Drill's case: issue 14)
+    sensor: str = "bench"
+    #: a capture timer's resolution (s): the run holds edge events latched on it; None: no edges
+    edge_resolution_s: float | None = None
 
     def as_dict(self) -> dict[str, Any]:
         out = asdict(self)
         out["windows_s"] = {k: list(v) for k, v in self.windows_s.items()}
+        # the sensor fields at their defaults are left out: the families frozen before
+        # they existed stay byte for byte what they were
+        if out["sensor"] == "bench":
+            del out["sensor"]
+        if out["edge_resolution_s"] is None:
+            del out["edge_resolution_s"]
         return out
 
     @classmethod
@@ -188,7 +199,7 @@ def _simulate(case: BenchCase, hidden: dict[str, dict[str, float]]) -> RunRecord
         _controller(case),
         make_reference(case.trajectory),
         duration_s=case.duration_s,
-        capture_edges=False,
+        capture_edges=case.edge_resolution_s is not None,
         hook=_hook(case, hidden),
         description=f"simulated bench run {case.name} (rosdrill.identify.benchsim)",
     )
@@ -209,11 +220,14 @@ def run_case(case: BenchCase, *, truth: bool = False) -> RunRecord:
         hidden["command_saturation"] = {
             "saturation": case.saturation_share * float(np.max(np.abs(clean.command_V)))
         }
+    if case.sensor not in ("bench", "none"):
+        raise InputError("case.sensor", "bench or none", case.sensor)
     rec = _simulate(case, hidden)
     rng = np.random.default_rng(case.seed)
     assert rec.angle_true_rad is not None
     noise = rng.normal(0.0, case.noise_rad, len(rec.time_s)) if case.noise_rad > 0 else 0.0
-    rec.angle_ref_rad = rec.angle_true_rad + noise
+    rec.angle_ref_rad = rec.angle_true_rad + noise if case.sensor == "bench" else None
+    quantise_edges(rec, case.edge_resolution_s)
     if not truth:
         rec.angle_true_rad = None
     rec.model = {

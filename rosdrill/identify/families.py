@@ -24,7 +24,16 @@ from rosdrill.identify.bench import DELTA
 from rosdrill.identify.benchsim import CONTROLLERS, NOMINAL_INERTIA, OUTSIDE, BenchCase
 from rosdrill.identify.library import EFFECTS, NOMINAL
 
-__all__ = ["COMPOSITION", "FAMILY_DIR", "LIBRARY_EFFECTS", "draw_family", "load_family", "save_family"]
+__all__ = [
+    "COMPOSITION",
+    "ENCODER_COMPOSITION",
+    "FAMILY_DIR",
+    "LIBRARY_EFFECTS",
+    "draw_encoder_family",
+    "draw_family",
+    "load_family",
+    "save_family",
+]
 
 FAMILY_DIR = Path(__file__).resolve().parents[2] / "tests" / "families"
 #: every library effect beyond the nominal model, in the library's order
@@ -189,6 +198,21 @@ def draw_family(seed: int, composition: dict[str, int] | None = None) -> list[Be
         kind = str(kinds[k])
         cases.append(_case(name, rng, seed * 1000 + k, kind, effects, outside, windowed))
     return cases
+
+
+#: the encoder-only families (issue 14): no reference sensor, edges latched at 1 us;
+#: clean runs, two runs per library effect (one of them windowed), one per outside effect
+ENCODER_COMPOSITION = {"clean": 8, "per_effect": 2, "two": 0, "per_outside": 1}
+ENCODER_EDGE_RESOLUTION_S = 1e-6
+
+
+def draw_encoder_family(seed: int, composition: dict[str, int] | None = None) -> list[BenchCase]:
+    """An encoder-only family: `draw_family`'s cases without a reference sensor, with
+    edge events latched at `ENCODER_EDGE_RESOLUTION_S`."""
+    from dataclasses import replace
+
+    cases = draw_family(seed, dict(ENCODER_COMPOSITION, **(composition or {})))
+    return [replace(c, sensor="none", edge_resolution_s=ENCODER_EDGE_RESOLUTION_S) for c in cases]
 
 
 def save_family(cases: list[BenchCase], path: Path) -> None:

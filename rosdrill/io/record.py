@@ -38,7 +38,7 @@ from numpy.typing import NDArray
 
 from rosdrill.io.errors import InputError
 
-__all__ = ["FORMAT", "NO_EDGES", "EdgeEvents", "RunRecord", "load_run", "write_files_atomically"]
+__all__ = ["FORMAT", "NO_EDGES", "EdgeEvents", "RunRecord", "load_run", "quantise_edges", "write_files_atomically"]
 
 FORMAT = "rosdrill-run/1"
 REQUIRED_COLUMNS = ("time_s", "command_V", "encoder_counts")
@@ -476,6 +476,22 @@ def check_edges_against_counts(record: RunRecord, name: str) -> None:
             f"{bad.size} samples disagree, the first at time_s {record.time_s[j]:.9g} "
             f"(counts {int(record.encoder_counts[j])}, edges give {int(expected[j])})",
         )
+
+
+def quantise_edges(record: RunRecord, resolution_s: float | None) -> None:
+    """Edge times as a capture timer of ``resolution_s`` latches them: at the first tick
+    at or after the edge (an edge never moves before the sample that reads it). A tick
+    that reaches the next sample lands on that sample's time exactly."""
+    if resolution_s is None or record.edges is None or not len(record.edges):
+        return
+    t = record.edges.time_s
+    grid = record.time_s
+    period = float(grid[1] - grid[0])
+    k = np.clip(np.searchsorted(grid, t, side="left") - 1, 0, len(grid) - 1)
+    after = grid[k] + np.ceil((t - grid[k]) / resolution_s - 1e-9) * resolution_s
+    nxt = np.minimum(k + 1, len(grid) - 1)
+    record.edges.time_s = np.where(after >= grid[k] + period - 1e-12, grid[nxt], after)
+    record.metadata["edge_resolution_s"] = resolution_s
 
 
 def load_run(path: str | Path, *, check_steps: bool = True) -> RunRecord:
