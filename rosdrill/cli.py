@@ -195,10 +195,14 @@ def cmd_simulate(args: argparse.Namespace) -> int:
     wall = time.perf_counter() - wall0
     startup = wall0 - start0
     try:
-        described = experiment.describe(record)  # once, for the judge and the recording
-        summary = experiment.summary(record, described)  # judged before anything is written
-        if sink is not None:
-            sink.log_cycles(described.cycles, desired_a12_rad=2 * math.radians(config.amplitude_deg))
+        sine = config.reference_kind == "sine"  # the per-cycle judge is the operating sine's
+        if sine:
+            described = experiment.describe(record)  # once, for the judge and the recording
+            summary = experiment.summary(record, described)  # judged before anything is written
+            if sink is not None:
+                sink.log_cycles(described.cycles, desired_a12_rad=2 * math.radians(config.amplitude_deg))
+        else:
+            summary = experiment.basic_summary(record)
         summary["wall_time_s"] = wall
         summary["startup_s"] = startup
         summary["simulated_s"] = float(record.time_s[-1] + record.sample_period_s)
@@ -226,28 +230,38 @@ def cmd_simulate(args: argparse.Namespace) -> int:
         f"  offset angle a   = {summary['offset_angle_deg']:.5f} deg "
         f"({summary['offset_angle_over_resolution']:.3f} resolution)"
     )
-    print(
-        f"  A_enc            = {summary['a_enc_counts']} counts "
-        f"(reading {summary['counts_range'][0]:+d} .. {summary['counts_range'][1]:+d}), last "
-        f"{summary['cycles']} cycles, "
-        f"symmetric in {100 * summary['symmetric_fraction']:.0f} %"
-    )
-    print(
-        f"  stroke A12       = {summary['a12_deg']:.4f} deg, mean per cycle (desired "
-        f"{summary['desired_a12_deg']:.4f})"
-    )
-    lo, hi = summary["bias_range_deg"]
-    print(
-        f"  bias A12-b       = {summary['bias_deg']:+.4f} deg, mean per cycle, range {lo:+.4f} .. {hi:+.4f} "
-        f"(ideal (Δ-2a)/2 = {summary['ideal_bias_deg']:+.4f})"
-    )
-    print(f"  command peak     = {summary['command_peak_V']:.2f} V")
-    if summary["a_enc_counts"] == 0:
+    if not sine:
+        lo, hi = summary["counts_range"]
         print(
-            "rosdrill simulate: warning: the encoder reading never changed in the judged cycles "
-            "(A_enc 0): the stroke is below one resolution step, so the run says nothing about it",
-            file=sys.stderr,
+            f"  reference        = {config.reference_kind} (no per-cycle judge: it is the operating sine's)"
         )
+        print(
+            f"  reading          = {lo:+d} .. {hi:+d} counts; command peak {summary['command_peak_V']:.2f} V"
+        )
+    else:
+        print(
+            f"  A_enc            = {summary['a_enc_counts']} counts "
+            f"(reading {summary['counts_range'][0]:+d} .. {summary['counts_range'][1]:+d}), last "
+            f"{summary['cycles']} cycles, "
+            f"symmetric in {100 * summary['symmetric_fraction']:.0f} %"
+        )
+        print(
+            f"  stroke A12       = {summary['a12_deg']:.4f} deg, mean per cycle (desired "
+            f"{summary['desired_a12_deg']:.4f})"
+        )
+        lo, hi = summary["bias_range_deg"]
+        print(
+            f"  bias A12-b       = {summary['bias_deg']:+.4f} deg, mean per cycle, "
+            f"range {lo:+.4f} .. {hi:+.4f} "
+            f"(ideal (Δ-2a)/2 = {summary['ideal_bias_deg']:+.4f})"
+        )
+        print(f"  command peak     = {summary['command_peak_V']:.2f} V")
+        if summary["a_enc_counts"] == 0:
+            print(
+                "rosdrill simulate: warning: the encoder reading never changed in the judged cycles "
+                "(A_enc 0): the stroke is below one resolution step, so the run says nothing about it",
+                file=sys.stderr,
+            )
     warnings = record.metadata.get("mujoco_warnings") or {}
     if warnings:
         print(f"  MuJoCo warnings: {warnings}")
@@ -486,6 +500,9 @@ def cmd_calibrate(args: argparse.Namespace) -> int:
     parent = out.resolve().parent
     if not parent.is_dir() or not os.access(parent, os.W_OK):
         raise InputError("--report", "a directory in a writable place", str(out))
+    from rosdrill.identify.encoder_calibration import parse_fixed
+
+    fixed = parse_fixed(args.fix)
     t0 = time.perf_counter()
     result = calibrate(
         args.run,
@@ -493,6 +510,7 @@ def cmd_calibrate(args: argparse.Namespace) -> int:
         nominal=nominal,
         simulate=not args.no_simulate,
         refine=not args.no_refine,
+        fixed=fixed or None,
     )
     wall = time.perf_counter() - t0
     write_report(result, out)  # every file made first; out created only then
@@ -523,10 +541,139 @@ def cmd_calibrate(args: argparse.Namespace) -> int:
     )
     for note in report["look_alike"]:
         print(f"  note: {note}")
-    _print_simulation(report)
+    if report.get("encoder_only") is not None:
+        _print_encoder_only(report)
+    else:
+        _print_simulation(report)
     toml = f", {out / 'calibrated.toml'}" if report.get("sim_effects") is not None else ""
     print(f"  wrote {out / 'report.md'}, {out / 'report.json'}, {out / 'calibrated.xml'}{toml}")
     return 0
+
+
+def cmd_excite(args: argparse.Namespace) -> int:
+    import numpy as np
+
+    from rosdrill.config import ExperimentConfig, load_config
+    from rosdrill.identify.excite import design
+    from rosdrill.io.record import write_files_atomically
+    from rosdrill.sim.plant import MujocoPlant
+
+    _check_out_file(args.out, "--out")
+    _check_out_file(args.toml, "--toml")
+    if args.toml is not None and Path(args.toml).resolve() == Path(args.out).resolve():
+        raise InputError("--toml", "a path other than --out", args.toml)
+    config = load_config(args.config) if args.config else ExperimentConfig()
+    plant = MujocoPlant(config.model, overrides=config.plant_overrides or None)
+    try:
+        par = plant.parameters
+    finally:
+        plant.close()
+    exc = design(
+        par.inertia_kg_m2,
+        par.viscous_Nm_s_per_rad,
+        par.coulomb_Nm,
+        par.torque_per_volt_Nm_per_V,
+        counts_per_rev=config.counts_per_rev,
+        max_volts=args.max_volts,
+        stroke_rad=math.radians(args.stroke_deg),
+        f_min_hz=args.f_min,
+        f_max_hz=args.f_max,
+        lines=args.lines,
+        duration_s=args.duration_s,
+        sample_rate_hz=config.control_rate_hz,
+        draws=args.draws,
+        seed=args.seed,
+    )
+    t, q, qd, qdd = exc.trajectory()
+    u = (par.inertia_kg_m2 * qdd + par.viscous_Nm_s_per_rad * qd + par.coulomb_Nm * np.sign(qd)) / (
+        par.torque_per_volt_Nm_per_V
+    )
+    import io
+
+    buf = io.StringIO()
+    buf.write("time_s,reference_rad,reference_speed_rad_s,nominal_command_V\n")
+    np.savetxt(buf, np.column_stack([t, q, qd, u]), delimiter=",", fmt="%.10g")
+    files: dict[Path, str] = {Path(args.out): buf.getvalue()}
+    fields = {Path(args.out): "--out"}
+    if args.toml:
+        files[Path(args.toml)] = exc.toml()
+        fields[Path(args.toml)] = "--toml"
+    write_files_atomically(files, fields=fields)
+    info = exc.public()
+    print(
+        f"rosdrill excite: a {len(exc.components)}-line multisine, {args.f_min:g}-{args.f_max:g} Hz, "
+        f"{exc.duration_s:g} s (best of {exc.draws} phase draws, seed {args.seed})"
+    )
+    print(
+        f"  condition number {exc.condition:.3g} of the scaled regressor (inertia, viscous, Coulomb, bias, "
+        f"stiffness, asymmetric viscous, Stribeck); a single 500 Hz sine: {exc.single_sine_condition:.3g}"
+    )
+    print(
+        f"  nominal command peak {exc.peak_command_V:.2f} V (limit {args.max_volts:g}), stroke "
+        f"{info['stroke_deg']:.3f} deg = {info['stroke_counts']:.1f} counts, "
+        f"peak speed {exc.peak_speed_rad_s:.2f} rad/s"
+    )
+    for note in exc.notes:
+        print(f"  note: {note}")
+    print("  wrote " + ", ".join(str(p) for p in files))
+    return 0
+
+
+def _print_encoder_only(report: dict[str, Any]) -> None:
+    e = report["encoder_only"]
+
+    def terms(x: dict[str, Any]) -> str:
+        t = x.get("edge_time_error_rms_s")
+        parts = [f"edge residual {x['edge_residual_rms_counts']:.4g} counts rms"]
+        if t is not None:
+            parts.append(
+                f"edge time {1e6 * t:.3g} us rms ({x['edges_missed']} of "
+                f"{x['edges_matched'] + x['edges_missed']} edges unmatched)"
+            )
+        if x.get("counts_agreement") is not None:
+            parts.append(f"counts agree {100 * x['counts_agreement']:.2f} %")
+        return ", ".join(parts)
+
+    print(
+        f"  encoder-only: {e['target_count']} edge instants from the {e['targets']} "
+        f"(timing within {1e6 * e['timing_resolution_s']:.3g} us); IDIM on the reconstruction proposed "
+        f"{', '.join(e['proposed_by_idim']) or 'nothing'}"
+    )
+    for step in e["steps"][1:]:
+        print(
+            f"    {step['action']:8s} {step['effect']:<22} held-out edge residual "
+            f"{step['held_out_rms_counts_before']:.4g} -> {step['held_out_rms_counts']:.4g} counts"
+        )
+    print(f"    before (nominal): {terms(e['before'])}")
+    print(f"    after:            {terms(e['after'])}")
+    p = report["parameters"]
+    print(
+        f"    offset angle a = {p['offset_angle_rad']:.6g} rad "
+        f"({p['offset_angle_rad'] / (2 * math.pi / 4000):.4f} of a count at 4000 counts/rev)"
+        if "offset_angle_rad" in p
+        else "    offset angle: not fitted"
+    )
+    ident = e["identifiability"]
+    if ident.get("undetermined"):
+        for u in ident["undetermined"]:
+            print(
+                f"    not determined by this run: {u['combination']} (95 % half-width "
+                f"{100 * u['relative_half_width']:.3g} %); separate with {u['separate_with']}"
+            )
+    else:
+        print(f"    every fitted parameter determined (condition number {ident['condition']:.3g})")
+    cl = report.get("sim_error_closed_loop") or {}
+    if cl.get("before") is not None:
+
+        def line(x: dict[str, Any]) -> str:
+            out = f"counts agree {100 * x['counts_agreement']:.2f} %"
+            if x.get("edge_time_error_rms_s") is not None:
+                out += f", edge time {1e6 * x['edge_time_error_rms_s']:.3g} us rms"
+            return out
+
+        print(
+            f"  closed loop with the run's controller: before {line(cl['before'])}; after {line(cl['after'])}"
+        )
 
 
 def _print_simulation(report: dict[str, Any]) -> None:
@@ -723,7 +870,10 @@ def build_parser() -> argparse.ArgumentParser:
 
     cal = sub.add_parser("calibrate", help="fit the model to a measured run, trace the residual, add effects")
     cal.add_argument(
-        "run", metavar="RUN", help="a run file (NAME.csv with angle_ref_rad) or an EMPS .mat file"
+        "run",
+        metavar="RUN",
+        help="a run file (NAME.csv; with angle_ref_rad, or encoder-only: command_V, encoder_counts and "
+        "optionally NAME.edges.csv) or an EMPS .mat file",
     )
     cal.add_argument(
         "--validate", metavar="OTHER", help="held-out run (default: 30 %% of RUN in interleaved blocks)"
@@ -744,7 +894,33 @@ def build_parser() -> argparse.ArgumentParser:
     cal.add_argument(
         "--no-refine", action="store_true", help="report the simulation error, but keep the IDIM values"
     )
+    cal.add_argument(
+        "--fix",
+        action="append",
+        default=[],
+        metavar="NAME=VALUE",
+        help="an encoder-only run: hold a known parameter (SI): inertia_kg_m2, viscous_Nm_s_per_rad, "
+        "coulomb_Nm, offset_angle, or EFFECT.KEY (e.g. torsional_stiffness.stiffness); repeatable",
+    )
     cal.set_defaults(func=cmd_calibrate)
+
+    ex = sub.add_parser("excite", help="design an identification trajectory (a multisine) for the drill")
+    ex.add_argument(
+        "--out", required=True, metavar="TRAJ.csv", help="the trajectory (time_s, reference_rad, ...)"
+    )
+    ex.add_argument("--toml", metavar="OUT.toml", help="also write the [reference] section that runs it")
+    ex.add_argument("--config", metavar="FILE.toml", help="the drill's nominal model (default: the asset)")
+    ex.add_argument("--max-volts", type=float, default=10.0, help="command limit, in (0, 10] V (default 10)")
+    ex.add_argument(
+        "--stroke-deg", type=float, default=2.0, help="peak-to-peak stroke limit, deg (default 2)"
+    )
+    ex.add_argument("--f-min", type=float, default=20.0, help="lowest line, Hz (default 20)")
+    ex.add_argument("--f-max", type=float, default=600.0, help="highest line, Hz (default 600)")
+    ex.add_argument("--lines", type=int, default=8, help="number of lines, 2..64 (default 8)")
+    ex.add_argument("--duration-s", type=float, default=2.0, help="length, s (default 2)")
+    ex.add_argument("--draws", type=_positive_int("--draws"), default=64, help="phase draws (default 64)")
+    ex.add_argument("--seed", type=int, default=0, help="the phase draws' seed (default 0)")
+    ex.set_defaults(func=cmd_excite)
 
     rp = sub.add_parser("replay", help="simulate a run through a model and report the simulation error")
     rp.add_argument(

@@ -7,8 +7,17 @@ Every key, its unit and default (the Ros-Drill case)::
     description = "..."
 
     [reference]
-    amplitude_deg = 0.2           # A_d, >= 0
-    frequency_hz = 500.0          # f_d, > 0
+    kind = "sine"                 # sine, multisine, chirp or step-hold
+    amplitude_deg = 0.2           # A_d, >= 0 (sine, chirp)
+    frequency_hz = 500.0          # f_d, > 0 (sine; the nominal frequency the judge uses)
+    components = [[0.2, 500.0], [0.05, 170.0]]   # multisine: [amplitude_deg, frequency_hz] lines
+    phases_deg = [0.0, 90.0]      # multisine: one phase per line (optional)
+    fade_s = 0.01                 # multisine: raised-cosine fade-in (optional)
+    start_hz = 10.0               # chirp: log sweep start_hz -> end_hz over loop.duration_s
+    end_hz = 600.0
+    levels_deg = [0.0, 0.5, -0.5] # step-hold: held levels, each hold_s long
+    hold_s = 0.05
+    ramp_s = 0.002                # step-hold: raised-cosine ramp of each step (optional)
 
     [encoder]
     counts_per_rev = 4000         # > 0 (resolution 360/counts_per_rev deg)
@@ -71,11 +80,42 @@ class ExperimentConfig:
     controller_params: dict[str, Any] = field(default_factory=dict)
     #: effect -> block parameters (SI), simulated beside the MJCF (`rosdrill.identify.simmodel`)
     effects: dict[str, dict[str, float]] = field(default_factory=dict)
+    #: the reference's kind and its keys as given (degrees at this edge; `reference` builds it)
+    reference_kind: str = "sine"
+    reference_params: dict[str, Any] = field(default_factory=dict)
+
+    def reference(self) -> Any:
+        """The set-point this configuration describes (SI: radians inside)."""
+        from rosdrill.sim.reference import (
+            ChirpReference,
+            MultisineReference,
+            SinusoidReference,
+            StepHoldReference,
+        )
+
+        p, rad = self.reference_params, math.radians
+        if self.reference_kind == "multisine":
+            comps = tuple((rad(float(a)), float(f)) for a, f in p["components"])
+            phases = tuple(rad(float(x)) for x in p.get("phases_deg", ()))
+            return MultisineReference(comps, 0, phases, float(p.get("fade_s", 0.0)))
+        if self.reference_kind == "chirp":
+            return ChirpReference(
+                rad(self.amplitude_deg), float(p["start_hz"]), float(p["end_hz"]), self.duration_s
+            )
+        if self.reference_kind == "step-hold":
+            levels = tuple(rad(float(x)) for x in p["levels_deg"])
+            return StepHoldReference(levels, float(p["hold_s"]), float(p.get("ramp_s", 0.0)))
+        return SinusoidReference(rad(self.amplitude_deg), self.frequency_hz)
 
     def as_dict(self) -> dict[str, Any]:
         return {
             "run": {"seed": self.seed, "description": self.description},
-            "reference": {"amplitude_deg": self.amplitude_deg, "frequency_hz": self.frequency_hz},
+            "reference": {
+                "kind": self.reference_kind,
+                "amplitude_deg": self.amplitude_deg,
+                "frequency_hz": self.frequency_hz,
+                **self.reference_params,
+            },
             "encoder": {
                 "counts_per_rev": self.counts_per_rev,
                 "offset_angle_deg": self.offset_angle_deg,
@@ -119,6 +159,15 @@ _SECTIONS: dict[str, set[str]] = {}
 for _section, _key in SCHEMA:
     _SECTIONS.setdefault(_section, set()).add(_key)
 _SECTIONS["plant"] |= set(OVERRIDABLE)
+#: reference kinds and the keys each takes beyond amplitude_deg and frequency_hz
+#: (required, optional)
+REFERENCE_KINDS: dict[str, tuple[tuple[str, ...], tuple[str, ...]]] = {
+    "sine": ((), ()),
+    "multisine": (("components",), ("phases_deg", "fade_s")),
+    "chirp": (("start_hz", "end_hz"), ()),
+    "step-hold": (("levels_deg", "hold_s"), ("ramp_s",)),
+}
+_SECTIONS["reference"] |= {"kind"} | {k for req, opt in REFERENCE_KINDS.values() for k in (*req, *opt)}
 _SECTIONS["effects"] = set()  # effect names, checked by `check_effects`
 
 
@@ -172,10 +221,66 @@ def parse_config(raw: dict[str, Any], base_dir: Path | None = None) -> Experimen
         if not _is_number(value):
             raise InputError(f"plant.{key}", "a finite number", value)
     cfg.plant_overrides = {k: float(v) for k, v in check_plant_parameters(plant).items()}
+    cfg.reference_kind, cfg.reference_params = _reference(raw.get("reference", {}))
     from rosdrill.identify.simmodel import check_effects
 
     cfg.effects = check_effects(raw.get("effects", {}))
     return cfg
+
+
+def _number_list(field: str, value: Any, min_len: int = 1) -> list[float]:
+    if not isinstance(value, list) or len(value) < min_len or not all(_is_number(v) for v in value):
+        raise InputError(field, f"a list of at least {min_len} finite numbers", value)
+    return [float(v) for v in value]
+
+
+def _reference(table: dict[str, Any]) -> tuple[str, dict[str, Any]]:
+    """The reference's kind and its own keys, checked (each reference class checks its
+    ranges again when it is built)."""
+    kind = table.get("kind", "sine")
+    if kind not in REFERENCE_KINDS:
+        raise InputError("reference.kind", f"one of {', '.join(REFERENCE_KINDS)}", kind)
+    required, optional = REFERENCE_KINDS[kind]
+    own = {k for req, opt in REFERENCE_KINDS.values() for k in (*req, *opt)}
+    for key in table:
+        if key in own and key not in (*required, *optional):
+            raise InputError(f"reference.{key}", f"absent for reference.kind = {kind!r}")
+    for key in required:
+        if key not in table:
+            raise InputError(f"reference.{key}", f"present for reference.kind = {kind!r}")
+    params: dict[str, Any] = {}
+    if kind == "multisine":
+        comps = table["components"]
+        ok = isinstance(comps, list) and comps and all(isinstance(c, list) and len(c) == 2 for c in comps)
+        if not ok:
+            raise InputError("reference.components", "a list of [amplitude_deg, frequency_hz] pairs", comps)
+        for a, f in comps:
+            if not (_is_number(a) and a >= 0 and _is_number(f) and f > 0):
+                raise InputError("reference.components", "amplitude_deg >= 0 and frequency_hz > 0", [a, f])
+        params["components"] = [[float(a), float(f)] for a, f in comps]
+        if "phases_deg" in table:
+            phases = _number_list("reference.phases_deg", table["phases_deg"])
+            if len(phases) != len(comps):
+                raise InputError("reference.phases_deg", f"one phase per line ({len(comps)})", len(phases))
+            params["phases_deg"] = phases
+    if kind == "step-hold":
+        params["levels_deg"] = _number_list("reference.levels_deg", table["levels_deg"])
+    for key in ("fade_s", "start_hz", "end_hz", "hold_s", "ramp_s"):
+        if key in table:
+            v = table[key]
+            strict = key in ("start_hz", "end_hz", "hold_s")
+            if not (_is_number(v) and (v > 0 if strict else v >= 0)):
+                raise InputError(
+                    f"reference.{key}", "a finite number > 0" if strict else "a finite number >= 0", v
+                )
+            params[key] = float(v)
+    if kind == "chirp" and params["start_hz"] == params["end_hz"]:
+        raise InputError("reference.end_hz", "a frequency other than start_hz", params["end_hz"])
+    if kind == "step-hold" and params.get("ramp_s", 0.0) >= params["hold_s"]:
+        raise InputError(
+            "reference.ramp_s", f"a ramp shorter than the hold ({params['hold_s']:g} s)", params["ramp_s"]
+        )
+    return kind, params
 
 
 def load_config(path: str | Path) -> ExperimentConfig:

@@ -18,7 +18,6 @@ from rosdrill.sim.control import make_controller
 from rosdrill.sim.encoder import Encoder
 from rosdrill.sim.loop import BlockSink, control_substeps, run_closed_loop
 from rosdrill.sim.plant import MujocoPlant
-from rosdrill.sim.reference import SinusoidReference
 
 __all__ = ["Experiment"]
 
@@ -42,7 +41,7 @@ class Experiment:
                 f"a {self.plant.joint_type} joint",
             )
         control_substeps(config.control_rate_hz, self.plant.parameters.timestep_s)
-        self.reference = SinusoidReference(deg_to_rad(config.amplitude_deg), config.frequency_hz)
+        self.reference = config.reference()
         rng = np.random.default_rng(self.seed)
         if config.quantizer:
             self.encoder = Encoder.quantizer(config.counts_per_rev)
@@ -94,6 +93,16 @@ class Experiment:
     def cycles(self, record: RunRecord) -> list[Any]:
         """Per-cycle descriptors of the run (for the recording's per-cycle views)."""
         return self.describe(record).cycles
+
+    def basic_summary(self, record: RunRecord) -> dict[str, Any]:
+        """What every run has, whatever its reference: the encoder, the reading, the command."""
+        return {
+            "reference": self.reference.describe(),
+            "offset_angle_deg": rad_to_deg(self.encoder.offset_angle_rad),
+            "offset_angle_over_resolution": self.encoder.offset_angle_rad / self.encoder.resolution_rad,
+            "counts_range": [int(record.encoder_counts.min()), int(record.encoder_counts.max())],
+            "command_peak_V": float(np.max(np.abs(record.command_V))),
+        }
 
     def summary(self, record: RunRecord, descriptors: RunDescriptors | None = None) -> dict[str, Any]:
         """The run judged; ``descriptors``: its `describe` result, where made already."""

@@ -133,6 +133,8 @@ class CalibrationResult:
     sim_error_after: dict[str, Any] | None = None
     sim_error_before_estimation: dict[str, Any] | None = None
     sim_error_after_estimation: dict[str, Any] | None = None
+    #: an encoder-only run's edge fit (`rosdrill.identify.encoder_calibration`), else None
+    encoder_only: dict[str, Any] | None = None
     sim_error_closed_loop: dict[str, Any] | None = None
     sim_mode: str | None = None
     refinement: dict[str, Any] | None = None
@@ -424,7 +426,11 @@ class Calibrator:
     def _encoder(
         state: _State, ds: Dataset, vds: Dataset | None, raw_est: slice, raw_held: slice
     ) -> dict[str, Any]:
-        """Offset angle, and hysteresis where it halves the held-out count mismatch."""
+        """Offset angle, and hysteresis where it halves the held-out count mismatch (an
+        encoder-only run has no reference to fit them against: the edge fit does,
+        `rosdrill.identify.edge_fit`)."""
+        if ds.targets is not None:
+            return {"encoder": None, "before": None, "after": None, "hysteresis": False}
         enc = fit_encoder(ds, raw_est, vds if vds is not None else ds, raw_held, hysteresis=True)
         if enc is None:
             return {"encoder": None, "before": None, "after": None, "hysteresis": False}
@@ -734,12 +740,17 @@ def calibrate(
     holdout_fraction: float = 0.3,
     simulate: bool = True,
     refine: bool = True,
+    fixed: dict[str, float] | None = None,
 ) -> CalibrationResult:
     """Load the run (and the validation run) and calibrate: `Calibrator(...).fit(...).result_`.
 
     ``simulate``: then replay the nominal and the calibrated model against the run and
     report the simulation error (`rosdrill.identify.refine.close_loop`); ``refine``:
-    refine the chosen structure's parameters by that error (output error)."""
+    refine the chosen structure's parameters by that error (output error).
+
+    An encoder-only run (no ``angle_ref_rad``) is calibrated from its edges
+    (`rosdrill.identify.encoder_calibration`); ``fixed`` holds parameters a user knows
+    there (names as that module lists). ``simulate`` then replays the closed loop."""
     calibrator = Calibrator(nominal, candidates, holdout_fraction)
     ds = load_dataset(run)
     ds.meta["path"] = str(run)
@@ -752,7 +763,16 @@ def calibrate(
                 raise
             raise InputError("--validate", exc.allowed, exc.got) from None
         vds.meta["path"] = str(validate)
+    if fixed and ds.targets is None:
+        raise InputError("--fix", "parameters to hold on an encoder-only run (this run has angle_ref_rad)")
     result = calibrator.fit(ds, vds).result_
+    if ds.targets is not None:
+        from rosdrill.identify.encoder_calibration import calibrate_encoder_only, closed_loop_terms
+
+        calibrate_encoder_only(result, fixed)
+        if simulate:
+            closed_loop_terms(result)
+        return result
     if simulate:
         from rosdrill.identify.refine import close_loop
 

@@ -130,6 +130,8 @@ def _replay_run(result: CalibrationResult, path: str) -> ReplayRun:
     from pathlib import Path
 
     p = Path(path)
+    if not p.exists() and p.with_name(p.name + ".csv").is_file():  # a run named by its stem
+        p = p.with_name(p.name + ".csv")
     return _load_as_calibrated(str(p.resolve()), p.stat().st_mtime_ns, result.joint)
 
 
@@ -439,6 +441,30 @@ def _intervals(sol: Any, vec: _Vector, m: int) -> dict[str, float]:
     return {f"{o}.{k}": float(h) for (o, k), h in zip(vec.names, half, strict=True)}
 
 
+def reported_names(joint: str) -> dict[str, dict[str, str]]:
+    """Effect -> block parameter -> the name a calibration reports it under (SI)."""
+    u = describe_units(joint)
+    return {
+        "torque_bias": {"torque_bias": f"torque_bias_{u['torque']}"},
+        "torsional_stiffness": {
+            "stiffness": f"stiffness_{u['stiffness']}",
+            "neutral": f"neutral_{u['position']}",
+        },
+        "stribeck_friction": {
+            "stribeck": f"stribeck_{u['torque']}",
+            "stribeck_velocity": f"stribeck_velocity_{u['speed']}",
+        },
+        "input_delay": {"delay": "input_delay_s"},
+        "motor_inductance": {"electrical_time_constant": "electrical_time_constant_s"},
+        "command_saturation": {"saturation": "saturation_V"},
+        "cogging_torque": {"cogging": f"cogging_{u['torque']}", "cogging_phase": "cogging_phase_rad"},
+        "periodic_disturbance": {
+            "disturbance": f"disturbance_{u['torque']}",
+            "disturbance_phase": "disturbance_phase_rad",
+        },
+    }
+
+
 def reported_parameters(result: CalibrationResult, model: SimModel) -> dict[str, float]:
     """The calibration's parameters (reported names) with ``model``'s values written back."""
     u = describe_units(result.joint)
@@ -458,25 +484,7 @@ def reported_parameters(result: CalibrationResult, model: SimModel) -> dict[str,
         out[f"viscous_pos_{v}"] = o["viscous_Nm_s_per_rad"] + a.get("viscous_extra_pos", 0.0)
     elif u["coulomb"] in out:
         out[u["coulomb"]] = o["coulomb_Nm"]
-    names = {
-        "torque_bias": {"torque_bias": f"torque_bias_{u['torque']}"},
-        "torsional_stiffness": {
-            "stiffness": f"stiffness_{u['stiffness']}",
-            "neutral": f"neutral_{u['position']}",
-        },
-        "stribeck_friction": {
-            "stribeck": f"stribeck_{u['torque']}",
-            "stribeck_velocity": f"stribeck_velocity_{u['speed']}",
-        },
-        "input_delay": {"delay": "input_delay_s"},
-        "motor_inductance": {"electrical_time_constant": "electrical_time_constant_s"},
-        "command_saturation": {"saturation": "saturation_V"},
-        "cogging_torque": {"cogging": f"cogging_{u['torque']}", "cogging_phase": "cogging_phase_rad"},
-        "periodic_disturbance": {
-            "disturbance": f"disturbance_{u['torque']}",
-            "disturbance_phase": "disturbance_phase_rad",
-        },
-    }
+    names = reported_names(result.joint)
     for eff, params in e.items():
         for key, value in params.items():
             target = names.get(eff, {}).get(key)

@@ -268,9 +268,72 @@ def _markdown(r: dict[str, Any]) -> str:
             f"- count mismatch before: {100 * r['encoder_mismatch_before']:.3f} %, "
             f"after: {100 * r['encoder_mismatch_after']:.3f} % (held out)",
         ]
+    lines += _encoder_markdown(r)
     lines += _simulation_markdown(r)
     lines += ["", "## Figures", ""] + [f"![{f}]({f})" for f in r.get("figures", [])]
     return "\n".join(lines) + "\n"
+
+
+def _encoder_markdown(r: dict[str, Any]) -> list[str]:
+    """An encoder-only run's edge fit: what decided, the errors in encoder terms, what the
+    run does not determine."""
+    e = r.get("encoder_only")
+    if not e:
+        return []
+
+    def us(x: float | None) -> str:
+        return "-" if x is None else f"{1e6 * x:.3g} us"
+
+    lines = [
+        "",
+        "## Encoder-only calibration (the edge fit)",
+        "",
+        f"The run has no reference sensor: {e['target_count']} edge instants from the {e['targets']} "
+        f"(each known within {us(e['timing_resolution_s'])}), where the angle is k Delta - a. The IDIM "
+        "above ran on their position reconstruction and proposed "
+        f"{', '.join(e['proposed_by_idim']) or 'nothing'}; the parameters, the offset angle and the "
+        "effects added are the edge fit's (multiple shooting on the edge instants: "
+        f"anchor window {e['windows']['anchor_s'][0]:.3g}-{e['windows']['anchor_s'][1]:.3g} s from rest, "
+        f"{e['windows']['estimation']} estimation and {e['windows']['held_out']} held-out windows).",
+        "",
+        "| model | edge residual (held out, counts rms) | edge time error (rms) | edges unmatched | "
+        "counts agree |",
+        "|---|---|---|---|---|",
+    ]
+    for name, key in (("nominal", "before"), ("calibrated", "after")):
+        x = e[key]
+        c = x.get("counts_agreement")
+        lines.append(
+            f"| {name} | {x['edge_residual_rms_counts']:.4g} | {us(x.get('edge_time_error_rms_s'))} | "
+            f"{x['edges_missed']} of {x['edges_matched'] + x['edges_missed']} | "
+            f"{'-' if c is None else f'{100 * c:.2f} %'} |"
+        )
+    lines += ["", "| step | effect | held-out edge residual before -> after (counts) |", "|---|---|---|"]
+    for i, st in enumerate(e["steps"][1:], 1):
+        lines.append(
+            f"| {i} | {st['action']} {st['effect']} | {st['held_out_rms_counts_before']:.4g} -> "
+            f"{st['held_out_rms_counts']:.4g} |"
+        )
+    ident = e["identifiability"]
+    lines += ["", "### What this run determines", ""]
+    if ident.get("undetermined"):
+        for u in ident["undetermined"]:
+            width = 100 * u["relative_half_width"]
+            col = "; collinear" if u["collinear"] else ""
+            lines.append(
+                f"- **not determined**: {u['combination']} (95 % half-width {width:.3g} % of the "
+                f"values{col}). Separate with: {u['separate_with']}."
+            )
+    else:
+        lines.append(f"- every fitted parameter (condition number {ident.get('condition', 0):.3g})")
+    half = ident.get("relative_half_width") or {}
+    if half:
+        lines += ["", "| parameter | 95 % half-width (share of its value) |", "|---|---|"]
+        lines += [f"| {k} | {100 * v:.3g} % |" for k, v in half.items()]
+    if e.get("fixed"):
+        lines += ["", "Held at known values: " + ", ".join(f"{k} = {v:.6g}" for k, v in e["fixed"].items())]
+    lines += [f"- {n}" for n in e.get("notes") or []]
+    return lines
 
 
 def _fmt_errors(e: dict[str, Any] | None) -> list[str]:

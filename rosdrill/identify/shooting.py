@@ -31,7 +31,7 @@ from rosdrill.sim.blocks import EffectHook, WindowedStage
 from rosdrill.sim.loop import control_substeps
 from rosdrill.sim.plant import Plant
 
-__all__ = ["FIT_SAMPLES", "PRIME_SAMPLES", "shoot", "window_bounds"]
+__all__ = ["FIT_SAMPLES", "PRIME_SAMPLES", "Batch", "shoot", "window_bounds"]
 
 F64 = NDArray[np.float64]
 #: samples at a window's start its initial speed is fitted to
@@ -56,7 +56,7 @@ def window_bounds(
     return out
 
 
-class _Batch:
+class Batch:
     """K drills of one model under one command sequence."""
 
     def __init__(
@@ -80,7 +80,7 @@ class _Batch:
         self._primed: list[Any] = []
         self._primed_at = -1
 
-    def start(self, position: float, speed: F64, command: F64, a: int) -> None:
+    def start(self, position: float | F64, speed: F64, command: F64, a: int) -> None:
         """The plant at (position, speed) and the stages primed for window start ``a``
         (primed once per window, then restored from a copy)."""
         m, d, drv = self.m, self.d, self.drv
@@ -123,6 +123,19 @@ class _Batch:
             self._cmd[:] = command[j]
             self.plant.advance(self._cmd, self.n_sub, self._theta, self._omega, j * self.dt, self.hook)
 
+    def run_fine(self, command: F64, a: int, b: int, q_out: F64, w_out: F64) -> None:
+        """Samples a..b-1 at every physics step: q_out, w_out[(b - a) n_sub + 1, K], the
+        state at the window's start first, then after each step."""
+        d, drv, n = self.d, self.drv, self.n_sub
+        q_out[0] = d.qpos[drv.qpos]
+        w_out[0] = d.qvel[drv.dof]
+        for j in range(a, b):
+            self._cmd[:] = command[j]
+            self.plant.advance(self._cmd, n, self._theta, self._omega, j * self.dt, self.hook)
+            i = 1 + (j - a) * n
+            q_out[i : i + n] = self._theta
+            w_out[i : i + n] = self._omega
+
     def close(self) -> None:
         self.plant.close()
 
@@ -143,7 +156,7 @@ def shoot(
     ``overrides`` and the ``effects``' parameters are scalars or (K,) arrays (one model
     per drill). ``speeds``, where given, receives each window's fitted initial speeds.
     """
-    batch = _Batch(spec, k, overrides or {}, effects or {}, dt)
+    batch = Batch(spec, k, overrides or {}, effects or {}, dt)
     guess = np.gradient(position, dt)
     out = np.full((len(position), k), np.nan)
     fit_q0 = np.empty((FIT_SAMPLES, k))

@@ -18,6 +18,12 @@ from numpy.typing import NDArray
 from scipy import signal
 
 from rosdrill.identify.effects import Effect, Signals
+from rosdrill.identify.encoder_targets import (
+    EdgeTargets,
+    reconstruct,
+    targets_from_counts,
+    targets_from_edges,
+)
 from rosdrill.io.errors import InputError
 from rosdrill.sim.encoder import check_record
 
@@ -63,6 +69,9 @@ class Dataset:
     #: whose published recipe keeps every sample.
     exclude_rest: bool = True
     meta: dict[str, Any] = field(default_factory=dict)
+    #: an encoder-only run (no reference sensor): its edge targets; ``position`` is
+    #: then their reconstruction (`rosdrill.identify.encoder_targets`)
+    targets: EdgeTargets | None = None
 
     @property
     def dt(self) -> float:
@@ -107,17 +116,15 @@ def load_dataset(path: str | Path) -> Dataset:
         from rosdrill.io.record import load_run
 
         rec = check_record(load_run(path), f"{path.stem}.json")
-        if rec.angle_ref_rad is None:
-            raise InputError(
-                f"{path.name}: column angle_ref_rad",
-                "present: calibration needs the bench reference angle (encoder-only runs are not "
-                "supported yet)",
-            )
+        targets = None
+        position = rec.angle_ref_rad
+        if position is None:  # encoder-only: the angle where the encoder knows it
+            targets, position = encoder_position(rec, path.name)
         ds = Dataset(
             path.name,
             rec.time_s,
             rec.command_V,
-            rec.angle_ref_rad,
+            position,
             rec.torque_per_volt_Nm_per_V,
             str((rec.model or {}).get("joint", "hinge")),
             zoh=True,
@@ -125,9 +132,46 @@ def load_dataset(path: str | Path) -> Dataset:
             counts_per_rev=rec.counts_per_rev,
             reference=rec.reference_rad,
             meta={"source": "rosdrill run", "description": rec.description},
+            targets=targets,
         )
     _check_dataset(ds)
     return ds
+
+
+#: a capture timer's resolution where the sidecar does not say (s)
+DEFAULT_EDGE_RESOLUTION_S = 1e-6
+
+
+def edge_resolution(rec: Any, name: str) -> float:
+    """The capture timer's resolution the run declares (``metadata.edge_resolution_s``),
+    else `DEFAULT_EDGE_RESOLUTION_S`."""
+    value = (rec.metadata or {}).get("edge_resolution_s", DEFAULT_EDGE_RESOLUTION_S)
+    ok = isinstance(value, (int, float)) and not isinstance(value, bool)
+    if not ok or not (math.isfinite(value) and 0 < value <= rec.sample_period_s):
+        raise InputError(
+            f"{name}: metadata.edge_resolution_s",
+            f"a capture timer's resolution in (0, {rec.sample_period_s:.6g}] s",
+            value,
+        )
+    return float(value)
+
+
+def encoder_position(rec: Any, name: str) -> tuple[EdgeTargets, F64]:
+    """An encoder-only run's edge targets (the capture timer's edges where the run has
+    them, else the count changes) and their position reconstruction, with the offset
+    angle at half a count (the edge fit estimates it)."""
+    if rec.edges is not None and len(rec.edges):
+        targets = targets_from_edges(rec.edges, edge_resolution(rec, f"{Path(name).stem}.json"))
+    else:
+        targets = targets_from_counts(rec.time_s, rec.encoder_counts)
+    if len(targets) < 20:
+        raise InputError(
+            f"{name}: column encoder_counts",
+            "an encoder-only run that moves: at least 20 count changes",
+            len(targets),
+        )
+    delta = 2 * math.pi / rec.counts_per_rev
+    return targets, reconstruct(targets, rec.time_s, delta, 0.5 * delta)
 
 
 def _mat_signal(path: Path, d: dict[str, Any], key: str) -> F64:

@@ -38,7 +38,15 @@ from numpy.typing import NDArray
 
 from rosdrill.io.errors import InputError
 
-__all__ = ["FORMAT", "NO_EDGES", "EdgeEvents", "RunRecord", "load_run", "quantise_edges", "write_files_atomically"]
+__all__ = [
+    "FORMAT",
+    "NO_EDGES",
+    "EdgeEvents",
+    "RunRecord",
+    "load_run",
+    "quantise_edges",
+    "write_files_atomically",
+]
 
 FORMAT = "rosdrill-run/1"
 REQUIRED_COLUMNS = ("time_s", "command_V", "encoder_counts")

@@ -1,0 +1,620 @@
+"""Calibration of an encoder-only run (issue 14): the IDIM proposes, the edge fit decides.
+
+A Ros-Drill has the command and its encoder, nothing else. `calibrate` on such a run
+(no ``angle_ref_rad``) goes:
+
+1. the inverse dynamic model's trace-and-add loop (`rosdrill.identify.calibration`) on
+   the position reconstructed from the edges (`rosdrill.identify.encoder_targets`):
+   its nominal fit is the edge fit's start, and the effects it adds are proposals;
+2. the edge fit of the nominal model (`rosdrill.identify.edge_fit`, with its batched
+   coarse start): inertia, viscous damping, Coulomb friction and the offset angle;
+3. each proposal, and the encoder's hysteresis, fitted in turn with the model so far;
+   the best is added where it lowers the held-out rms residual at the edges by
+   `MIN_EDGE_DROP` of its value and `MIN_EDGE_DROP_COUNTS`; again with the rest, at
+   most `MAX_ADDED` times;
+4. the report: the held-out errors before (nominal) and after, in encoder terms (rms
+   residual at the edges in counts, rms edge-time error, counts agreement), and in
+   simulation terms (the closed loop with the run's declared controller, where it has
+   one); the identifiability of the final fit (`rosdrill.identify.identifiability`).
+
+Parameters a user knows (``fixed``) are held at their values: "inertia_kg_m2",
+"viscous_Nm_s_per_rad", "coulomb_Nm", "offset_angle", or an effect's block parameter
+as "EFFECT.KEY" (with the effect then in the structure from the start).
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from typing import TYPE_CHECKING, Any
+
+import numpy as np
+from numpy.typing import NDArray
+from scipy import signal
+
+from rosdrill.identify.edge_fit import EdgeFit, EdgeModel, EdgeProblem, fit_edges, residuals
+from rosdrill.identify.library import EFFECTS
+from rosdrill.identify.simmodel import EFFECT_PARAMETERS, block_parameters
+from rosdrill.io.errors import InputError
+from rosdrill.sim.encoder import Encoder
+
+if TYPE_CHECKING:
+    from rosdrill.identify.calibration import CalibrationResult
+    from rosdrill.identify.signals import Dataset
+
+__all__ = [
+    "MAX_ADDED",
+    "MIN_EDGE_DROP",
+    "MIN_EDGE_DROP_COUNTS",
+    "calibrate_encoder_only",
+    "closed_loop_terms",
+    "parse_fixed",
+    "screen",
+]
+
+F64 = NDArray[np.float64]
+#: an effect is added where it lowers the held-out rms residual at the edges by this
+#: share of it and this many counts (tuned on the encoder tuning family only)
+MIN_EDGE_DROP = 0.2
+MIN_EDGE_DROP_COUNTS = 0.005
+MAX_ADDED = 2
+#: least-squares budget of a candidate's fit (from the model so far)
+CANDIDATE_NFEV = 4
+#: and of the polish of an added one
+POLISH_NFEV = 8
+#: the hysteresis' start in the fit (share of a count)
+HYSTERESIS_START = 0.05
+PLANT_FIXED = ("inertia_kg_m2", "viscous_Nm_s_per_rad", "coulomb_Nm", "offset_angle")
+
+
+def _inertia_scale(ds: Dataset) -> float:
+    """A rough inertia from the reconstruction (command over acceleration above the
+    friction's band): the coarse grid's centre where the IDIM's is not physical."""
+    fs = 1.0 / ds.dt
+    b, a = signal.butter(4, 0.1)
+    q = signal.filtfilt(b, a, ds.position)
+    acc = np.gradient(np.gradient(q, ds.dt), ds.dt)
+    hb, ha = signal.butter(2, min(0.4, 50.0 / (fs / 2)), btype="high")
+    u = signal.filtfilt(hb, ha, ds.command_V)
+    acc = signal.filtfilt(hb, ha, acc)
+    return float(ds.torque_per_volt * np.std(u) / max(float(np.std(acc)), 1e-30))
+
+
+def _start_model(result: CalibrationResult, ds: Dataset, delta: float) -> tuple[EdgeModel, list[str]]:
+    from rosdrill.identify.refine import nominal_parameters
+
+    notes = []
+    p = nominal_parameters(result)
+    j = p.get("inertia_kg_m2", math.nan)
+    if not (j > 0 and math.isfinite(j)):
+        j = _inertia_scale(ds)
+        notes.append(
+            "the IDIM on the reconstruction gave no physical inertia; the edge fit starts from "
+            f"{j:.4g} kg m^2 (command over acceleration above 50 Hz)"
+        )
+    model = EdgeModel(
+        {
+            "inertia_kg_m2": j,
+            "viscous_Nm_s_per_rad": max(p.get("viscous_Nm_s_per_rad", 0.0), 0.0),
+            "coulomb_Nm": max(p.get("coulomb_Nm", 0.0), 0.0),
+            "torque_per_volt_Nm_per_V": ds.torque_per_volt,
+        },
+        {},
+        0.5 * delta,
+    )
+    return model, notes
+
+
+def _with_effect(model: EdgeModel, name: str, params: dict[str, float], delta: float) -> EdgeModel:
+    out = EdgeModel(
+        dict(model.overrides),
+        {k: dict(v) for k, v in model.effects.items()},
+        model.offset_angle_rad,
+        model.hysteresis_rad,
+    )
+    if name == "encoder_hysteresis":
+        out.hysteresis_rad = max(model.hysteresis_rad, HYSTERESIS_START * delta)
+    else:
+        out.effects[name] = dict(params)
+    return out
+
+
+#: the screen: candidates fitted per round, the most that are, and the least predicted
+#: relative drop (of the rms residual) a candidate needs to be fitted at all
+SCREEN_KEEP = 2
+SCREEN_MAX_FITS = 3
+SCREEN_FLOOR = 0.05
+
+
+def _screen_defaults(
+    ds: Dataset, model: EdgeModel, proposals: dict[str, dict[str, float]]
+) -> dict[str, dict[str, float]]:
+    """Each screened effect at a modest size: where the IDIM proposed it, its values;
+    else a tenth of the friction, a stiffness at 5 % of the inertia's at the run's main
+    frequency, half a sample of delay or lag, a clip at 80 % of the peak command."""
+    o = model.overrides
+    fc = o["coulomb_Nm"] if o["coulomb_Nm"] > 0 else 1e3 * o["inertia_kg_m2"]
+    u = ds.command_V - np.mean(ds.command_V)
+    spec = np.abs(np.fft.rfft(u))
+    freqs = np.fft.rfftfreq(len(u), ds.dt)
+    f_main = float(freqs[1 + int(np.argmax(spec[1:]))]) if len(spec) > 1 else 100.0
+    speed = float(np.sqrt(np.mean(np.gradient(ds.position, ds.dt) ** 2))) or 1.0
+    out: dict[str, dict[str, float]] = {
+        "torque_bias": {"torque_bias": 0.1 * fc},
+        "torsional_stiffness": {
+            "stiffness": 0.05 * o["inertia_kg_m2"] * (2 * math.pi * f_main) ** 2,
+            "neutral": 0.0,
+        },
+        "stribeck_friction": {"stribeck": 0.2 * fc, "stribeck_velocity": 0.1 * speed},
+        "asymmetric_friction": {
+            "coulomb_extra_pos": 0.1 * fc,
+            "coulomb_extra_neg": 0.0,
+            "viscous_extra_pos": 0.0,
+        },
+        "input_delay": {"delay": 0.5 * ds.dt},
+        "motor_inductance": {"electrical_time_constant": 0.5 * ds.dt},
+        "command_saturation": {"saturation": 0.8 * float(np.max(np.abs(ds.command_V)))},
+    }
+    for name, block in proposals.items():
+        out[name] = dict(block)
+    return out
+
+
+#: an effect's block at no effect (the screen's other drills carry every screened block)
+_NEUTRAL = {
+    "torque_bias": {"torque_bias": 0.0},
+    "torsional_stiffness": {"stiffness": 0.0, "neutral": 0.0},
+    "stribeck_friction": {"stribeck": 0.0},
+    "asymmetric_friction": {"coulomb_extra_pos": 0.0, "coulomb_extra_neg": 0.0, "viscous_extra_pos": 0.0},
+    "input_delay": {"delay": 0.0},
+    "motor_inductance": {"electrical_time_constant": 1e-12},
+    "command_saturation": {"saturation": 1e9},
+    "cogging_torque": {"cogging": 0.0},
+    "periodic_disturbance": {"disturbance": 0.0},
+}
+
+
+def screen(
+    prob: EdgeProblem, base: EdgeModel, candidates: dict[str, dict[str, float]], delta: float
+) -> dict[str, float]:
+    """The relative drop of the rms residual each candidate would give, to first order
+    (a score test): one batched simulation of the model so far and of each candidate at
+    its default size; the candidate's change of the residual, less its part the fitted
+    parameters' sensitivities already span, is fitted to the residual by least squares.
+
+    The model so far's sensitivities come from the same batch (its parameters each
+    perturbed by 1e-3 of their value)."""
+    names = [n for n in candidates if n == "encoder_hysteresis" or n in _NEUTRAL]
+    blocks = [n for n in names if n != "encoder_hysteresis" and n not in base.effects]
+    union = {k: dict(v) for k, v in base.effects.items()}
+    for n in blocks:
+        union[n] = {**candidates[n], **_NEUTRAL[n]}
+    models = []
+
+    def variant(**changes: Any) -> EdgeModel:
+        m = EdgeModel(
+            dict(base.overrides),
+            {k: dict(v) for k, v in union.items()},
+            base.offset_angle_rad,
+            base.hysteresis_rad,
+        )
+        for key, value in changes.items():
+            if key == "hysteresis_rad":
+                m.hysteresis_rad = value
+            elif key in m.overrides:
+                m.overrides[key] = value
+            else:
+                eff, par = key.split(".", 1)
+                m.effects[eff] = dict(value)
+        return m
+
+    models.append(variant())
+    sens = []
+    for key in ("inertia_kg_m2", "viscous_Nm_s_per_rad", "coulomb_Nm"):
+        v = base.overrides[key]
+        h = 1e-3 * v if v > 0 else 1e-3 * base.overrides["inertia_kg_m2"] * 1e3
+        models.append(variant(**{key: v + h}))
+        sens.append(key)
+    for n in names:
+        if n == "encoder_hysteresis":
+            models.append(variant(hysteresis_rad=base.hysteresis_rad + 0.05 * delta))
+        elif n in base.effects:
+            models.append(variant())  # already in the model: nothing to add
+        else:
+            models.append(variant(**{f"{n}.block": candidates[n]}))
+    r = residuals(prob, models, [prob.anchor, *prob.estimation])
+    r0 = r[:, 0]
+    jac = r[:, 1 : 1 + len(sens)] - r0[:, None]
+    q, _ = np.linalg.qr(jac)
+    sse = float(r0 @ r0)
+    out: dict[str, float] = {}
+    for i, n in enumerate(names):
+        d = r[:, 1 + len(sens) + i] - r0
+        d = d - q @ (q.T @ d)
+        dd = float(d @ d)
+        if dd <= 0 or sse <= 0:
+            out[n] = 0.0
+            continue
+        gain = min((float(d @ r0) ** 2) / dd, sse)
+        out[n] = 1.0 - math.sqrt(max(sse - gain, 0.0) / sse)
+    return out
+
+
+def _idim_plant(result: CalibrationResult) -> dict[str, float]:
+    """The plant of the IDIM's final model (the one with its proposals)."""
+    p = result.parameters
+    return {
+        "inertia_kg_m2": p.get("inertia_kg_m2", math.nan),
+        "viscous_Nm_s_per_rad": max(p.get("viscous_Nm_s_per_rad", 0.0), 0.0),
+        "coulomb_Nm": max(p.get("coulomb_Nm", 0.0), 0.0),
+    }
+
+
+def _candidate_start(
+    prob: EdgeProblem,
+    current: EdgeModel,
+    name: str,
+    block: dict[str, float],
+    idim_plant: dict[str, float],
+    delta: float,
+    held: set[str],
+) -> EdgeModel:
+    """A candidate's start: the model so far with the effect's IDIM values, or the IDIM's
+    own plant with them, whichever fits the estimation windows better (where the model
+    so far lacks an effect that matters, its fitted plant can be far off: a stiffness
+    run's nominal inertia came out 460 times the truth)."""
+    first = _with_effect(current, name, block, delta)
+    if not idim_plant["inertia_kg_m2"] > 0 or name == "encoder_hysteresis":
+        return first
+    second = _with_effect(current, name, block, delta)
+    for key, value in idim_plant.items():
+        if key not in held:
+            second.overrides[key] = value
+    r = residuals(prob, [first, second], prob.estimation)
+    cost = np.sum(r * r, axis=0)
+    return first if cost[0] <= cost[1] else second
+
+
+def _proposal_blocks(result: CalibrationResult) -> dict[str, dict[str, float]]:
+    """The block parameters of each effect the IDIM added (its fitted values)."""
+    out: dict[str, dict[str, float]] = {}
+    for name in result.effects_added:
+        if EFFECTS[name].kind == "encoder" or name not in EFFECT_PARAMETERS:
+            continue
+        try:
+            block = block_parameters(name, result.parameters, result.joint)
+        except KeyError:
+            continue
+        p = result.parameters
+        if f"{name}_start_s" in p:
+            block.update(start_s=p[f"{name}_start_s"], end_s=p[f"{name}_end_s"])
+        out[name] = block
+    return out
+
+
+def parse_fixed(items: list[str]) -> dict[str, float]:
+    """``NAME=VALUE`` strings (``--fix``) as a dict, each name and value checked."""
+    out: dict[str, float] = {}
+    allowed = (
+        "inertia_kg_m2, viscous_Nm_s_per_rad, coulomb_Nm, offset_angle or EFFECT.KEY with an effect's "
+        "block parameter (" + ", ".join(f"{e}.{k}" for e, ks in EFFECT_PARAMETERS.items() for k in ks) + ")"
+    )
+    for item in items:
+        name, sep, value = item.partition("=")
+        name = name.strip()
+        if not sep:
+            raise InputError("--fix", "NAME=VALUE", item)
+        ok = name in PLANT_FIXED
+        if "." in name:
+            eff, key = name.split(".", 1)
+            ok = key in EFFECT_PARAMETERS.get(eff, {})
+        if not ok:
+            raise InputError("--fix", allowed, name)
+        try:
+            v = float(value)
+        except ValueError:
+            raise InputError(f"--fix {name}", "a number (SI)", value) from None
+        if not math.isfinite(v) or (name != "offset_angle" and v < 0 and "phase" not in name):
+            raise InputError(f"--fix {name}", "a finite number >= 0 (SI)", value)
+        out[name] = v
+    return out
+
+
+def _fixed_model(model: EdgeModel, fixed: dict[str, float]) -> tuple[EdgeModel, set[str]]:
+    held: set[str] = set()
+    for key, value in fixed.items():
+        if key in ("inertia_kg_m2", "viscous_Nm_s_per_rad", "coulomb_Nm"):
+            model.overrides[key] = float(value)
+        elif key == "offset_angle":
+            model.offset_angle_rad = float(value)
+        else:
+            eff, par = key.split(".", 1)
+            model.effects.setdefault(eff, {})[par] = float(value)
+        held.add(key)
+    return model, held
+
+
+def _encoder_terms(prob: EdgeProblem, model: EdgeModel) -> dict[str, Any]:
+    """Held-out errors in encoder terms: rms residual at the targets (counts), rms
+    edge-time error (s) and the counts agreement, from the held-out windows' simulation."""
+    from rosdrill.identify.edge_fit import _Shooter
+
+    sh = _Shooter(prob, [model])
+    try:
+        sh.residuals(prob.held_out)  # a first pass: the windows' states start warm
+        r = sh.residuals(prob.held_out)[:, 0]
+        trajectories = sh.trajectories(prob.held_out)
+    finally:
+        sh.close()
+    delta, a, h = prob.delta_rad, model.offset_angle_rad, model.hysteresis_rad
+    step = prob.dt / sh.n_sub
+    times, agree, total, matched, missed = [], 0, 0, 0, 0
+    tg = prob.targets
+    for w0, w1, q, _w in trajectories:
+        t_steps = prob.time_s[w0] + step * np.arange(len(q))
+        # simulated crossings of each boundary, by direction (linear within a step)
+        c = np.floor((q + a) / delta)
+        crossings: dict[tuple[int, int], list[float]] = {}
+        for i in np.flatnonzero(np.diff(c) != 0):
+            d = 1 if c[i + 1] > c[i] else -1
+            for kb in range(int(min(c[i], c[i + 1])) + 1, int(max(c[i], c[i + 1])) + 1):
+                level = kb * delta - a + 0.5 * d * h
+                s = (level - q[i]) / (q[i + 1] - q[i]) if q[i + 1] != q[i] else 0.5
+                crossings.setdefault((kb, d), []).append(float(t_steps[i] + np.clip(s, 0, 1) * step))
+        idx = prob.window_targets(w0, w1)
+        gap = np.diff(tg.time_s[idx])
+        for n_j, j in enumerate(idx):
+            key = (int(tg.boundary[j]), int(tg.direction[j]))
+            cand = crossings.get(key)
+            # a simulated crossing is this edge's when it lies nearer than the neighbouring edges
+            near = min(gap[n_j - 1] if n_j > 0 else np.inf, gap[n_j] if n_j < len(gap) else np.inf)
+            err = np.asarray(cand or [np.inf]) - tg.time_s[j]
+            nearest = float(err[np.argmin(np.abs(err))])
+            if not abs(nearest) < near:
+                missed += 1
+                continue
+            times.append(nearest)
+            matched += 1
+        # counts at the samples: the simulated angle through the fitted encoder
+        measured = _counts_at(prob, w0, w1)
+        if measured is not None:
+            qs = q[:: sh.n_sub][: w1 - w0]
+            enc = Encoder(round(2 * math.pi / delta), min(max(a, 1e-12), delta * (1 - 1e-12)), h)
+            sim_counts = enc.count_sequence(qs, int(measured[0]))
+            agree += int(np.sum(sim_counts == measured))
+            total += len(measured)
+    e = np.asarray(times)
+    return {
+        "edge_residual_rms_counts": float(np.sqrt(np.mean(r * r))) if r.size else None,
+        "edge_time_error_rms_s": float(np.sqrt(np.mean(e * e))) if e.size else None,
+        "edges_matched": matched,
+        "edges_missed": missed,
+        "counts_agreement": agree / total if total else None,
+    }
+
+
+def _counts_at(prob: EdgeProblem, w0: int, w1: int) -> NDArray[np.int64] | None:
+    counts = getattr(prob, "counts", None)
+    return None if counts is None else np.asarray(counts[w0:w1])
+
+
+def calibrate_encoder_only(result: CalibrationResult, fixed: dict[str, float] | None = None) -> None:
+    """The edge fit of an encoder-only run's calibration (see the module); fills
+    ``result.encoder_only`` and writes the fitted values into ``result.parameters``."""
+    from rosdrill.identify.identifiability import identifiability
+    from rosdrill.identify.refine import _asset_spec
+
+    t0 = time.perf_counter()
+    ds = result.dataset
+    assert ds is not None and ds.targets is not None and ds.counts_per_rev is not None
+    delta = 2 * math.pi / ds.counts_per_rev
+    spec = _asset_spec(result.joint, ds.torque_per_volt)
+    prob = EdgeProblem.build(spec, ds.time_s, ds.command_V, ds.targets, delta, ds.position)
+    prob.counts = ds.counts  # type: ignore[attr-defined]
+    start, notes = _start_model(result, ds, delta)
+    start, held = _fixed_model(start, dict(fixed or {}))
+    proposals = _proposal_blocks(result)
+    idim_plant = _idim_plant(result)
+    nominal = fit_edges(prob, start, fit_hysteresis=False, fixed=held, coarse=not held & {"inertia_kg_m2"})
+    steps: list[dict[str, Any]] = [
+        {
+            "effect": "nominal",
+            "action": "fitted",
+            "held_out_rms_counts": nominal.rms_held_out_counts,
+            "estimation_rms_counts": nominal.rms_estimation_counts,
+        }
+    ]
+    current, current_model = nominal, nominal.model
+    added: list[str] = []
+    defaults = _screen_defaults(ds, current_model, proposals)
+    pool = list(dict.fromkeys([*defaults, *proposals, "encoder_hysteresis"]))
+    tried: dict[str, list[float]] = {n: [] for n in pool}
+    screens: list[dict[str, float]] = []
+    while pool and len(added) < MAX_ADDED:
+        trials: dict[str, EdgeFit] = {}
+        predicted = screen(
+            prob, current_model, {n: defaults.get(n, proposals.get(n, {})) for n in pool}, delta
+        )
+        screens.append(predicted)
+        ranked = sorted(pool, key=lambda n: -predicted.get(n, 0.0))
+        chosen_names = [n for n in ranked[:SCREEN_KEEP] if predicted.get(n, 0.0) >= SCREEN_FLOOR]
+        chosen_names += [
+            n
+            for n in proposals
+            if n in pool and n not in chosen_names and predicted.get(n, 0.0) >= SCREEN_FLOOR
+        ]
+        if not chosen_names:
+            steps.append(
+                {"effect": ranked[0], "action": "screened out", "predicted_drop": predicted.get(ranked[0])}
+            )
+            break
+        for name in chosen_names[:SCREEN_MAX_FITS]:
+            cand = _candidate_start(
+                prob, current_model, name, defaults.get(name, {}), idim_plant, delta, held
+            )
+            fit = fit_edges(
+                prob,
+                cand,
+                fit_hysteresis=cand.hysteresis_rad > 0,
+                fixed=held,
+                coarse=False,
+                staged=False,
+                max_nfev=CANDIDATE_NFEV,
+            )
+            trials[name] = fit
+            tried[name].append(fit.rms_held_out_counts)
+        best = min(trials, key=lambda n: trials[n].rms_held_out_counts)
+        before, after = current.rms_held_out_counts, trials[best].rms_held_out_counts
+        drop = before - after
+        accepted = drop >= MIN_EDGE_DROP * before and drop >= MIN_EDGE_DROP_COUNTS
+        steps.append(
+            {
+                "effect": best,
+                "action": "added" if accepted else "rejected",
+                "held_out_rms_counts": after,
+                "held_out_rms_counts_before": before,
+                "relative_drop": drop / before if before > 0 else None,
+            }
+        )
+        if not accepted:
+            break
+        added.append(best)
+        # polished before the next round: a next candidate is judged against a
+        # converged model, not against the few steps a candidate's fit takes
+        chosen = trials[best]
+        polished = fit_edges(
+            prob,
+            chosen.model,
+            fit_hysteresis="encoder_hysteresis" in added,
+            fixed=held,
+            coarse=False,
+            staged=False,
+            max_nfev=POLISH_NFEV,
+        )
+        if polished.rms_estimation_counts <= chosen.rms_estimation_counts:
+            chosen = polished
+        steps[-1]["held_out_rms_counts_polished"] = chosen.rms_held_out_counts
+        current, current_model = chosen, chosen.model
+        pool.remove(best)
+    enc_before = _encoder_terms(prob, nominal.model)
+    enc_after = _encoder_terms(prob, current_model)
+    ident = identifiability(current, prob)
+    _write_back(result, current_model, added)
+    result.encoder_only = {
+        "targets": ds.targets.source,
+        "target_count": len(ds.targets),
+        "timing_resolution_s": ds.targets.resolution_s,
+        "windows": {
+            "anchor_s": [float(ds.time_s[prob.anchor[0]]), float(ds.time_s[prob.anchor[1] - 1])],
+            "estimation": len(prob.estimation),
+            "held_out": len(prob.held_out),
+        },
+        "fixed": dict(fixed or {}),
+        "proposed_by_idim": list(proposals),
+        "effects_added": added,
+        "steps": steps,
+        "candidates_held_out_rms_counts": tried,
+        "screen_predicted_drop": screens,
+        "before": enc_before,
+        "after": enc_after,
+        "fit": current.public(),
+        "nominal": {
+            "inertia_kg_m2": nominal.model.overrides["inertia_kg_m2"],
+            "viscous_Nm_s_per_rad": nominal.model.overrides["viscous_Nm_s_per_rad"],
+            "coulomb_Nm": nominal.model.overrides["coulomb_Nm"],
+            "offset_angle_rad": nominal.model.offset_angle_rad,
+        },
+        "identifiability": ident,
+        "notes": notes,
+        "wall_s": time.perf_counter() - t0,
+    }
+
+
+#: the reported parameter names of each effect begin with one of these
+_REPORTED_PREFIXES = {
+    "torque_bias": ("torque_bias_",),
+    "torsional_stiffness": ("stiffness_", "neutral_"),
+    "stribeck_friction": ("stribeck_",),
+    "asymmetric_friction": ("coulomb_pos_", "coulomb_neg_", "viscous_pos_", "viscous_neg_"),
+    "input_delay": ("input_delay_",),
+    "motor_inductance": ("electrical_time_constant_", "motor_inductance_"),
+    "command_saturation": ("saturation_", "command_saturation_"),
+    "cogging_torque": ("cogging_",),
+    "periodic_disturbance": ("disturbance_", "periodic_disturbance_"),
+    "encoder_hysteresis": ("encoder_hysteresis_",),
+}
+
+
+def _write_back(result: CalibrationResult, model: EdgeModel, added: list[str]) -> None:
+    """The edge fit's structure and values into the result (reported names): the IDIM's
+    parameters less those of the proposals the edge fit did not keep, with the edge
+    fit's values written over them."""
+    from rosdrill.identify.refine import reported_names, reported_parameters
+    from rosdrill.identify.replay import SimModel
+
+    params = dict(result.parameters)
+    for name in result.effects_added:
+        if name in added:
+            continue
+        prefixes = (*_REPORTED_PREFIXES.get(name, ()), f"{name}_")
+        for key in [k for k in params if k.startswith(prefixes)]:
+            del params[key]
+    names = reported_names(result.joint)
+    for eff, block in model.effects.items():  # an effect the IDIM did not propose has no names yet
+        for key, value in block.items():
+            if key in ("start_s", "end_s"):
+                params.setdefault(f"{eff}_{key}", float(value))
+            elif key in names.get(eff, {}):
+                params.setdefault(names[eff][key], float(value))
+    result.effects_added = list(added)
+    result.parameters = params
+    sim = SimModel(None, "edge fit", dict(model.overrides), model.effects, model.offset_angle_rad)
+    result.parameters = reported_parameters(result, sim)
+    for key in ("inertia_kg_m2", "viscous_Nm_s_per_rad", "coulomb_Nm"):
+        if "asymmetric_friction" in added and key == "coulomb_Nm":
+            continue  # reported_parameters wrote the lower level there
+        result.parameters[key] = model.overrides[key]
+    result.parameters["offset_angle_rad"] = model.offset_angle_rad
+    if "encoder_hysteresis" in added:
+        result.parameters["encoder_hysteresis_rad"] = model.hysteresis_rad
+    else:
+        result.parameters.pop("encoder_hysteresis_rad", None)
+
+
+def closed_loop_terms(result: CalibrationResult) -> None:
+    """The simulation terms of an encoder-only calibration: the closed loop of the run's
+    declared controller on the simulated encoder, for the nominal edge fit and the final
+    model (its counts agreement and edge-time error are encoder terms too; its position
+    error is against the edge reconstruction, the only angle the run has)."""
+    from rosdrill.identify.refine import _replay_run, simulation_model
+    from rosdrill.identify.replay import replay
+    from rosdrill.io.errors import InputError
+
+    assert result.encoder_only is not None
+    t0 = time.perf_counter()
+    run = _replay_run(result, result.run)
+    if run.controller is None:
+        result.sim_notes = ["the run declares no controller: the closed loop is not replayed"]
+        return
+    nominal = dict(result.encoder_only["nominal"])
+    try:
+        before = simulation_model(result, nominal, list(result.nominal), "the nominal edge fit")
+        after = simulation_model(
+            result, result.parameters, [*result.nominal, *result.effects_added], "the edge fit"
+        )
+    except InputError as exc:
+        result.sim_notes = [f"not simulated: {exc.allowed} (got {exc.got})"]
+        return
+    result.sim_error_closed_loop = {
+        "before": replay(run, before, "closed-loop").errors,
+        "after": replay(run, after, "closed-loop").errors,
+        "before_held_out": None,
+        "after_held_out": None,
+    }
+    result.sim_mode = (
+        "closed loop with the run's declared controller on the simulated encoder (position error against "
+        "the edge reconstruction)"
+    )
+    result.sim_controller = [run.controller[0], dict(run.controller[1])]
+    result.sim_effects = {k: dict(v) for k, v in after.effects.items()}
+    result.sim_wall_s = time.perf_counter() - t0

@@ -1,0 +1,126 @@
+"""What a run determines: the singular values of the edge fit's Jacobian (issue 14).
+
+The edge fit's Jacobian J (residual in counts per unit of each parameter's scale, the
+parameter's own value where it is not 0) is decomposed, J = U S V^T. A direction v_i
+of the scaled parameters moves the residual by s_i per unit, so with the residual's
+rms sigma over m targets its 95 % half-width is 1.96 sigma / s_i (relative: the
+scaled parameters are shares of their values). A direction is *not determined* where
+that half-width exceeds `MAX_RELATIVE_HALF_WIDTH`, or where s_i < `COLLINEAR` s_max
+(the columns are dependent whatever the noise: on a single 500 Hz sine, inertia and
+stiffness enter only as J w^2 - k). The report names the parameters each such
+direction mixes (|v_ij| >= `MIX_SHARE`) and the excitation that separates them.
+"""
+
+from __future__ import annotations
+
+import math
+from typing import Any
+
+import numpy as np
+
+from rosdrill.identify.edge_fit import EdgeFit, EdgeProblem
+
+__all__ = ["COLLINEAR", "MAX_RELATIVE_HALF_WIDTH", "MIX_SHARE", "identifiability", "separating_excitation"]
+
+MAX_RELATIVE_HALF_WIDTH = 0.05
+COLLINEAR = 1e-4
+MIX_SHARE = 0.3
+
+#: (parameters, excitation that separates them), most specific first
+_SEPARATE = (
+    (
+        {"inertia_kg_m2", "torsional_stiffness.stiffness"},
+        "two or more frequencies a factor >= 3 apart (a multisine: `rosdrill excite`): one frequency w shows "
+        "inertia and stiffness only as J w^2 - k",
+    ),
+    (
+        {"viscous_Nm_s_per_rad", "coulomb_Nm"},
+        "several speed amplitudes (a multisine whose amplitude varies, or a chirp at two levels): Coulomb "
+        "friction F_c sign(v) and viscous damping b v differ only across speeds",
+    ),
+    (
+        {"inertia_kg_m2", "viscous_Nm_s_per_rad"},
+        "frequencies below and above the drill's mechanical corner b / (2 pi J)",
+    ),
+    (
+        {"input_delay.delay", "motor_inductance.electrical_time_constant"},
+        "frequencies near 1 / (2 pi tau): a delay's phase grows as w tau, a lag's saturates at 90 degrees",
+    ),
+    (
+        {"offset_angle_rad", "torque_bias.torque_bias"},
+        "a run that starts from rest and moves both ways, with rests in between",
+    ),
+    (
+        {"offset_angle_rad"},
+        "a run that starts from rest at its origin and moves by several counts within its first 0.1 s",
+    ),
+    (
+        {"coulomb_Nm", "stribeck_friction.stribeck"},
+        "slow passes through zero speed (a chirp starting below 5 Hz or a step-and-hold): the Stribeck "
+        "hump shows only below its velocity",
+    ),
+)
+_GENERIC = (
+    "a multisine over a decade of frequencies at two or more amplitudes (`rosdrill excite`), moving "
+    "the drill through tens of counts"
+)
+
+
+def separating_excitation(names: list[str]) -> str:
+    """The excitation that separates the parameters ``names`` (see the module)."""
+    got = set(names)
+    for params, how in _SEPARATE:
+        if params <= got and len(params) >= min(2, len(got)):
+            return how
+    return _GENERIC
+
+
+def identifiability(fit: EdgeFit, prob: EdgeProblem) -> dict[str, Any]:
+    """Singular values, the determined and undetermined directions, and per-parameter
+    relative 95 % half-widths of an edge fit (see the module)."""
+    j = np.asarray(fit.jacobian, dtype=np.float64)
+    m, p = j.shape
+    if m == 0 or p == 0:
+        return {"parameters": list(fit.names), "singular_values": [], "undetermined": [], "condition": None}
+    sigma = fit.rms_estimation_counts
+    if not math.isfinite(sigma) or sigma <= 0:
+        sigma = 1e-6
+    sigma = max(sigma, 1e-4)  # a floor: 1e-4 count
+    u, s, vt = np.linalg.svd(j, full_matrices=False)
+    smax = float(s[0]) if len(s) else 0.0
+    half = 1.96 * sigma / np.maximum(s, 1e-300)
+    undetermined = []
+    for i in range(len(s)):
+        if half[i] <= MAX_RELATIVE_HALF_WIDTH and s[i] >= COLLINEAR * smax:
+            continue
+        v = vt[i]
+        v = v * np.sign(v[np.argmax(np.abs(v))])
+        mixed = [(fit.names[k], float(v[k])) for k in np.argsort(-np.abs(v)) if abs(v[k]) >= MIX_SHARE]
+        names = [n for n, _ in mixed]
+        undetermined.append(
+            {
+                "combination": " ".join(f"{c:+.2f} {n}" for n, c in mixed),
+                "parameters": names,
+                "singular_value": float(s[i]),
+                "relative_half_width": float(half[i]),
+                "collinear": bool(s[i] < COLLINEAR * smax),
+                "separate_with": separating_excitation(names),
+            }
+        )
+    try:
+        cov = np.linalg.pinv(j.T @ j) * sigma**2
+        rel = 1.96 * np.sqrt(np.maximum(np.diag(cov), 0.0))
+    except np.linalg.LinAlgError:
+        rel = np.full(p, math.inf)
+    scale_over_value = np.abs(fit.scale) / np.maximum(np.abs(fit.values), 1e-300)
+    return {
+        "parameters": list(fit.names),
+        "singular_values": [float(x) for x in s],
+        "condition": float(smax / s[-1]) if s[-1] > 0 else math.inf,
+        "residual_rms_counts": sigma,
+        "relative_half_width": {
+            n: float(r * q) for n, r, q in zip(fit.names, rel, scale_over_value, strict=True)
+        },
+        "undetermined": undetermined,
+        "determined": not undetermined,
+    }

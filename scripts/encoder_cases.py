@@ -1,0 +1,160 @@
+"""Encoder-only calibration on a frozen family (issue 14): truth against what the edges give.
+
+Each case of the family (``encoder_heldout``, ``encoder_tuning``: tests/families) is
+generated exactly (`rosdrill.identify.benchsim.run_case`: no reference sensor, edges
+latched at 1 us), then calibrated as ``rosdrill calibrate RUN.csv`` does it. With
+``--counts-only`` the edges file is left out (the counts alone). Prints per case the
+relative errors of inertia, viscous damping and Coulomb friction, the offset-angle
+error in counts, the effects added against the truth, the held-out rms residual at the
+edges before and after, whether the report names undetermined combinations, and the
+wall time; then the summary against the issue's targets.
+
+    python scripts/encoder_cases.py --family encoder_heldout --jobs 2 [--counts-only] [--only X] [--json F]
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import tempfile
+import time
+from concurrent.futures import ProcessPoolExecutor
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+#: the issue's tolerances (edges); counts only: twice these
+TOLERANCE = {"inertia": 0.05, "viscous": 0.20, "coulomb": 0.10, "offset_counts": 0.02}
+
+
+def _one(args: tuple[dict[str, Any], str, bool]) -> dict[str, Any]:
+    from rosdrill.identify.benchsim import BenchCase, run_case
+    from rosdrill.identify.calibration import calibrate
+    from rosdrill.io.errors import InputError
+
+    case_d, root, counts_only = args
+    case = BenchCase.from_dict(case_d)
+    stem = Path(root) / case.name
+    if not stem.with_suffix(".csv").exists():
+        rec = run_case(case)
+        if counts_only:
+            rec.edges = None
+        rec.save(stem)
+    t0 = time.perf_counter()
+    try:
+        r = calibrate(stem.with_suffix(".csv"))
+    except InputError as exc:
+        return {"case": case.name, "refused": str(exc)}
+    except Exception as exc:  # a failure is a row of the table, not the end of the family
+        import traceback
+
+        return {
+            "case": case.name,
+            "refused": f"FAILED {type(exc).__name__}: {exc} | {traceback.format_exc(limit=-2)}",
+        }
+    wall = time.perf_counter() - t0
+    p, e = r.parameters, r.encoder_only or {}
+    delta = 2 * math.pi / 4000
+    a_true = case.offset_over_resolution * delta
+
+    def rel(key: str, truth: float) -> float | None:
+        v = p.get(key)
+        return None if v is None or truth == 0 else float(v / truth - 1)
+
+    ident = e.get("identifiability") or {}
+    return {
+        "case": case.name,
+        "trajectory": case.trajectory["kind"],
+        "controller": case.controller,
+        "effects": case.effects + ([case.outside] if case.outside else []),
+        "proposed": e.get("proposed_by_idim"),
+        "added": r.effects_added,
+        "inertia": rel("inertia_kg_m2", case.inertia_kg_m2),
+        "viscous": rel("viscous_Nm_s_per_rad", case.viscous_Nm_s_per_rad),
+        "coulomb": rel("coulomb_Nm", case.coulomb_Nm),
+        "offset_counts": None
+        if "offset_angle_rad" not in p
+        else float((p["offset_angle_rad"] - a_true) / delta),
+        "rms_before": (e.get("before") or {}).get("edge_residual_rms_counts"),
+        "rms_after": (e.get("after") or {}).get("edge_residual_rms_counts"),
+        "edge_time_after_s": (e.get("after") or {}).get("edge_time_error_rms_s"),
+        "undetermined": [u["combination"] for u in ident.get("undetermined", [])],
+        "wall_s": wall,
+    }
+
+
+def _fmt(x: float | None, pct: bool = True) -> str:
+    if x is None:
+        return "   -  "
+    return f"{100 * x:+6.1f}" if pct else f"{x:+.4f}"
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--family", default="encoder_tuning")
+    ap.add_argument("--jobs", type=int, default=2)
+    ap.add_argument("--counts-only", action="store_true")
+    ap.add_argument("--only", default=None, help="comma-separated case names, or a prefix ending in *")
+    ap.add_argument("--json", default=None)
+    args = ap.parse_args()
+    from rosdrill.identify.families import load_family
+
+    cases = load_family(args.family)
+    if args.only:
+        names = args.only.split(",")
+        cases = [
+            c
+            for c in cases
+            if c.name in names or any(n.endswith("*") and c.name.startswith(n[:-1]) for n in names)
+        ]
+    t0 = time.perf_counter()
+    with tempfile.TemporaryDirectory() as root, ProcessPoolExecutor(args.jobs) as pool:
+        rows = []
+        for row in pool.map(_one, [(c.as_dict(), root, args.counts_only) for c in cases]):
+            rows.append(row)
+            print(json.dumps(row), flush=True)  # as they come: a long family is watched
+    total = time.perf_counter() - t0
+    print(f"{'case':28s} {'traj':11s} {'J %':>6s} {'b %':>6s} {'Fc %':>6s} {'a cnt':>7s}  added (truth)")
+    for row in rows:
+        if "refused" in row:
+            print(f"{row['case']:28s} refused: {row['refused']}")
+            continue
+        und = f"  undetermined: {'; '.join(row['undetermined'])}" if row["undetermined"] else ""
+        print(
+            f"{row['case']:28s} {row['trajectory']:11s} {_fmt(row['inertia'])} {_fmt(row['viscous'])} "
+            f"{_fmt(row['coulomb'])} {_fmt(row['offset_counts'], False)}  {row['added']} ({row['effects']}) "
+            f"rms {row['rms_before']:.4f} -> {row['rms_after']:.4f} counts, {row['wall_s']:.0f} s{und}"
+        )
+    factor = 2.0 if args.counts_only else 1.0
+    ok = [r for r in rows if "refused" not in r]
+    clean = [r for r in ok if not r["effects"]]
+    one = [
+        r for r in ok if len(r["effects"]) == 1 and r["effects"][0] not in ("second_mode", "quadratic_drag")
+    ]
+
+    def within(r: dict[str, Any], key: str) -> bool:
+        v = r[key]
+        return v is not None and abs(v) <= factor * TOLERANCE[key]
+
+    print(f"\n{args.family}{' (counts only)' if args.counts_only else ''}: {len(rows)} cases, {total:.0f} s")
+    for key in TOLERANCE:
+        n = sum(within(r, key) for r in clean)
+        print(f"  clean: {key:14s} within {factor * TOLERANCE[key]:g}: {n}/{len(clean)}")
+    print(f"  clean: nothing added: {sum(not r['added'] for r in clean)}/{len(clean)}")
+    print(
+        f"  clean: every figure within, or undetermined named: "
+        f"{sum(all(within(r, k) for k in TOLERANCE) or bool(r['undetermined']) for r in clean)}/{len(clean)}"
+    )
+    named = sum(r["effects"][0] in r["added"] for r in one)
+    print(f"  one library effect: named {named}/{len(one)}")
+    walls = [r["wall_s"] for r in ok]
+    if walls:
+        print(f"  wall: median {np.median(walls):.0f} s, max {max(walls):.0f} s (jobs {args.jobs})")
+    if args.json:
+        Path(args.json).write_text(json.dumps(rows, indent=1) + "\n")
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,302 @@
+"""Calibration from the encoder alone (issue 14): edge targets, the edge fit, identifiability,
+bench-like runs from the CLI, the excitation design, bad input."""
+
+from __future__ import annotations
+
+import json
+import math
+import subprocess
+import sys
+from dataclasses import replace
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from rosdrill.identify.benchsim import BenchCase, run_case
+from rosdrill.identify.edge_fit import EdgeFit, EdgeModel, EdgeProblem, fit_edges, residuals
+from rosdrill.identify.encoder_targets import reconstruct, targets_from_counts, targets_from_edges
+from rosdrill.identify.excite import condition_number, design
+from rosdrill.identify.families import ENCODER_EDGE_RESOLUTION_S, draw_encoder_family, load_family
+from rosdrill.identify.identifiability import identifiability
+from rosdrill.identify.refine import _asset_spec
+from rosdrill.identify.signals import load_dataset
+from rosdrill.io.record import load_run
+
+ROOT = Path(__file__).resolve().parent.parent
+DELTA = 2 * math.pi / 4000
+
+
+def rosdrill(*args: str, cwd: Path) -> subprocess.CompletedProcess[str]:
+    return subprocess.run(
+        [sys.executable, "-m", "rosdrill", *args], cwd=cwd, capture_output=True, text=True, timeout=600
+    )
+
+
+def _case(duration_s: float = 0.4, **kw: object) -> BenchCase:
+    """A clean encoder-only bench run: a multisine under the default PID."""
+    traj = {
+        "kind": "multisine",
+        "components": [[3e-3, 40.0], [1.5e-3, 170.0], [1e-3, 430.0]],
+        "phases_rad": [0.3, 1.9, 4.1],
+        "fade_s": 0.01,
+    }
+    base = BenchCase(
+        "enc",
+        11,
+        traj,
+        offset_over_resolution=0.31,
+        duration_s=duration_s,
+        sensor="none",
+        edge_resolution_s=1e-6,
+    )
+    return replace(base, **kw)  # type: ignore[arg-type]
+
+
+@pytest.fixture(scope="module")
+def run_with_truth() -> tuple[BenchCase, object]:
+    case = _case()
+    return case, run_case(case, truth=True)
+
+
+# -- the frozen family ------------------------------------------------------------------------
+def test_the_encoder_heldout_family_is_the_frozen_draw() -> None:
+    frozen = json.loads((ROOT / "tests" / "families" / "encoder_heldout.json").read_text())
+    assert [c.as_dict() for c in draw_encoder_family(20261215)] == frozen
+    cases = load_family("encoder_heldout")
+    assert all(c.sensor == "none" and c.edge_resolution_s == ENCODER_EDGE_RESOLUTION_S for c in cases)
+
+
+def test_an_encoder_only_bench_run_has_no_angle_and_edges_on_the_timer(run_with_truth) -> None:  # type: ignore[no-untyped-def]
+    case, rec = run_with_truth
+    assert rec.angle_ref_rad is None
+    t = rec.edges.time_s
+    ticks = (t - rec.time_s[np.clip(np.searchsorted(rec.time_s, t) - 1, 0, None)]) / 1e-6
+    assert np.allclose(ticks, np.round(ticks), atol=1e-6)  # on the 1 us grid of each sample
+
+
+# -- targets and reconstruction --------------------------------------------------------------
+def test_at_each_edge_target_the_true_angle_is_k_delta_minus_a(run_with_truth) -> None:  # type: ignore[no-untyped-def]
+    case, rec = run_with_truth
+    a = case.offset_over_resolution * DELTA
+    tg = targets_from_edges(rec.edges, 1e-6)
+    # the truth between samples: cubic through the samples (its own error ~1e-3 count)
+    from scipy.interpolate import CubicSpline
+
+    truth = CubicSpline(rec.time_s, rec.angle_true_rad)(tg.time_s)
+    err = (truth - (tg.boundary * DELTA - a)) / DELTA
+    # the timer's half tick at the peak speed, plus the interpolation
+    speed = float(np.max(np.abs(np.gradient(rec.angle_true_rad, rec.time_s))))
+    assert np.max(np.abs(err)) < 0.5e-6 * speed / DELTA + 5e-3
+
+
+def test_count_targets_are_the_edges_within_their_sample(run_with_truth) -> None:  # type: ignore[no-untyped-def]
+    case, rec = run_with_truth
+    te = targets_from_edges(rec.edges, 1e-6)
+    tc = targets_from_counts(rec.time_s, rec.encoder_counts)
+    assert tc.source == "counts" and tc.resolution_s == pytest.approx(5e-5)
+    # an up-and-down inside one sample leaves no count change: the count targets are the
+    # edges less those pairs
+    assert len(tc) <= len(te) and len(te) - len(tc) <= 0.02 * len(te)
+    a = case.offset_over_resolution * DELTA
+    truth = np.interp(tc.time_s, rec.time_s, rec.angle_true_rad)
+    speed = float(np.max(np.abs(np.gradient(rec.angle_true_rad, rec.time_s))))
+    assert np.max(np.abs(truth - (tc.boundary * DELTA - a))) <= 0.5 * 5e-5 * speed + 1e-3 * DELTA
+
+
+def test_the_reconstruction_stays_within_a_count_of_the_truth(run_with_truth) -> None:  # type: ignore[no-untyped-def]
+    case, rec = run_with_truth
+    a = case.offset_over_resolution * DELTA
+    q = reconstruct(targets_from_edges(rec.edges, 1e-6), rec.time_s, DELTA, a)
+    assert np.max(np.abs(q - rec.angle_true_rad)) < DELTA
+    assert np.sqrt(np.mean((q - rec.angle_true_rad) ** 2)) < 0.3 * DELTA
+
+
+# -- the edge fit ------------------------------------------------------------------------------
+def _problem(path: Path) -> tuple[EdgeProblem, object]:
+    ds = load_dataset(path)
+    prob = EdgeProblem.build(
+        _asset_spec("hinge", ds.torque_per_volt), ds.time_s, ds.command_V, ds.targets, DELTA, ds.position
+    )
+    return prob, ds
+
+
+def _truth_model(case: BenchCase, a: float | None = None) -> EdgeModel:
+    return EdgeModel(
+        {
+            "inertia_kg_m2": case.inertia_kg_m2,
+            "viscous_Nm_s_per_rad": case.viscous_Nm_s_per_rad,
+            "coulomb_Nm": case.coulomb_Nm,
+            "torque_per_volt_Nm_per_V": case.torque_per_volt_Nm_per_V,
+        },
+        {},
+        case.offset_over_resolution * DELTA if a is None else a,
+    )
+
+
+@pytest.fixture(scope="module")
+def saved(run_with_truth, tmp_path_factory: pytest.TempPathFactory) -> Path:  # type: ignore[no-untyped-def]
+    case, rec = run_with_truth
+    root = tmp_path_factory.mktemp("enc")
+    rec.angle_true_rad = rec.angle_true_rad  # kept for the tests above; calibration never reads it
+    rec.save(root / "enc")
+    blind = load_run(root / "enc.csv")
+    blind.angle_true_rad = None
+    blind.save(root / "blind")
+    return root / "blind.csv"
+
+
+def test_the_true_model_reproduces_the_edges(run_with_truth, saved: Path) -> None:  # type: ignore[no-untyped-def]
+    """The shooting is exact where the model is: the true model's residual at the edge
+    targets is the timer's half tick and the interpolation, far below a count."""
+    case, _ = run_with_truth
+    prob, _ = _problem(saved)
+    r = residuals(prob, [_truth_model(case)], [prob.anchor, *prob.estimation], passes=2)
+    assert np.sqrt(np.mean(r**2)) < 0.01
+    # and a wrong offset angle shows in the anchor window (it carries a): 0.2 count off
+    wrong = _truth_model(case, a=(case.offset_over_resolution + 0.2) * DELTA)
+    r_bad = residuals(prob, [wrong], [prob.anchor])
+    assert np.sqrt(np.mean(r_bad**2)) > 0.15
+
+
+def test_the_edge_fit_recovers_the_plant_and_the_offset_angle(run_with_truth, saved: Path) -> None:  # type: ignore[no-untyped-def]
+    """From a start 40 % off in inertia, 50 % in damping and friction, and a at Delta / 2."""
+    case, _ = run_with_truth
+    prob, ds = _problem(saved)
+    start = EdgeModel(
+        {
+            "inertia_kg_m2": 1.4 * case.inertia_kg_m2,
+            "viscous_Nm_s_per_rad": 0.5 * case.viscous_Nm_s_per_rad,
+            "coulomb_Nm": 0.5 * case.coulomb_Nm,
+            "torque_per_volt_Nm_per_V": case.torque_per_volt_Nm_per_V,
+        },
+        {},
+        0.5 * DELTA,
+    )
+    fit = fit_edges(prob, start)
+    o = fit.model.overrides
+    assert o["inertia_kg_m2"] == pytest.approx(case.inertia_kg_m2, rel=0.01)
+    assert o["coulomb_Nm"] == pytest.approx(case.coulomb_Nm, rel=0.05)
+    assert o["viscous_Nm_s_per_rad"] == pytest.approx(case.viscous_Nm_s_per_rad, rel=0.2)
+    assert abs(fit.model.offset_angle_rad - case.offset_over_resolution * DELTA) < 0.01 * DELTA
+    assert fit.rms_held_out_counts < 0.02
+
+
+def test_identifiability_names_collinear_columns() -> None:
+    """J w^2 - k: columns that are multiples of each other are named together, with the
+    excitation that separates them; independent columns are determined."""
+    rng = np.random.default_rng(0)
+    base = rng.normal(size=(400, 2))
+    jac = np.column_stack([base[:, 0], base[:, 1], -2.0 * base[:, 0]])
+    names = ["inertia_kg_m2", "coulomb_Nm", "torsional_stiffness.stiffness"]
+    fit = EdgeFit(EdgeModel({}, {}, 0.0), 1e-3, 1e-3, 1e-3, names, jac, np.ones(3), np.ones(3), {}, 0, 0.0)
+    rep = identifiability(fit, None)  # type: ignore[arg-type]
+    assert len(rep["undetermined"]) == 1
+    u = rep["undetermined"][0]
+    assert set(u["parameters"]) == {"inertia_kg_m2", "torsional_stiffness.stiffness"} and u["collinear"]
+    assert "frequencies" in u["separate_with"]
+    fit.jacobian = base @ np.array([[1.0, 0.0, 0.3], [0.0, 1.0, 0.5]]) + np.column_stack(
+        [np.zeros(400), np.zeros(400), rng.normal(size=400)]
+    )
+    assert identifiability(fit, None)["undetermined"] == []  # type: ignore[arg-type]
+
+
+# -- the CLI: bench-like runs, calibrate, excite, bad input -----------------------------------
+def test_simulate_writes_encoder_only_and_multisine_runs(tmp_path: Path) -> None:
+    (tmp_path / "m.toml").write_text(
+        '[reference]\nkind = "multisine"\ncomponents = [[0.4, 40.0], [0.1, 300.0]]\n'
+        "phases_deg = [0.0, 90.0]\n[loop]\nduration_s = 0.05\n[run]\nseed = 2\n"
+    )
+    res = rosdrill(
+        "simulate", "--config", "m.toml", "--out", "o", "--rerun", "none", "--sensor", "none",
+        "--edge-resolution-s", "1e-6", cwd=tmp_path,
+    )  # fmt: skip
+    assert res.returncode == 0, res.stderr
+    rec = load_run(tmp_path / "o" / "run.csv")
+    assert rec.angle_true_rad is None and rec.angle_ref_rad is None and len(rec.edges) > 10
+    t = rec.time_s
+    want = np.radians(0.4) * np.sin(2 * np.pi * 40 * t)
+    want += np.radians(0.1) * np.sin(2 * np.pi * 300 * t + np.pi / 2)
+    assert rec.reference_rad is not None and np.max(np.abs(rec.reference_rad - want)) < 1e-12
+
+
+def test_reference_kinds_bad_input_exit_2(tmp_path: Path) -> None:
+    cases = {
+        'kind = "square"': "reference.kind",
+        'kind = "chirp"\nstart_hz = 10.0': "reference.end_hz",
+        'kind = "multisine"\ncomponents = [[0.1]]': "reference.components",
+        'kind = "step-hold"\nlevels_deg = [0.0]\nhold_s = 0.01\nramp_s = 0.02': "reference.ramp_s",
+        "start_hz = 10.0": "reference.start_hz",
+    }
+    for body, field in cases.items():
+        (tmp_path / "c.toml").write_text(f"[reference]\n{body}\n")
+        res = rosdrill("simulate", "--config", "c.toml", "--out", "o", "--rerun", "none", cwd=tmp_path)
+        assert res.returncode == 2 and field in res.stderr and len(res.stderr.strip().splitlines()) == 1, body
+        assert not (tmp_path / "o").exists()
+
+
+def test_excite_designs_a_well_conditioned_multisine_within_the_limits(tmp_path: Path) -> None:
+    res = rosdrill("excite", "--out", "t.csv", "--toml", "t.toml", "--duration-s", "1", cwd=tmp_path)
+    assert res.returncode == 0, res.stderr
+    data = np.loadtxt(tmp_path / "t.csv", delimiter=",", skiprows=1)
+    assert data.shape[1] == 4 and np.max(np.abs(data[:, 3])) <= 10.0
+    assert np.ptp(data[:, 1]) <= math.radians(2.0) * (1 + 1e-9)
+    exc = design(1.2e-6, 2e-5, 1.5e-3, 0.012, duration_s=1.0)
+    assert exc.condition < 50 and exc.single_sine_condition > 1e10
+    t, q, qd, qdd = exc.trajectory()
+    assert condition_number(q, qd, qdd) == pytest.approx(exc.condition)
+    assert np.allclose(data[:, 1], q)
+    # the written reference runs: simulate takes the TOML as it is
+    res = rosdrill("simulate", "--config", "t.toml", "--out", "o", "--rerun", "none", cwd=tmp_path)
+    assert res.returncode == 0, res.stderr
+    for args, field in (
+        (["--max-volts", "20"], "--max-volts"),
+        (["--lines", "1"], "--lines"),
+        (["--f-min", "500", "--f-max", "100"], "--f-max"),
+        (["--stroke-deg", "0.1"], "--stroke-deg"),
+    ):
+        res = rosdrill("excite", "--out", "u.csv", *args, cwd=tmp_path)
+        assert res.returncode == 2 and field in res.stderr and len(res.stderr.strip().splitlines()) == 1, args
+        assert not (tmp_path / "u.csv").exists()
+
+
+def test_encoder_only_bad_input_gets_one_line_exit_2(saved: Path, tmp_path: Path) -> None:
+    side = json.loads(saved.with_suffix(".json").read_text())
+    csv, edges = saved.read_text(), saved.with_name("blind.edges.csv").read_text()
+    for key in ("counts_per_rev", "torque_per_volt_Nm_per_V"):
+        bad = {k: v for k, v in side.items() if k != key}
+        (tmp_path / f"no_{key}.json").write_text(json.dumps(bad))
+        (tmp_path / f"no_{key}.csv").write_text(csv)
+        (tmp_path / f"no_{key}.edges.csv").write_text(edges)
+        res = rosdrill("calibrate", f"no_{key}.csv", "--report", "rep", cwd=tmp_path)
+        assert res.returncode == 2 and key in res.stderr and len(res.stderr.strip().splitlines()) == 1
+    # an edges file that disagrees with the counts: one edge dropped
+    lines = edges.splitlines()
+    (tmp_path / "bad.json").write_text(json.dumps(side).replace("blind.edges.csv", "bad.edges.csv"))
+    (tmp_path / "bad.csv").write_text(csv)
+    (tmp_path / "bad.edges.csv").write_text("\n".join(lines[:10] + lines[11:]) + "\n")
+    res = rosdrill("calibrate", "bad.csv", "--report", "rep", cwd=tmp_path)
+    assert res.returncode == 2 and "edges" in res.stderr and len(res.stderr.strip().splitlines()) == 1
+    res = rosdrill("calibrate", str(saved), "--fix", "mass=1", "--report", "rep", cwd=tmp_path)
+    assert res.returncode == 2 and "--fix" in res.stderr
+    assert not (tmp_path / "rep").exists()
+
+
+def test_calibrate_an_encoder_only_run_from_the_cli(run_with_truth, saved: Path, tmp_path: Path) -> None:  # type: ignore[no-untyped-def]
+    """The whole loop on a clean run: the plant and the offset angle within the issue's
+    tolerances, nothing added, the encoder terms before and after in the report."""
+    case, _ = run_with_truth
+    res = rosdrill("calibrate", str(saved), "--report", "rep", cwd=tmp_path)
+    assert res.returncode == 0, res.stderr
+    assert "encoder-only" in res.stdout
+    rep = json.loads((tmp_path / "rep" / "report.json").read_text())
+    p, e = rep["parameters"], rep["encoder_only"]
+    assert p["inertia_kg_m2"] == pytest.approx(case.inertia_kg_m2, rel=0.05)
+    assert p["viscous_Nm_s_per_rad"] == pytest.approx(case.viscous_Nm_s_per_rad, rel=0.2)
+    assert p["coulomb_Nm"] == pytest.approx(case.coulomb_Nm, rel=0.1)
+    assert abs(p["offset_angle_rad"] - case.offset_over_resolution * DELTA) < 0.02 * DELTA
+    assert rep["effects_added"] == []
+    for side in ("before", "after"):
+        assert e[side]["edge_residual_rms_counts"] < 0.05
+        assert e[side]["counts_agreement"] > 0.95
+    assert (tmp_path / "rep" / "calibrated.toml").exists()
