@@ -85,6 +85,10 @@ def _one(args: tuple[dict[str, Any], str, bool]) -> dict[str, Any]:
     }
 
 
+def _num(x: float | None) -> str:
+    return "-" if x is None else f"{x:.4f}"
+
+
 def _fmt(x: float | None, pct: bool = True) -> str:
     if x is None:
         return "   -  "
@@ -98,6 +102,9 @@ def main() -> None:
     ap.add_argument("--counts-only", action="store_true")
     ap.add_argument("--only", default=None, help="comma-separated case names, or a prefix ending in *")
     ap.add_argument("--json", default=None)
+    ap.add_argument(
+        "--summarize", default=None, help="print the table of an earlier run's output (its JSON lines)"
+    )
     args = ap.parse_args()
     from rosdrill.identify.families import load_family
 
@@ -110,12 +117,20 @@ def main() -> None:
             if c.name in names or any(n.endswith("*") and c.name.startswith(n[:-1]) for n in names)
         ]
     t0 = time.perf_counter()
+    if args.summarize:
+        rows = [json.loads(x) for x in Path(args.summarize).read_text().splitlines() if x.startswith("{")]
+        rows = [r for r in rows if not args.only or r["case"] in {c.name for c in cases}]
+        _report(rows, args, time.perf_counter() - t0)
+        return
     with tempfile.TemporaryDirectory() as root, ProcessPoolExecutor(args.jobs) as pool:
         rows = []
         for row in pool.map(_one, [(c.as_dict(), root, args.counts_only) for c in cases]):
             rows.append(row)
             print(json.dumps(row), flush=True)  # as they come: a long family is watched
-    total = time.perf_counter() - t0
+    _report(rows, args, time.perf_counter() - t0)
+
+
+def _report(rows: list[dict[str, Any]], args: argparse.Namespace, total: float) -> None:
     print(f"{'case':28s} {'traj':11s} {'J %':>6s} {'b %':>6s} {'Fc %':>6s} {'a cnt':>7s}  added (truth)")
     for row in rows:
         if "refused" in row:
@@ -125,7 +140,7 @@ def main() -> None:
         print(
             f"{row['case']:28s} {row['trajectory']:11s} {_fmt(row['inertia'])} {_fmt(row['viscous'])} "
             f"{_fmt(row['coulomb'])} {_fmt(row['offset_counts'], False)}  {row['added']} ({row['effects']}) "
-            f"rms {row['rms_before']:.4f} -> {row['rms_after']:.4f} counts, {row['wall_s']:.0f} s{und}"
+            f"rms {_num(row['rms_before'])} -> {_num(row['rms_after'])} counts, {row['wall_s']:.0f} s{und}"
         )
     factor = 2.0 if args.counts_only else 1.0
     ok = [r for r in rows if "refused" not in r]

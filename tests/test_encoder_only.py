@@ -236,12 +236,12 @@ def test_reference_kinds_bad_input_exit_2(tmp_path: Path) -> None:
 
 
 def test_excite_designs_a_well_conditioned_multisine_within_the_limits(tmp_path: Path) -> None:
-    res = rosdrill("excite", "--out", "t.csv", "--toml", "t.toml", "--duration-s", "1", cwd=tmp_path)
+    res = rosdrill("excite", "--out", "t.csv", "--toml", "t.toml", "--duration-s", "0.5", cwd=tmp_path)
     assert res.returncode == 0, res.stderr
     data = np.loadtxt(tmp_path / "t.csv", delimiter=",", skiprows=1)
     assert data.shape[1] == 4 and np.max(np.abs(data[:, 3])) <= 10.0
     assert np.ptp(data[:, 1]) <= math.radians(2.0) * (1 + 1e-9)
-    exc = design(1.2e-6, 2e-5, 1.5e-3, 0.012, duration_s=1.0)
+    exc = design(1.2e-6, 2e-5, 1.5e-3, 0.012, duration_s=0.5)
     assert exc.condition < 50 and exc.single_sine_condition > 1e10
     t, q, qd, qdd = exc.trajectory()
     assert condition_number(q, qd, qdd) == pytest.approx(exc.condition)
@@ -300,3 +300,32 @@ def test_calibrate_an_encoder_only_run_from_the_cli(run_with_truth, saved: Path,
         assert e[side]["edge_residual_rms_counts"] < 0.05
         assert e[side]["counts_agreement"] > 0.95
     assert (tmp_path / "rep" / "calibrated.toml").exists()
+
+
+def test_the_papers_operating_case_gives_the_inertia_where_friction_is_known(tmp_path: Path) -> None:
+    """The 500 Hz, 0.2 deg sine under the dwell-amplitude controller, 0.5 s, encoder only:
+    with the friction held at its known values, the inertia within 5 % and the offset
+    angle within 0.02 of a count."""
+    (tmp_path / "op.toml").write_text(
+        "[run]\nseed = 3\n[reference]\namplitude_deg = 0.2\nfrequency_hz = 500.0\n"
+        '[loop]\nduration_s = 0.5\n[controller]\nname = "dwell-amplitude"\n'
+    )
+    res = rosdrill(
+        "simulate", "--config", "op.toml", "--out", "run", "--name", "op", "--rerun", "none",
+        "--sensor", "none", "--edge-resolution-s", "1e-6", cwd=tmp_path,
+    )  # fmt: skip
+    assert res.returncode == 0, res.stderr
+    side = json.loads((tmp_path / "run" / "op.json").read_text())
+    truth, a = side["model"], side["offset_angle_rad"]
+    res = rosdrill(
+        "calibrate", "run/op.csv", "--report", "rep", "--no-simulate",
+        "--fix", f"viscous_Nm_s_per_rad={truth['viscous_Nm_s_per_rad']}",
+        "--fix", f"coulomb_Nm={truth['coulomb_Nm']}", cwd=tmp_path,
+    )  # fmt: skip
+    assert res.returncode == 0, res.stderr
+    rep = json.loads((tmp_path / "rep" / "report.json").read_text())
+    p = rep["parameters"]
+    assert p["inertia_kg_m2"] == pytest.approx(truth["inertia_kg_m2"], rel=0.05)
+    assert abs(p["offset_angle_rad"] - a) < 0.02 * DELTA
+    assert p["viscous_Nm_s_per_rad"] == truth["viscous_Nm_s_per_rad"]  # held, not fitted
+    assert rep["encoder_only"]["fixed"]["coulomb_Nm"] == truth["coulomb_Nm"]

@@ -73,6 +73,8 @@ MAX_FIT_WINDOWS = 16
 MAX_HELD_OUT_WINDOWS = 16
 #: least-squares budget (residual evaluations; each Jacobian is one batched simulation)
 MAX_NFEV = 12
+#: the residual (counts) of a target where the simulation went unstable
+UNSTABLE_COUNTS = 100.0
 PLANT_KEYS = ("inertia_kg_m2", "viscous_Nm_s_per_rad", "coulomb_Nm")
 #: block parameters not fitted (periods, frequencies and windows have minima too narrow
 #: for a local fit; `rosdrill.identify.refine` leaves the same ones)
@@ -318,9 +320,11 @@ def residuals(
         out = sh.residuals(windows)
         for _ in range(passes - 1):
             out = sh.residuals(windows)
-        return out
     finally:
         sh.close()
+    # a model MuJoCo cannot integrate (a trial step to a negative damping, say) gives
+    # NaN: a large finite residual steers the fit away instead of ending it
+    return np.nan_to_num(out, nan=UNSTABLE_COUNTS, posinf=UNSTABLE_COUNTS, neginf=-UNSTABLE_COUNTS)
 
 
 # -- the fitted vector ----------------------------------------------------------------------

@@ -415,6 +415,15 @@ def calibrate_encoder_only(result: CalibrationResult, fixed: dict[str, float] | 
     start, held = _fixed_model(start, dict(fixed or {}))
     proposals = _proposal_blocks(result)
     idim_plant = _idim_plant(result)
+    given = list(start.effects)  # effects a user holds a parameter of: in the structure from the start
+    for name in given:
+        fill = {**_screen_defaults(ds, start, proposals).get(name, {}), **start.effects[name]}
+        missing = [k for k, (req, _) in EFFECT_PARAMETERS[name].items() if req and k not in fill]
+        if missing:
+            raise InputError(
+                "--fix", f"every parameter of {name} it has no default for ({', '.join(missing)})"
+            )
+        start.effects[name] = fill
     nominal = fit_edges(prob, start, fit_hysteresis=False, fixed=held, coarse=not held & {"inertia_kg_m2"})
     steps: list[dict[str, Any]] = [
         {
@@ -425,12 +434,12 @@ def calibrate_encoder_only(result: CalibrationResult, fixed: dict[str, float] | 
         }
     ]
     current, current_model = nominal, nominal.model
-    added: list[str] = []
+    added: list[str] = list(given)
     defaults = _screen_defaults(ds, current_model, proposals)
-    pool = list(dict.fromkeys([*defaults, *proposals, "encoder_hysteresis"]))
+    pool = [n for n in dict.fromkeys([*defaults, *proposals, "encoder_hysteresis"]) if n not in given]
     tried: dict[str, list[float]] = {n: [] for n in pool}
     screens: list[dict[str, float]] = []
-    while pool and len(added) < MAX_ADDED:
+    while pool and len(added) - len(given) < MAX_ADDED:
         trials: dict[str, EdgeFit] = {}
         predicted = screen(
             prob, current_model, {n: defaults.get(n, proposals.get(n, {})) for n in pool}, delta
@@ -445,7 +454,14 @@ def calibrate_encoder_only(result: CalibrationResult, fixed: dict[str, float] | 
         ]
         if not chosen_names:
             steps.append(
-                {"effect": ranked[0], "action": "screened out", "predicted_drop": predicted.get(ranked[0])}
+                {
+                    "effect": ranked[0],
+                    "action": "screened out",
+                    "held_out_rms_counts": current.rms_held_out_counts,
+                    "held_out_rms_counts_before": current.rms_held_out_counts,
+                    "relative_drop": 0.0,
+                    "predicted_drop": predicted.get(ranked[0]),
+                }
             )
             break
         for name in chosen_names[:SCREEN_MAX_FITS]:

@@ -75,7 +75,7 @@ def separating_excitation(names: list[str]) -> str:
     return _GENERIC
 
 
-def identifiability(fit: EdgeFit, prob: EdgeProblem) -> dict[str, Any]:
+def identifiability(fit: EdgeFit, prob: EdgeProblem | None) -> dict[str, Any]:
     """Singular values, the determined and undetermined directions, and per-parameter
     relative 95 % half-widths of an edge fit (see the module)."""
     j = np.asarray(fit.jacobian, dtype=np.float64)
@@ -86,6 +86,13 @@ def identifiability(fit: EdgeFit, prob: EdgeProblem) -> dict[str, Any]:
     if not math.isfinite(sigma) or sigma <= 0:
         sigma = 1e-6
     sigma = max(sigma, 1e-4)  # a floor: 1e-4 count
+    residual_rms = sigma
+    # The residuals of one window are not independent (a model error bends a whole
+    # window's trajectory): the half-widths count windows, not targets, as the
+    # independent samples, sigma sqrt(m / windows). Without it, the operating case's
+    # viscous damping came out "determined to 7 %" while 42 % off.
+    if prob is not None:
+        sigma *= math.sqrt(m / max(1 + len(prob.estimation), 1))
     u, s, vt = np.linalg.svd(j, full_matrices=False)
     smax = float(s[0]) if len(s) else 0.0
     half = 1.96 * sigma / np.maximum(s, 1e-300)
@@ -117,7 +124,8 @@ def identifiability(fit: EdgeFit, prob: EdgeProblem) -> dict[str, Any]:
         "parameters": list(fit.names),
         "singular_values": [float(x) for x in s],
         "condition": float(smax / s[-1]) if s[-1] > 0 else math.inf,
-        "residual_rms_counts": sigma,
+        "residual_rms_counts": residual_rms,
+        "sigma_per_window_counts": sigma,
         "relative_half_width": {
             n: float(r * q) for n, r, q in zip(fit.names, rel, scale_over_value, strict=True)
         },
