@@ -281,11 +281,11 @@ def test_bad_input_gets_a_message_exit_2_and_no_report(tmp_path: Path, case: str
 
         def drop(lines: list[str]) -> list[str]:
             head = lines[0].split(",")
-            i = head.index("angle_ref_rad")
+            i = head.index("command_V")  # a required column (without angle_ref_rad a run is encoder-only)
             return [",".join(v for j, v in enumerate(row.split(",")) if j != i) for row in lines]
 
         _rewrite(csv, drop)
-        field = "angle_ref_rad"
+        field = "command_V"
     elif case == "non-uniform time":
         _rewrite(
             csv,

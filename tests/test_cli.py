@@ -30,7 +30,8 @@ def test_simulate_with_no_arguments_runs_the_ros_drill_case(tmp_path: Path) -> N
     assert summary["counts_range"] == [-2, 2]
     assert 0.27 < summary["a12_deg"] < 0.45  # (3 Delta, 5 Delta), eq. (6)
     side = json.loads((tmp_path / "runs" / "run.json").read_text())
-    assert side["metadata"]["config"]["reference"] == {"amplitude_deg": 0.2, "frequency_hz": 500.0}
+    want = {"kind": "sine", "amplitude_deg": 0.2, "frequency_hz": 500.0}
+    assert side["metadata"]["config"]["reference"] == want
 
 
 BAD_CONFIGS = {

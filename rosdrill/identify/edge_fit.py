@@ -29,7 +29,7 @@ from __future__ import annotations
 
 import math
 import time
-from collections.abc import Mapping
+from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -433,6 +433,31 @@ class EdgeFit:
         }
 
 
+def batched_least_squares(
+    sim: Callable[[F64], F64], upper: F64
+) -> tuple[Callable[[F64], F64], Callable[[F64], F64], dict[bytes, F64]]:
+    """``least_squares``'s residual and Jacobian from ``sim`` (rows of parameter vectors
+    -> residual columns, one batched simulation): the residual of the last point is
+    cached, and the Jacobian's p forward differences (1e-3 of each entry, backwards at
+    an upper bound) are one call."""
+    cache: dict[bytes, F64] = {}
+
+    def fun(x: F64) -> F64:
+        key = x.tobytes()
+        if key not in cache:
+            cache.clear()
+            cache[key] = sim(x[None, :])[:, 0]
+        return cache[key]
+
+    def jac(x: F64) -> F64:
+        r0 = fun(x)
+        h = 1e-3 * np.maximum(np.abs(x), 1e-2)
+        h = np.where(x + h > upper, -h, h)
+        return (sim(x[None, :] + np.diag(h)) - r0[:, None]) / h[None, :]
+
+    return fun, jac, cache
+
+
 def _rms(r: F64) -> float:
     return float(np.sqrt(np.mean(r * r))) if r.size else math.nan
 
@@ -456,25 +481,12 @@ def fit_edges(
     vec = _vector(start, prob.delta_rad, fit_hysteresis, fixed or set())
     windows = [prob.anchor, *prob.estimation]
     evals = {"n": 0}
-    cache: dict[bytes, F64] = {}
 
     def sim(xs: F64) -> F64:
         evals["n"] += xs.shape[0]
         return residuals(prob, [_model_at(start, vec, x) for x in xs], windows)
 
-    def fun(x: F64) -> F64:
-        key = x.tobytes()
-        if key not in cache:
-            cache.clear()
-            cache[key] = sim(x[None, :])[:, 0]
-        return cache[key]
-
-    def jac(x: F64) -> F64:
-        r0 = fun(x)
-        h = 1e-3 * np.maximum(np.abs(x), 1e-2)
-        h = np.where(x + h > vec.upper, -h, h)
-        xs = x[None, :] + np.diag(h)
-        return (sim(xs) - r0[:, None]) / h[None, :]
+    fun, jac, cache = batched_least_squares(sim, vec.upper)
 
     x0 = np.clip(vec.x0, vec.lower, vec.upper)
     r_start = fun(x0)
@@ -549,22 +561,8 @@ def _partial_fit(
         evals["n"] += zs.shape[0]
         return residuals(prob, [_model_at(start, vec, full(z)) for z in zs], windows)
 
-    cache: dict[bytes, F64] = {}
-
-    def fun(z: F64) -> F64:
-        key = z.tobytes()
-        if key not in cache:
-            cache.clear()
-            cache[key] = sim(z[None, :])[:, 0]
-        return cache[key]
-
     lo, hi = vec.lower[free], vec.upper[free]
-
-    def jac(z: F64) -> F64:
-        r0 = fun(z)
-        h = 1e-3 * np.maximum(np.abs(z), 1e-2)
-        h = np.where(z + h > hi, -h, h)
-        return (sim(z[None, :] + np.diag(h)) - r0[:, None]) / h[None, :]
+    fun, jac, _ = batched_least_squares(sim, hi)
 
     z0 = x[free]
     sol = least_squares(fun, z0, jac=jac, bounds=(lo, hi), method="trf", x_scale="jac", max_nfev=max_nfev)

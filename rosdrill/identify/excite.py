@@ -176,7 +176,10 @@ def design(
     _check("--f-max", f_max_hz, f_min_hz, 0.25 * sample_rate_hz, "Hz")
     if not (isinstance(lines, int) and 2 <= lines <= 64):
         raise InputError("--lines", "an integer in [2, 64]", lines)
-    _check("--duration-s", duration_s, 10.0 / f_min_hz, 60.0, "s")
+    if not (
+        math.isfinite(duration_s) and 10.0 / f_min_hz <= duration_s <= 60.0
+    ):  # 10 periods of the lowest line
+        raise InputError("--duration-s", f"a length in [{10.0 / f_min_hz:g}, 60] s", duration_s)
     for name, v in (("inertia", inertia_kg_m2), ("torque_per_volt", torque_per_volt_Nm_per_V)):
         if not (math.isfinite(v) and v > 0):
             raise InputError(f"plant.{name}", "a finite number > 0", v)
