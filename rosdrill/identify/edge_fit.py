@@ -106,6 +106,8 @@ class EdgeProblem:
     anchor: tuple[int, int] = (0, 0)
     estimation: list[tuple[int, int]] = field(default_factory=list)
     held_out: list[tuple[int, int]] = field(default_factory=list)
+    #: the counts latched at the samples (the counts agreement of a report), where known
+    counts: NDArray[np.int64] | None = None
     #: the last single model's fitted initial state of each window, (theta_0 + a, theta'_0):
     #: the next fit's start (successive models of a fit differ little)
     states: dict[int, tuple[float, float]] = field(default_factory=dict)

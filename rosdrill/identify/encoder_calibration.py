@@ -376,7 +376,7 @@ def _encoder_terms(prob: EdgeProblem, model: EdgeModel) -> dict[str, Any]:
             times.append(nearest)
             matched += 1
         # counts at the samples: the simulated angle through the fitted encoder
-        measured = _counts_at(prob, w0, w1)
+        measured = None if prob.counts is None else prob.counts[w0:w1]
         if measured is not None:
             qs = q[:: sh.n_sub][: w1 - w0]
             enc = Encoder(round(2 * math.pi / delta), min(max(a, 1e-12), delta * (1 - 1e-12)), h)
@@ -393,11 +393,6 @@ def _encoder_terms(prob: EdgeProblem, model: EdgeModel) -> dict[str, Any]:
     }
 
 
-def _counts_at(prob: EdgeProblem, w0: int, w1: int) -> NDArray[np.int64] | None:
-    counts = getattr(prob, "counts", None)
-    return None if counts is None else np.asarray(counts[w0:w1])
-
-
 def calibrate_encoder_only(result: CalibrationResult, fixed: dict[str, float] | None = None) -> None:
     """The edge fit of an encoder-only run's calibration (see the module); fills
     ``result.encoder_only`` and writes the fitted values into ``result.parameters``."""
@@ -410,7 +405,7 @@ def calibrate_encoder_only(result: CalibrationResult, fixed: dict[str, float] | 
     delta = 2 * math.pi / ds.counts_per_rev
     spec = _asset_spec(result.joint, ds.torque_per_volt)
     prob = EdgeProblem.build(spec, ds.time_s, ds.command_V, ds.targets, delta, ds.position)
-    prob.counts = ds.counts  # type: ignore[attr-defined]
+    prob.counts = ds.counts
     start, notes = _start_model(result, ds, delta)
     start, held = _fixed_model(start, dict(fixed or {}))
     proposals = _proposal_blocks(result)
