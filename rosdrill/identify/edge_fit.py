@@ -29,7 +29,7 @@ from __future__ import annotations
 
 import math
 import time
-from collections.abc import Callable, Mapping
+from collections.abc import Mapping
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -39,7 +39,7 @@ from numpy.typing import NDArray
 from scipy.optimize import least_squares
 
 from rosdrill.identify.encoder_targets import EdgeTargets
-from rosdrill.identify.shooting import Batch
+from rosdrill.identify.shooting import Batch, batched_least_squares
 
 __all__ = [
     "ANCHOR_TARGETS",
@@ -433,31 +433,6 @@ class EdgeFit:
             "wall_s": self.wall_s,
             "notes": list(self.notes),
         }
-
-
-def batched_least_squares(
-    sim: Callable[[F64], F64], upper: F64
-) -> tuple[Callable[[F64], F64], Callable[[F64], F64], dict[bytes, F64]]:
-    """``least_squares``'s residual and Jacobian from ``sim`` (rows of parameter vectors
-    -> residual columns, one batched simulation): the residual of the last point is
-    cached, and the Jacobian's p forward differences (1e-3 of each entry, backwards at
-    an upper bound) are one call."""
-    cache: dict[bytes, F64] = {}
-
-    def fun(x: F64) -> F64:
-        key = x.tobytes()
-        if key not in cache:
-            cache.clear()
-            cache[key] = sim(x[None, :])[:, 0]
-        return cache[key]
-
-    def jac(x: F64) -> F64:
-        r0 = fun(x)
-        h = 1e-3 * np.maximum(np.abs(x), 1e-2)
-        h = np.where(x + h > upper, -h, h)
-        return (sim(x[None, :] + np.diag(h)) - r0[:, None]) / h[None, :]
-
-    return fun, jac, cache
 
 
 def _rms(r: F64) -> float:

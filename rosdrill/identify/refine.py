@@ -29,7 +29,7 @@ from scipy.optimize import least_squares
 from rosdrill.identify.effects import describe_units
 from rosdrill.identify.library import EFFECTS, library
 from rosdrill.identify.replay import WINDOW_S, ReplayRun, SimModel, load_replay_run, replay, simulation_errors
-from rosdrill.identify.shooting import shoot, window_bounds
+from rosdrill.identify.shooting import batched_least_squares, shoot, window_bounds
 from rosdrill.identify.simmodel import EFFECT_PARAMETERS, block_parameters, coulomb_base
 from rosdrill.io.errors import InputError
 
@@ -349,20 +349,7 @@ def refine(result: CalibrationResult, model: SimModel) -> tuple[SimModel, Refine
         q = shoot(model.spec, position, run.command_V, run.dt, bounds, overrides, effects, k=xs.shape[0])
         return (q[sel] - position[sel, None]) / scale_q
 
-    cache: dict[bytes, F64] = {}
-
-    def fun(x: F64) -> F64:
-        key = x.tobytes()
-        if key not in cache:
-            cache.clear()
-            cache[key] = sim(x[None, :])[:, 0]
-        return cache[key]
-
-    def jac(x: F64) -> F64:
-        r0 = fun(x)
-        h = 1e-3 * np.maximum(np.abs(x), 1e-2)
-        xs = x[None, :] + np.diag(h)
-        return (sim(xs) - r0[:, None]) / h[None, :]
+    fun, jac, _ = batched_least_squares(sim, vec.upper)  # upper is inf: plain forward differences
 
     before = {f"{o}.{k}": float(v * s) for (o, k), v, s in zip(vec.names, vec.x0, vec.scale, strict=True)}
     r_start = fun(vec.x0)

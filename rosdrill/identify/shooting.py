@@ -19,7 +19,7 @@ leave them in (`PRIME_SAMPLES` samples fed through them, without physics).
 from __future__ import annotations
 
 import copy
-from collections.abc import Mapping
+from collections.abc import Callable, Mapping
 from typing import Any
 
 import mujoco
@@ -31,7 +31,7 @@ from rosdrill.sim.blocks import EffectHook, WindowedStage
 from rosdrill.sim.loop import control_substeps
 from rosdrill.sim.plant import Plant
 
-__all__ = ["FIT_SAMPLES", "PRIME_SAMPLES", "Batch", "shoot", "window_bounds"]
+__all__ = ["FIT_SAMPLES", "PRIME_SAMPLES", "Batch", "batched_least_squares", "shoot", "window_bounds"]
 
 F64 = NDArray[np.float64]
 #: samples at a window's start its initial speed is fitted to
@@ -190,3 +190,28 @@ def shoot(
     finally:
         batch.close()
     return out
+
+
+def batched_least_squares(
+    sim: Callable[[F64], F64], upper: F64
+) -> tuple[Callable[[F64], F64], Callable[[F64], F64], dict[bytes, F64]]:
+    """``least_squares``'s residual and Jacobian from ``sim`` (rows of parameter vectors
+    -> residual columns, one batched simulation): the residual of the last point is
+    cached, and the Jacobian's p forward differences (1e-3 of each entry, backwards at
+    an upper bound) are one call."""
+    cache: dict[bytes, F64] = {}
+
+    def fun(x: F64) -> F64:
+        key = x.tobytes()
+        if key not in cache:
+            cache.clear()
+            cache[key] = sim(x[None, :])[:, 0]
+        return cache[key]
+
+    def jac(x: F64) -> F64:
+        r0 = fun(x)
+        h = 1e-3 * np.maximum(np.abs(x), 1e-2)
+        h = np.where(x + h > upper, -h, h)
+        return (sim(x[None, :] + np.diag(h)) - r0[:, None]) / h[None, :]
+
+    return fun, jac, cache
