@@ -60,10 +60,11 @@ def run_with_truth() -> tuple[BenchCase, object]:
 
 
 # -- the frozen family ------------------------------------------------------------------------
-def test_the_encoder_heldout_family_is_the_frozen_draw() -> None:
-    frozen = json.loads((ROOT / "tests" / "families" / "encoder_heldout.json").read_text())
-    assert [c.as_dict() for c in draw_encoder_family(20261215)] == frozen
-    cases = load_family("encoder_heldout")
+@pytest.mark.parametrize(("name", "seed"), [("encoder_heldout", 20261215), ("encoder_heldout2", 20261216)])
+def test_the_encoder_heldout_families_are_the_frozen_draws(name: str, seed: int) -> None:
+    frozen = json.loads((ROOT / "tests" / "families" / f"{name}.json").read_text())
+    assert [c.as_dict() for c in draw_encoder_family(seed)] == frozen
+    cases = load_family(name)
     assert all(c.sensor == "none" and c.edge_resolution_s == ENCODER_EDGE_RESOLUTION_S for c in cases)
 
 
