@@ -71,6 +71,7 @@ def _one(args: tuple[dict[str, Any], str, bool]) -> dict[str, Any]:
         "effects": case.effects + ([case.outside] if case.outside else []),
         "proposed": e.get("proposed_by_idim"),
         "added": r.effects_added,
+        "look_alike": list(r.look_alike),
         "inertia": rel("inertia_kg_m2", case.inertia_kg_m2),
         "viscous": rel("viscous_Nm_s_per_rad", case.viscous_Nm_s_per_rad),
         "coulomb": rel("coulomb_Nm", case.coulomb_Nm),
@@ -83,6 +84,12 @@ def _one(args: tuple[dict[str, Any], str, bool]) -> dict[str, Any]:
         "undetermined": [u["combination"] for u in ident.get("undetermined", [])],
         "wall_s": wall,
     }
+
+
+def _named(row: dict[str, Any]) -> bool:
+    e = row["effects"][0]
+    sentences = row.get("look_alike", [])
+    return e in row["added"] or any(e in s and a in s for a in row["added"] for s in sentences)
 
 
 def _num(x: float | None) -> str:
@@ -162,8 +169,10 @@ def _report(rows: list[dict[str, Any]], args: argparse.Namespace, total: float) 
         f"  clean: every figure within, or undetermined named: "
         f"{sum(all(within(r, k) for k in TOLERANCE) or bool(r['undetermined']) for r in clean)}/{len(clean)}"
     )
-    named = sum(r["effects"][0] in r["added"] for r in one)
-    print(f"  one library effect: named {named}/{len(one)}")
+    # named: added, or named by the report as a look-alike of one it added (issue 12's rule)
+    named = sum(_named(r) for r in one)
+    alike = sum(_named(r) and r["effects"][0] not in r["added"] for r in one)
+    print(f"  one library effect: named {named}/{len(one)} ({alike} of them as a look-alike of one added)")
     walls = [r["wall_s"] for r in ok]
     if walls:
         print(f"  wall: median {np.median(walls):.0f} s, max {max(walls):.0f} s (jobs {args.jobs})")

@@ -183,6 +183,31 @@ def test_the_edge_fit_recovers_the_plant_and_the_offset_angle(run_with_truth, sa
     assert fit.rms_held_out_counts < 0.02
 
 
+def test_the_screen_places_an_effect_acting_in_part_of_the_run(tmp_path: Path) -> None:
+    """A torque bias of a third of the friction, on from 0.45 to 0.8 s of a 1 s run: the
+    screen (score test, each window's change restricted to spans of windows) predicts a
+    far larger drop for it in a span than over the whole run, and the span brackets the
+    true window to within the spacing of the screened windows."""
+    from rosdrill.identify.encoder_calibration import screen
+
+    case = _case(1.0)
+    bias = 0.33 * case.coulomb_Nm
+    hidden = {"torque_bias": {"torque_bias": bias}}
+    case = replace(case, hidden=hidden, windows_s={"torque_bias": (0.45, 0.8)})
+    run_case(case).save(tmp_path / "w")
+    blind = load_run(tmp_path / "w.csv")
+    blind.angle_true_rad = None
+    blind.save(tmp_path / "wb")
+    prob, _ = _problem(tmp_path / "wb.csv")
+    starts = [prob.time_s[a] for a, _ in prob.estimation]
+    spacing = float(np.max(np.diff(starts)))
+    got = screen(prob, _truth_model(case), {"torque_bias": {"torque_bias": 0.1 * case.coulomb_Nm}}, DELTA)
+    s = got["torque_bias"]
+    assert s.span_s is not None
+    assert s.drop > s.drop_whole + 0.1
+    assert abs(s.span_s[0] - 0.45) < spacing and abs(s.span_s[1] - 0.8) < spacing
+
+
 def test_identifiability_names_collinear_columns() -> None:
     """J w^2 - k: columns that are multiples of each other are named together, with the
     excitation that separates them; independent columns are determined."""

@@ -26,6 +26,7 @@ from __future__ import annotations
 
 import math
 import time
+from dataclasses import dataclass
 from typing import TYPE_CHECKING, Any
 
 import numpy as np
@@ -58,6 +59,9 @@ F64 = NDArray[np.float64]
 MIN_EDGE_DROP = 0.2
 MIN_EDGE_DROP_COUNTS = 0.005
 MAX_ADDED = 2
+#: a candidate fitted in the same round whose drop is this share of the added one's is
+#: named beside it as a look-alike (issue 12's rule)
+LOOK_ALIKE = 0.8
 #: least-squares budget of a candidate's fit (from the model so far)
 CANDIDATE_NFEV = 4
 #: and of the polish of an added one
@@ -122,7 +126,7 @@ def _with_effect(model: EdgeModel, name: str, params: dict[str, float], delta: f
 #: the screen: candidates fitted per round, the most that are, and the least predicted
 #: relative drop (of the rms residual) a candidate needs to be fitted at all
 SCREEN_KEEP = 2
-SCREEN_MAX_FITS = 3
+SCREEN_MAX_FITS = 2
 SCREEN_FLOOR = 0.05
 
 
@@ -174,21 +178,56 @@ _NEUTRAL = {
 }
 
 
+#: a windowed candidate (an effect in part of the run) is screened where its predicted
+#: relative drop beats the whole-run one's by this much (tuned on the encoder tuning family)
+SPAN_MARGIN = 0.1
+#: and where its span leaves out at least this many of the screened windows
+SPAN_MIN_OUT = 2
+#: of the spans within this of the best predicted drop, the widest is screened (0.05
+#: was tried on the tuning family: it widened a Stribeck run's span past the effect's
+#: window and lost it)
+SPAN_SLACK = 0.0
+
+
+@dataclass
+class Screened:
+    """A candidate's screen: the predicted relative drop of the rms residual, over the
+    whole run and at its best span of windows (``span_s``: where it beats the whole run
+    by `SPAN_MARGIN`, else None)."""
+
+    drop: float
+    drop_whole: float
+    span_s: tuple[float, float] | None = None
+
+
+def _span_gain(d: F64, r0: F64, q: F64, seg: list[tuple[int, int]], i: int, j: int) -> float:
+    """The score gain of the candidate's residual change d restricted to windows i..j."""
+    m = np.zeros_like(d)
+    m[seg[i][0] : seg[j][1]] = d[seg[i][0] : seg[j][1]]
+    m = m - q @ (q.T @ m)
+    mm = float(m @ m)
+    return (float(m @ r0) ** 2) / mm if mm > 0 else 0.0
+
+
 def screen(
     prob: EdgeProblem, base: EdgeModel, candidates: dict[str, dict[str, float]], delta: float
-) -> dict[str, float]:
+) -> dict[str, Screened]:
     """The relative drop of the rms residual each candidate would give, to first order
     (a score test): one batched simulation of the model so far and of each candidate at
     its default size; the candidate's change of the residual, less its part the fitted
     parameters' sensitivities already span, is fitted to the residual by least squares.
 
     The model so far's sensitivities come from the same batch (its parameters each
-    perturbed by 1e-3 of their value)."""
+    perturbed by 1e-3 of their value). Each window starts from its own fitted state, so
+    an effect acting in part of the run changes only the residuals of the windows it
+    acts in: the same change restricted to each contiguous span of windows screens the
+    windowed candidate at no further simulation."""
     names = [n for n in candidates if n == "encoder_hysteresis" or n in _NEUTRAL]
     blocks = [n for n in names if n != "encoder_hysteresis" and n not in base.effects]
     union = {k: dict(v) for k, v in base.effects.items()}
     for n in blocks:
-        union[n] = {**candidates[n], **_NEUTRAL[n]}
+        merged = {**candidates[n], **_NEUTRAL[n]}
+        union[n] = {k: v for k, v in merged.items() if k not in ("start_s", "end_s")}
     models = []
 
     def variant(**changes: Any) -> EdgeModel:
@@ -205,7 +244,7 @@ def screen(
                 m.overrides[key] = value
             else:
                 eff, par = key.split(".", 1)
-                m.effects[eff] = dict(value)
+                m.effects[eff] = {k: v for k, v in dict(value).items() if k not in ("start_s", "end_s")}
         return m
 
     models.append(variant())
@@ -222,21 +261,58 @@ def screen(
             models.append(variant())  # already in the model: nothing to add
         else:
             models.append(variant(**{f"{n}.block": candidates[n]}))
-    r = residuals(prob, models, [prob.anchor, *prob.estimation])
+    windows = [prob.anchor, *prob.estimation]
+    r = residuals(prob, models, windows)
+    # each window's rows of r (windows without targets have none)
+    seg, starts_s, ends_s, at = [], [], [], 0
+    for a, b in windows:
+        k = len(prob.window_targets(a, b))
+        if k:
+            seg.append((at, at + k))
+            starts_s.append(float(prob.time_s[a]))
+            ends_s.append(float(prob.time_s[b - 1]))
+            at += k
     r0 = r[:, 0]
     jac = r[:, 1 : 1 + len(sens)] - r0[:, None]
     q, _ = np.linalg.qr(jac)
     sse = float(r0 @ r0)
-    out: dict[str, float] = {}
+    out: dict[str, Screened] = {}
+
+    def drop(gain: float) -> float:
+        return 1.0 - math.sqrt(max(sse - min(gain, sse), 0.0) / sse)
+
     for i, n in enumerate(names):
         d = r[:, 1 + len(sens) + i] - r0
-        d = d - q @ (q.T @ d)
-        dd = float(d @ d)
+        dp = d - q @ (q.T @ d)
+        dd = float(dp @ dp)
         if dd <= 0 or sse <= 0:
-            out[n] = 0.0
+            out[n] = Screened(0.0, 0.0)
             continue
-        gain = min((float(d @ r0) ** 2) / dd, sse)
-        out[n] = 1.0 - math.sqrt(max(sse - gain, 0.0) / sse)
+        whole = drop((float(dp @ r0) ** 2) / dd)
+        best, span = whole, None
+        nw = len(seg)
+        if n != "encoder_hysteresis" and nw >= 4:
+            gains = {
+                (lo, hi): drop(_span_gain(d, r0, q, seg, lo, hi))
+                for lo in range(nw)
+                for hi in range(lo, nw)
+                if nw - (hi - lo + 1) >= SPAN_MIN_OUT
+            }
+            top = max(gains.values())
+            if top > whole:
+                # the widest span within SPAN_SLACK of the best: windows where the effect
+                # acts but the residual is small say little either way, and a span cut
+                # short leaves the rest of the effect to a second, spurious one
+                near = [k for k, g in gains.items() if g >= top - SPAN_SLACK]
+                span = max(near, key=lambda k: (k[1] - k[0], gains[k]))
+                best = gains[span]
+        if span is not None and best >= whole + SPAN_MARGIN:
+            lo, hi = span
+            t0 = 0.0 if lo == 0 else 0.5 * (ends_s[lo - 1] + starts_s[lo])
+            t1 = float(prob.time_s[-1]) + prob.dt if hi == nw - 1 else 0.5 * (ends_s[hi] + starts_s[hi + 1])
+            out[n] = Screened(best, whole, (t0, t1))
+        else:
+            out[n] = Screened(whole, whole)
     return out
 
 
@@ -433,19 +509,24 @@ def calibrate_encoder_only(result: CalibrationResult, fixed: dict[str, float] | 
     defaults = _screen_defaults(ds, current_model, proposals)
     pool = [n for n in dict.fromkeys([*defaults, *proposals, "encoder_hysteresis"]) if n not in given]
     tried: dict[str, list[float]] = {n: [] for n in pool}
-    screens: list[dict[str, float]] = []
+    screens: list[dict[str, Any]] = []
+    look_alike: list[str] = []
     while pool and len(added) - len(given) < MAX_ADDED:
         trials: dict[str, EdgeFit] = {}
         predicted = screen(
             prob, current_model, {n: defaults.get(n, proposals.get(n, {})) for n in pool}, delta
         )
-        screens.append(predicted)
-        ranked = sorted(pool, key=lambda n: -predicted.get(n, 0.0))
-        chosen_names = [n for n in ranked[:SCREEN_KEEP] if predicted.get(n, 0.0) >= SCREEN_FLOOR]
+        screens.append(
+            {
+                n: {"drop": v.drop, "drop_whole_run": v.drop_whole, "span_s": v.span_s}
+                for n, v in predicted.items()
+            }
+        )
+        pred = {n: v.drop for n, v in predicted.items()}
+        ranked = sorted(pool, key=lambda n: -pred.get(n, 0.0))
+        chosen_names = [n for n in ranked[:SCREEN_KEEP] if pred.get(n, 0.0) >= SCREEN_FLOOR]
         chosen_names += [
-            n
-            for n in proposals
-            if n in pool and n not in chosen_names and predicted.get(n, 0.0) >= SCREEN_FLOOR
+            n for n in proposals if n in pool and n not in chosen_names and pred.get(n, 0.0) >= SCREEN_FLOOR
         ]
         if not chosen_names:
             steps.append(
@@ -455,14 +536,17 @@ def calibrate_encoder_only(result: CalibrationResult, fixed: dict[str, float] | 
                     "held_out_rms_counts": current.rms_held_out_counts,
                     "held_out_rms_counts_before": current.rms_held_out_counts,
                     "relative_drop": 0.0,
-                    "predicted_drop": predicted.get(ranked[0]),
+                    "predicted_drop": pred.get(ranked[0]),
                 }
             )
             break
         for name in chosen_names[:SCREEN_MAX_FITS]:
-            cand = _candidate_start(
-                prob, current_model, name, defaults.get(name, {}), idim_plant, delta, held
-            )
+            block = dict(defaults.get(name, {}))
+            span = predicted[name].span_s if name in predicted else None
+            if span is not None and name != "encoder_hysteresis":
+                # the screen places it in part of the run: a window the fit holds
+                block.update(start_s=span[0], end_s=span[1])
+            cand = _candidate_start(prob, current_model, name, block, idim_plant, delta, held)
             fit = fit_edges(
                 prob,
                 cand,
@@ -487,8 +571,21 @@ def calibrate_encoder_only(result: CalibrationResult, fixed: dict[str, float] | 
                 "relative_drop": drop / before if before > 0 else None,
             }
         )
+        blk = trials[best].model.effects.get(best, {})
+        if "start_s" in blk:
+            steps[-1]["window_s"] = [float(blk["start_s"]), float(blk["end_s"])]
         if not accepted:
             break
+        close = [
+            n for n in trials if n != best and before - trials[n].rms_held_out_counts > LOOK_ALIKE * drop
+        ]
+        if close:
+            look_alike.append(
+                f"{best} and {', '.join(close)} explain the edges about as well at step {len(steps)} "
+                f"(held-out rms {after:.4f} counts vs "
+                + ", ".join(f"{trials[n].rms_held_out_counts:.4f}" for n in close)
+                + "): the run cannot tell them apart well"
+            )
         added.append(best)
         # polished before the next round: a next candidate is judged against a
         # converged model, not against the few steps a candidate's fit takes
@@ -511,6 +608,7 @@ def calibrate_encoder_only(result: CalibrationResult, fixed: dict[str, float] | 
     enc_after = _encoder_terms(prob, current_model)
     ident = identifiability(current, prob)
     _write_back(result, current_model, added)
+    result.look_alike = list(look_alike)  # the edge fit decides the structure, so its look-alikes
     result.encoder_only = {
         "targets": ds.targets.source,
         "target_count": len(ds.targets),
@@ -524,6 +622,8 @@ def calibrate_encoder_only(result: CalibrationResult, fixed: dict[str, float] | 
         "proposed_by_idim": list(proposals),
         "effects_added": added,
         "steps": steps,
+        "look_alike": look_alike,
+        "idim_look_alike": list(result.look_alike),
         "candidates_held_out_rms_counts": tried,
         "screen_predicted_drop": screens,
         "before": enc_before,

@@ -310,10 +310,14 @@ def _encoder_markdown(r: dict[str, Any]) -> list[str]:
         )
     lines += ["", "| step | effect | held-out edge residual before -> after (counts) |", "|---|---|---|"]
     for i, st in enumerate(e["steps"][1:], 1):
+        span = st.get("window_s")
+        where = f" (from {span[0]:.3g} to {span[1]:.3g} s)" if span else ""
         lines.append(
-            f"| {i} | {st['action']} {st['effect']} | {st['held_out_rms_counts_before']:.4g} -> "
+            f"| {i} | {st['action']} {st['effect']}{where} | {st['held_out_rms_counts_before']:.4g} -> "
             f"{st['held_out_rms_counts']:.4g} |"
         )
+    if e.get("look_alike"):
+        lines += ["", "Effects the edges cannot tell apart:", ""] + [f"- {x}" for x in e["look_alike"]]
     ident = e["identifiability"]
     lines += ["", "### What this run determines", ""]
     if ident.get("undetermined"):
