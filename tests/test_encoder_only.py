@@ -60,7 +60,10 @@ def run_with_truth() -> tuple[BenchCase, object]:
 
 
 # -- the frozen family ------------------------------------------------------------------------
-@pytest.mark.parametrize(("name", "seed"), [("encoder_heldout", 20261215), ("encoder_heldout2", 20261216)])
+@pytest.mark.parametrize(
+    ("name", "seed"),
+    [("encoder_heldout", 20261215), ("encoder_heldout2", 20261216), ("encoder_heldout3", 20261217)],
+)
 def test_the_encoder_heldout_families_are_the_frozen_draws(name: str, seed: int) -> None:
     frozen = json.loads((ROOT / "tests" / "families" / f"{name}.json").read_text())
     assert [c.as_dict() for c in draw_encoder_family(seed)] == frozen
