@@ -211,6 +211,46 @@ def test_the_screen_places_an_effect_acting_in_part_of_the_run(tmp_path: Path) -
     assert abs(s.span_s[0] - 0.45) < spacing and abs(s.span_s[1] - 0.8) < spacing
 
 
+def test_a_run_that_rests_most_of_the_time_is_fitted_on_its_moving_windows(
+    saved: Path, tmp_path: Path
+) -> None:
+    """Step-and-hold under the PID: most 10 ms windows hold a set-point, their edges
+    flickering at one boundary. The windows chosen are the moving ones first (every
+    window visiting 2 or more boundaries is used), the holds fill up; a multisine run
+    (every window moving) keeps the uniform choice."""
+    from rosdrill.identify.edge_fit import MOVING_BOUNDARIES
+
+    traj = {"kind": "step-hold", "levels_rad": [0.0, 6e-3, -4e-3, 9e-3, 1e-3], "hold_s": 0.2, "ramp_s": 0.008}
+    case = _case(1.0, trajectory=traj)
+    run_case(case).save(tmp_path / "s")
+    blind = load_run(tmp_path / "s.csv")
+    blind.angle_true_rad = None
+    blind.save(tmp_path / "sb")
+    prob, ds = _problem(tmp_path / "sb.csv")
+
+    def visits(w: tuple[int, int]) -> int:
+        return len(np.unique(ds.targets.boundary[prob.window_targets(*w)]))
+
+    chosen = prob.estimation + prob.held_out
+    moving = [w for w in chosen if visits(w) >= MOVING_BOUNDARIES]
+    assert len(moving) >= 4  # the ramps (4 steps of 3-8 counts)
+    n = len(ds.time_s)
+    w = prob.estimation[0][1] - prob.estimation[0][0]
+    every = [(a, min(a + w, n)) for a in range(prob.anchor[1], n, w)]
+    every = [x for x in every if len(prob.window_targets(*x)) >= 6]
+    assert sum(visits(x) >= MOVING_BOUNDARIES for x in every) == len(moving)  # none left out
+    assert len(moving) < len(every) / 3
+    # the multisine run of the other tests: every window moves, the choice is uniform
+    from rosdrill.identify.edge_fit import MAX_FIT_WINDOWS, MAX_HELD_OUT_WINDOWS, _spread
+
+    pm, dm = _problem(saved)
+    nm = len(dm.time_s)
+    rest = [(a, min(a + w, nm)) for a in range(pm.anchor[1], nm, w) if min(a + w, nm) - a >= w // 2]
+    rest = [x for x in rest if len(pm.window_targets(*x)) >= 6]
+    assert pm.held_out == _spread(rest[0::3], MAX_HELD_OUT_WINDOWS)
+    assert pm.estimation == _spread([x for i, x in enumerate(rest) if i % 3], MAX_FIT_WINDOWS)
+
+
 def test_identifiability_names_collinear_columns() -> None:
     """J w^2 - k: columns that are multiples of each other are named together, with the
     excitation that separates them; independent columns are determined."""

@@ -64,6 +64,12 @@ FIT_SHARE = 0.25
 FIT_MIN_TARGETS = 4
 #: a window needs this many targets to be fitted at all
 MIN_WINDOW_TARGETS = 6
+#: a window *moves* where its edges visit this many boundaries; where fewer than
+#: MOVING_SHARE of the windows move (and at least MIN_MOVING_WINDOWS do), the moving
+#: windows are taken first (a step-and-hold run: its holds fitted any inertia)
+MOVING_BOUNDARIES = 2
+MOVING_SHARE = 1 / 3
+MIN_MOVING_WINDOWS = 4
 #: Gauss-Newton steps of a window's initial state at most (the best iterate is kept;
 #: it stops where no drill's cost falls by 1 % more). 3 steps left 0.16-0.65 count rms
 #: in 3 of 12 windows of a chattering run with the true model; 6 bring all to < 0.004.
@@ -136,6 +142,21 @@ class EdgeProblem:
         p.anchor = (0, end)
         rest = [(a, min(a + w, n)) for a in range(end, n, w) if min(a + w, n) - a >= w // 2]
         rest = [(a, b) for a, b in rest if len(p.window_targets(a, b)) >= MIN_WINDOW_TARGETS]
+        # the boundaries each window visits: a window of a rest phase (a loop holding a
+        # set-point, its edges flickering at one or two boundaries) says little about
+        # inertia, whatever its number of edges
+        visits = [len(np.unique(targets.boundary[p.window_targets(a, b)])) for a, b in rest]
+        moving = [w for w, k in zip(rest, visits, strict=True) if k >= MOVING_BOUNDARIES]
+        if len(moving) >= MIN_MOVING_WINDOWS and len(moving) < MOVING_SHARE * len(rest):
+            # a run that rests most of the time: its moving windows first, the others fill up
+            still = [w for w, k in zip(rest, visits, strict=True) if k < MOVING_BOUNDARIES]
+            p.held_out = _fill(moving[0::3], still[0::3], MAX_HELD_OUT_WINDOWS)
+            p.estimation = _fill(
+                [x for i, x in enumerate(moving) if i % 3],
+                [x for i, x in enumerate(still) if i % 3],
+                MAX_FIT_WINDOWS,
+            )
+            return p
         p.held_out = _spread(rest[0::3], MAX_HELD_OUT_WINDOWS)
         p.estimation = _spread([x for i, x in enumerate(rest) if i % 3], MAX_FIT_WINDOWS)
         return p
@@ -145,6 +166,12 @@ class EdgeProblem:
         t0 = float(self.time_s[a]) + 1e-12
         t1 = float(self.time_s[b - 1]) + self.dt * (1 - 1e-9)
         return self.targets.between(t0, t1)
+
+
+def _fill(first: list[tuple[int, int]], then: list[tuple[int, int]], n: int) -> list[tuple[int, int]]:
+    """Up to n windows: ``first`` (spread), then ``then`` spread over what is left, in time order."""
+    out = _spread(first, n)
+    return sorted(out + (_spread(then, n - len(out)) if len(out) < n else []))
 
 
 def _spread(windows: list[tuple[int, int]], n: int) -> list[tuple[int, int]]:
