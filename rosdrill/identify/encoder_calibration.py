@@ -126,7 +126,7 @@ def _with_effect(model: EdgeModel, name: str, params: dict[str, float], delta: f
 #: the screen: candidates fitted per round, the most that are, and the least predicted
 #: relative drop (of the rms residual) a candidate needs to be fitted at all
 SCREEN_KEEP = 2
-SCREEN_MAX_FITS = 2
+SCREEN_MAX_FITS = 3
 SCREEN_FLOOR = 0.05
 
 
