@@ -183,9 +183,11 @@ _NEUTRAL = {
 SPAN_MARGIN = 0.1
 #: and where its span leaves out at least this many of the screened windows
 SPAN_MIN_OUT = 2
-#: of the spans within this of the best predicted drop, the widest is screened (0.05
-#: was tried on the tuning family: it widened a Stribeck run's span past the effect's
-#: window and lost it)
+#: of the spans within this of the best predicted drop, the widest is screened. At 0
+#: it still decides exact ties: windows where a candidate changes nothing (a clip never
+#: reached there) add exactly nothing to a span's gain, and the span then covers them.
+#: 0.05 was tried on the tuning family: it widened a Stribeck run's span past the
+#: effect's window and lost it
 SPAN_SLACK = 0.0
 
 
