@@ -62,7 +62,12 @@ def run_with_truth() -> tuple[BenchCase, object]:
 # -- the frozen family ------------------------------------------------------------------------
 @pytest.mark.parametrize(
     ("name", "seed"),
-    [("encoder_heldout", 20261215), ("encoder_heldout2", 20261216), ("encoder_heldout3", 20261217)],
+    [
+        ("encoder_heldout", 20261215),
+        ("encoder_heldout2", 20261216),
+        ("encoder_heldout3", 20261217),
+        ("encoder_heldout4", 20261218),
+    ],
 )
 def test_the_encoder_heldout_families_are_the_frozen_draws(name: str, seed: int) -> None:
     frozen = json.loads((ROOT / "tests" / "families" / f"{name}.json").read_text())
