@@ -216,6 +216,41 @@ def test_the_screen_places_an_effect_acting_in_part_of_the_run(tmp_path: Path) -
     assert abs(s.span_s[0] - 0.45) < spacing and abs(s.span_s[1] - 0.8) < spacing
 
 
+def test_a_lag_is_fitted_from_the_delay_that_stood_in_for_it(tmp_path: Path) -> None:
+    """A motor lag of 40 us (w tau = 0.11 at the 430 Hz line): a transport delay of the
+    same time lags each line by the same phase to first order, so it explains part of
+    what the lag does at the edges (about half here: 0.074 counts rms against the
+    nominal model's 0.157), and a calibration can add the delay first. `_pair_fit` then
+    fits the lag from the delay's model (tau = d): it lands within 10 % of the true
+    time constant and below the delay's residual."""
+    from rosdrill.identify.encoder_calibration import _pair_fit
+
+    tau = 40e-6
+    case = replace(_case(0.4), hidden={"motor_inductance": {"electrical_time_constant": tau}})
+    run_case(case).save(tmp_path / "lag")
+    blind = load_run(tmp_path / "lag.csv")
+    blind.angle_true_rad = None
+    blind.save(tmp_path / "lagb")
+    prob, _ = _problem(tmp_path / "lagb.csv")
+    windows = [prob.anchor, *prob.estimation]
+
+    def rms(effects: dict[str, dict[str, float]]) -> float:
+        model = _truth_model(case)
+        model.effects = effects
+        return float(np.sqrt(np.mean(residuals(prob, [model], windows, passes=2) ** 2)))
+
+    nominal, as_delay = rms({}), rms({"input_delay": {"delay": tau}})
+    assert as_delay < 0.6 * nominal  # the premise of the pair
+    delayed = _truth_model(case)
+    delayed.effects = {"input_delay": {"delay": tau}}
+    got = _pair_fit(prob, delayed, "input_delay", ["motor_inductance"], {}, set())
+    assert got is not None and got[0] == "motor_inductance"
+    fit = got[1]
+    assert fit.model.effects["motor_inductance"]["electrical_time_constant"] == pytest.approx(tau, rel=0.1)
+    assert "input_delay" not in fit.model.effects
+    assert fit.rms_estimation_counts < as_delay
+
+
 def test_a_run_that_rests_most_of_the_time_is_fitted_on_its_moving_windows(
     saved: Path, tmp_path: Path
 ) -> None:

@@ -69,6 +69,16 @@ POLISH_NFEV = 8
 #: the hysteresis' start in the fit (share of a count)
 HYSTERESIS_START = 0.05
 PLANT_FIXED = ("inertia_kg_m2", "viscous_Nm_s_per_rad", "coulomb_Nm", "offset_angle")
+#: effects whose signature at the edges is nearly the same, each with the map from its
+#: block parameters to the other's equivalent start. A transport delay d and a first-order
+#: lag tau lag a line at w by the same phase, w d = w tau, to first order; they differ
+#: only by the lag's gain 1/sqrt(1 + (w tau)^2). Where one is the best of a round and the
+#: other was not fitted, the other is fitted from that start, so that the look-alike rule
+#: (and the choice of the best) sees both.
+PAIRS: dict[str, tuple[str, Any]] = {
+    "input_delay": ("motor_inductance", lambda b: {"electrical_time_constant": max(b["delay"], 1e-7)}),
+    "motor_inductance": ("input_delay", lambda b: {"delay": b["electrical_time_constant"]}),
+}
 
 
 def _inertia_scale(ds: Dataset) -> float:
@@ -353,6 +363,46 @@ def _candidate_start(
     return first if cost[0] <= cost[1] else second
 
 
+def _pair_fit(
+    prob: EdgeProblem,
+    model: EdgeModel,
+    best: str,
+    pool: list[str],
+    trials: dict[str, EdgeFit],
+    held: set[str],
+) -> tuple[str, EdgeFit] | None:
+    """The fit of the best candidate's look-alike (`PAIRS`) from the equivalent start:
+    the best's fitted model with the one effect swapped for the other (its window, if
+    any, kept). None where the best has no pair or the pair is not in the pool. A pair
+    fitted this round from the screen's default is fitted again from here: from the
+    default, a lag's fit stopped short of the delay's drop on a tuning run."""
+    if best not in PAIRS or best not in model.effects:
+        return None
+    other, convert = PAIRS[best]
+    if other not in pool:
+        return None
+    block = dict(model.effects[best])
+    swapped = {k: v for k, v in block.items() if k in ("start_s", "end_s")}
+    swapped.update(convert(block))
+    start = EdgeModel(
+        dict(model.overrides),
+        {k: dict(v) for k, v in model.effects.items() if k != best},
+        model.offset_angle_rad,
+        model.hysteresis_rad,
+    )
+    start.effects[other] = swapped
+    fit = fit_edges(
+        prob,
+        start,
+        fit_hysteresis=start.hysteresis_rad > 0,
+        fixed=held,
+        coarse=False,
+        staged=False,
+        max_nfev=CANDIDATE_NFEV,
+    )
+    return other, fit
+
+
 def _proposal_blocks(result: CalibrationResult) -> dict[str, dict[str, float]]:
     """The block parameters of each effect the IDIM added (its fitted values)."""
     out: dict[str, dict[str, float]] = {}
@@ -561,6 +611,13 @@ def calibrate_encoder_only(result: CalibrationResult, fixed: dict[str, float] | 
             trials[name] = fit
             tried[name].append(fit.rms_held_out_counts)
         best = min(trials, key=lambda n: trials[n].rms_held_out_counts)
+        twin = _pair_fit(prob, trials[best].model, best, pool, trials, held)
+        if twin is not None:
+            other, fit = twin
+            tried[other].append(fit.rms_held_out_counts)
+            if other not in trials or fit.rms_held_out_counts < trials[other].rms_held_out_counts:
+                trials[other] = fit
+            best = min(trials, key=lambda n: trials[n].rms_held_out_counts)
         before, after = current.rms_held_out_counts, trials[best].rms_held_out_counts
         drop = before - after
         accepted = drop >= MIN_EDGE_DROP * before and drop >= MIN_EDGE_DROP_COUNTS

@@ -161,8 +161,8 @@ def _full_rate_masks(result: CalibrationResult, n: int) -> tuple[NDArray[np.bool
     return ~held & ~guard, held & ~guard
 
 
-def _window_samples(run: ReplayRun, keep: NDArray[np.bool_] | None) -> int:
-    w = int(round(WINDOW_S[run.joint] / run.dt))
+def _window_samples(run: ReplayRun, keep: NDArray[np.bool_] | None, window_s: float | None = None) -> int:
+    w = int(round((WINDOW_S[run.joint] if window_s is None else window_s) / run.dt))
     if keep is not None:  # a window must fit in a block of the hold-out
         change = np.flatnonzero(np.diff(keep.astype(np.int8)) != 0)
         if len(change) > 1:
@@ -317,25 +317,31 @@ class Refinement:
         return dict(self.__dict__)
 
 
-def refine_windows(result: CalibrationResult, run: ReplayRun) -> list[tuple[int, int]]:
-    """The estimation windows the refinement fits: `REFINE_SAMPLES` samples, evenly spread."""
+def refine_windows(
+    result: CalibrationResult, run: ReplayRun, window_s: float | None = None, samples: int | None = None
+) -> list[tuple[int, int]]:
+    """The estimation windows the refinement fits: ``samples`` (default `REFINE_SAMPLES`)
+    samples in windows of ``window_s`` (default `WINDOW_S` of the joint), evenly spread."""
     n = len(run.time_s)
     est_mask = None if result.validate is not None else _full_rate_masks(result, n)[0]
-    w = _window_samples(run, est_mask)
+    w = _window_samples(run, est_mask, window_s)
     bounds = window_bounds(n, w, est_mask)
-    n_windows = max(4, REFINE_SAMPLES // w)
+    n_windows = max(4, (REFINE_SAMPLES if samples is None else samples) // w)
     if len(bounds) > n_windows:
         pick = np.unique(np.linspace(0, len(bounds) - 1, n_windows).round().astype(int))
         bounds = [bounds[i] for i in pick]
     return bounds
 
 
-def refine(result: CalibrationResult, model: SimModel) -> tuple[SimModel, Refinement]:
-    """Output-error refinement of ``model`` on the estimation windows (see the module)."""
+def refine(
+    result: CalibrationResult, model: SimModel, window_s: float | None = None, samples: int | None = None
+) -> tuple[SimModel, Refinement]:
+    """Output-error refinement of ``model`` on the estimation windows (see the module;
+    ``window_s`` and ``samples`` as `refine_windows`)."""
     t0 = time.perf_counter()
     run = _replay_run(result, result.run)
     assert run.position is not None
-    bounds = refine_windows(result, run)
+    bounds = refine_windows(result, run, window_s, samples)
     sel = np.concatenate([np.arange(a, b) for a, b in bounds])
     scale_q = float(np.sqrt(np.mean((run.position[sel] - run.position[sel].mean()) ** 2))) or 1.0
     vec = _vector(model)
