@@ -363,6 +363,19 @@ def _candidate_start(
     return first if cost[0] <= cost[1] else second
 
 
+def _candidate_fit(prob: EdgeProblem, start: EdgeModel, held: set[str]) -> EdgeFit:
+    """A candidate's fit from ``start``: everything together, `CANDIDATE_NFEV` evaluations."""
+    return fit_edges(
+        prob,
+        start,
+        fit_hysteresis=start.hysteresis_rad > 0,
+        fixed=held,
+        coarse=False,
+        staged=False,
+        max_nfev=CANDIDATE_NFEV,
+    )
+
+
 def _pair_fit(
     prob: EdgeProblem,
     model: EdgeModel,
@@ -391,16 +404,7 @@ def _pair_fit(
         model.hysteresis_rad,
     )
     start.effects[other] = swapped
-    fit = fit_edges(
-        prob,
-        start,
-        fit_hysteresis=start.hysteresis_rad > 0,
-        fixed=held,
-        coarse=False,
-        staged=False,
-        max_nfev=CANDIDATE_NFEV,
-    )
-    return other, fit
+    return other, _candidate_fit(prob, start, held)
 
 
 def _proposal_blocks(result: CalibrationResult) -> dict[str, dict[str, float]]:
@@ -599,15 +603,7 @@ def calibrate_encoder_only(result: CalibrationResult, fixed: dict[str, float] | 
                 # the screen places it in part of the run: a window the fit holds
                 block.update(start_s=span[0], end_s=span[1])
             cand = _candidate_start(prob, current_model, name, block, idim_plant, delta, held)
-            fit = fit_edges(
-                prob,
-                cand,
-                fit_hysteresis=cand.hysteresis_rad > 0,
-                fixed=held,
-                coarse=False,
-                staged=False,
-                max_nfev=CANDIDATE_NFEV,
-            )
+            fit = _candidate_fit(prob, cand, held)
             trials[name] = fit
             tried[name].append(fit.rms_held_out_counts)
         best = min(trials, key=lambda n: trials[n].rms_held_out_counts)
