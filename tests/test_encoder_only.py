@@ -243,7 +243,7 @@ def test_a_lag_is_fitted_from_the_delay_that_stood_in_for_it(tmp_path: Path) -> 
     assert as_delay < 0.6 * nominal  # the premise of the pair
     delayed = _truth_model(case)
     delayed.effects = {"input_delay": {"delay": tau}}
-    got = _pair_fit(prob, delayed, "input_delay", ["motor_inductance"], {}, set())
+    got = _pair_fit(prob, delayed, "input_delay", ["motor_inductance"], set())
     assert got is not None and got[0] == "motor_inductance"
     fit = got[1]
     assert fit.model.effects["motor_inductance"]["electrical_time_constant"] == pytest.approx(tau, rel=0.1)

@@ -72,9 +72,9 @@ PLANT_FIXED = ("inertia_kg_m2", "viscous_Nm_s_per_rad", "coulomb_Nm", "offset_an
 #: effects whose signature at the edges is nearly the same, each with the map from its
 #: block parameters to the other's equivalent start. A transport delay d and a first-order
 #: lag tau lag a line at w by the same phase, w d = w tau, to first order; they differ
-#: only by the lag's gain 1/sqrt(1 + (w tau)^2). Where one is the best of a round and the
-#: other was not fitted, the other is fitted from that start, so that the look-alike rule
-#: (and the choice of the best) sees both.
+#: only by the lag's gain 1/sqrt(1 + (w tau)^2). Where one is the best of a round, the
+#: other is fitted (again) from that start, so that the look-alike rule and the choice of
+#: the best see both at their best (`_pair_fit`).
 PAIRS: dict[str, tuple[str, Any]] = {
     "input_delay": ("motor_inductance", lambda b: {"electrical_time_constant": max(b["delay"], 1e-7)}),
     "motor_inductance": ("input_delay", lambda b: {"delay": b["electrical_time_constant"]}),
@@ -381,7 +381,6 @@ def _pair_fit(
     model: EdgeModel,
     best: str,
     pool: list[str],
-    trials: dict[str, EdgeFit],
     held: set[str],
 ) -> tuple[str, EdgeFit] | None:
     """The fit of the best candidate's look-alike (`PAIRS`) from the equivalent start:
@@ -607,7 +606,7 @@ def calibrate_encoder_only(result: CalibrationResult, fixed: dict[str, float] | 
             trials[name] = fit
             tried[name].append(fit.rms_held_out_counts)
         best = min(trials, key=lambda n: trials[n].rms_held_out_counts)
-        twin = _pair_fit(prob, trials[best].model, best, pool, trials, held)
+        twin = _pair_fit(prob, trials[best].model, best, pool, held)
         if twin is not None:
             other, fit = twin
             tried[other].append(fit.rms_held_out_counts)
