@@ -22,8 +22,8 @@ from rosdrill.identify.replay import load_replay_run, model_from_config, replay
 from rosdrill.sim.plant import asset_path
 
 DATA = Path(__file__).resolve().parents[2] / "shared" / "data" / "emps"
-KEYS = ("position_error_pct", "velocity_error_pct", "torque_error_pct")
 LABELS = {"position_error_pct": "position", "velocity_error_pct": "velocity", "torque_error_pct": "force"}
+KEYS = tuple(LABELS)
 #: (window length s, samples fitted): the default first
 CHOICES = [(1.0, 4800), (1.0, 8000), (1.0, 12000), (0.5, 4800), (0.25, 4800)]
 
