@@ -33,6 +33,7 @@ from rosdrill.sim.reference import (
 
 HELDOUT_SEED = 20261213
 HELDOUT2_SEED = 20261214
+HELDOUT3_SEED = 20261220  # frozen 2026-12-14, before this session's changes
 TUNING_SEED = 7
 
 
@@ -121,6 +122,9 @@ def test_heldout_family_is_frozen_and_has_the_composition_issue_12_asks() -> Non
     # the second held-out family (frozen before the last change) is frozen too
     frozen2 = json.loads((FAMILY_DIR / "heldout2.json").read_text())
     assert [c.as_dict() for c in draw_family(HELDOUT2_SEED)] == frozen2
+    # and so is the third (frozen before the changes after the second's figures)
+    frozen3 = json.loads((FAMILY_DIR / "heldout3.json").read_text())
+    assert [c.as_dict() for c in draw_family(HELDOUT3_SEED)] == frozen3
     # the tuning family is another draw: no case in common
     tuning = {json.dumps(c.as_dict()["trajectory"], sort_keys=True) for c in load_family("tuning")}
     assert not tuning & {json.dumps(c.as_dict()["trajectory"], sort_keys=True) for c in cases}
