@@ -184,3 +184,14 @@ def test_a_step_hold_run_rests_where_the_set_point_holds() -> None:
             assert stuck[rest].mean() > 0.5  # and most of what is marked is stuck
     assert shares["step"] > 0.2
     assert shares["sine"] < 0.02
+
+
+def test_the_chains_decimation_is_scipys_with_the_filter_designed_once() -> None:
+    from types import SimpleNamespace
+
+    from scipy import signal
+
+    x = np.random.default_rng(3).standard_normal(4000)
+    chain = SimpleNamespace(decimation=10, trim=7)
+    ours = Processed.dec(chain, x)  # type: ignore[arg-type]
+    assert np.array_equal(ours, signal.decimate(x, 10, ftype="iir", zero_phase=True)[7:-7])

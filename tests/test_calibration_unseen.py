@@ -74,3 +74,42 @@ def test_a_bias_present_in_part_of_the_run_is_found_with_its_window(tmp_path: Pa
     md = _markdown(r)
     # every printed percentage is a measurement: none negative
     assert not re.search(r"-\d[\d.]*\s*%", md), md
+
+
+def test_a_window_end_is_placed_on_the_sharp_minimum_not_on_a_plateau() -> None:
+    """`_place_end` on the two shapes the estimation error takes as an end moves: a
+    plateau beside a sharp minimum (a local search from the plateau stops there), and a
+    flat stretch where the end moves over held-out samples only, placed by the
+    held-out error."""
+    from rosdrill.identify.calibration import _place_end
+
+    true_end = 1.1338
+
+    def sharp(x: float) -> tuple[float, float]:  # plateau on the left, a 5 ms wide minimum
+        est = 7.6 if x < true_end - 0.01 else 3.0 + 400.0 * abs(x - true_end)
+        return est, 3.8
+
+    assert _place_end(sharp, 1.03, 1.23) == pytest.approx(true_end, abs=2e-4)
+
+    def flat(x: float) -> tuple[float, float]:  # no estimation samples in [1.10, 1.15)
+        est = 0.43 + (50.0 * (1.10 - x) if x < 1.10 else 0.0) + (50.0 * (x - 1.15) if x > 1.15 else 0.0)
+        return est, 0.5 + 300.0 * abs(x - true_end)
+
+    assert _place_end(flat, 1.03, 1.23) == pytest.approx(true_end, abs=2e-4)
+
+
+@pytest.mark.slow
+def test_a_windowed_disturbance_whose_start_falls_in_a_held_out_block_is_placed(tmp_path: Path) -> None:
+    """Tuning-family case periodic_disturbance-2: the disturbance starts inside a
+    held-out block, where the estimation error is flat over 50 ms. The previous search
+    (a bounded local search on the estimation error) put its ends 27 and 17 ms off,
+    and the held-out error after was 13 % against 0.8 % for the clean twin."""
+    from rosdrill.identify.families import load_family
+
+    case = next(c for c in load_family("tuning") if c.name == "periodic_disturbance-2")
+    r = _calibrated(tmp_path, case)
+    p = r["parameters"]
+    t0, t1 = case.windows_s["periodic_disturbance"]
+    assert p["periodic_disturbance_start_s"] == pytest.approx(t0, abs=1e-3)
+    assert p["periodic_disturbance_end_s"] == pytest.approx(t1, abs=1e-3)
+    assert r["error_after"] < 1.0

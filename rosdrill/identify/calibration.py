@@ -595,8 +595,8 @@ def _best_window(
     prob: Problem, effects: list[Effect], nl: dict[str, float], idx: int, t: NDArray[np.float64]
 ) -> tuple[float, float]:
     """The window [t0, t1) in which effect ``idx`` acts best: every window of
-    GATE_SEGMENTS segments scored fast (`_window_cost`), then each end refined within a
-    segment by the exact estimation error."""
+    GATE_SEGMENTS segments scored fast (`_window_cost`), then each end placed within a
+    segment of it by the exact errors (`_place_end`)."""
     edges = np.linspace(float(t[0]), float(t[-1]) + 1e-9, GATE_SEGMENTS + 1)
     cost = _window_cost(prob, effects, nl, idx, t)
     pairs = [
@@ -610,23 +610,59 @@ def _best_window(
     step = float(edges[1] - edges[0])
     e = effects[idx]
 
-    def exact(t_start: float, t_end: float) -> float:
+    def errors(t_start: float, t_end: float) -> tuple[float, float]:
         trial = list(effects)
         trial[idx] = Gated(e, t_start, t_end)
-        return prob.solve(trial, nl).error_est
+        fit = prob.solve(trial, nl)
+        return fit.error_est, fit.error_held
 
-    opts = {"xatol": step * 2e-3, "maxiter": 12}
     lo0, hi0 = max(t0 - step, float(edges[0])), min(t0 + step, t1 - step / 4)
     if hi0 > lo0:
-        t0 = float(
-            minimize_scalar(lambda x: exact(x, t1), bounds=(lo0, hi0), method="bounded", options=opts).x
-        )
+        t0 = _place_end(lambda x: errors(x, t1), lo0, hi0)
     lo1, hi1 = max(t1 - step, t0 + step / 4), min(t1 + step, float(edges[-1]))
     if hi1 > lo1:
-        t1 = float(
-            minimize_scalar(lambda x: exact(t0, x), bounds=(lo1, hi1), method="bounded", options=opts).x
-        )
+        t1 = _place_end(lambda x: errors(t0, x), lo1, hi1)
     return t0, t1
+
+
+#: grid points over the search range of a window's end (two segments: 5 ms steps on
+#: a 2 s run)
+END_GRID = 40
+#: estimation errors within this share of the lowest are "flat": the estimation data
+#: cannot place the end there (it falls in a held-out block, or in rest left out)
+END_FLAT_SHARE = 0.01
+
+
+def _place_end(errors: Any, lo: float, hi: float) -> float:
+    """A window's end in [lo, hi]; ``errors(x)`` gives the (estimation, held-out) errors
+    with the end at x.
+
+    The estimation error is flat where an end moves over samples that are not in the
+    estimation data, and sharp where it moves over samples that are: a local search
+    alone stops on a plateau. So the end is the grid point of lowest estimation error,
+    refined between its neighbours. Where the lowest error is flat over more than one
+    grid step, the estimation data cannot place the end within that interval, and the
+    held-out error places it there: the only use of the held-out data in placing a
+    window (README, issue 12).
+    """
+    grid = np.linspace(lo, hi, END_GRID + 1)
+    pts = [(float(x), *errors(float(x))) for x in grid]
+    k = int(np.argmin([p[1] for p in pts]))
+    level = pts[k][1] * (1 + END_FLAT_SHARE)
+    left = right = k
+    while left > 0 and pts[left - 1][1] <= level:
+        left -= 1
+    while right < END_GRID and pts[right + 1][1] <= level:
+        right += 1
+    which, lo_k, hi_k = 1, left, right  # flat: placed by the held-out error inside it
+    if right - left < 2:
+        which, lo_k, hi_k = 0, 0, END_GRID
+    else:
+        k = min(range(left, right + 1), key=lambda i: pts[i][2])
+    a, b = float(grid[max(k - 1, lo_k)]), float(grid[min(k + 1, hi_k)])
+    opts = {"xatol": (hi - lo) * 1e-4, "maxiter": 12}
+    x = float(minimize_scalar(lambda v: errors(v)[which], bounds=(a, b), method="bounded", options=opts).x)
+    return min(pts[k], (x, *errors(x)), key=lambda p: p[1 + which])[0]
 
 
 def _window_cost(

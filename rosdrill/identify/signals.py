@@ -10,6 +10,7 @@ from __future__ import annotations
 import math
 from collections import OrderedDict
 from dataclasses import dataclass, field
+from functools import lru_cache
 from pathlib import Path
 from typing import Any
 
@@ -211,6 +212,12 @@ def _five_point_second(x: F64, dt: float) -> F64:
     return d
 
 
+@lru_cache(maxsize=8)
+def _decimation_sos(q: int) -> F64:
+    """The anti-alias filter `scipy.signal.decimate` designs for ftype="iir"."""
+    return np.asarray(signal.cheby1(8, 0.05, 0.8 / q, output="sos"), dtype=np.float64)
+
+
 class Processed:
     """The IDIM signal chain of one data set (Butterworth, derivatives, decimation)."""
 
@@ -364,7 +371,10 @@ class Processed:
         return np.zeros(n_dec, dtype=bool)
 
     def dec(self, x: F64) -> F64:
-        y = signal.decimate(x, self.decimation, ftype="iir", zero_phase=True)
+        """Decimated and trimmed: `scipy.signal.decimate` (order-8 Chebyshev I, zero
+        phase), with the filter designed once per chain instead of once per call (half
+        the cost of a column, measured)."""
+        y = signal.sosfiltfilt(_decimation_sos(self.decimation), x)[:: self.decimation]
         return y[self.trim : len(y) - self.trim]
 
     def column(self, key: str, values: F64, cache: bool) -> F64:
