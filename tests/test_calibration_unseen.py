@@ -113,3 +113,25 @@ def test_a_windowed_disturbance_whose_start_falls_in_a_held_out_block_is_placed(
     assert p["periodic_disturbance_start_s"] == pytest.approx(t0, abs=1e-3)
     assert p["periodic_disturbance_end_s"] == pytest.approx(t1, abs=1e-3)
     assert r["error_after"] < 1.0
+
+
+def test_a_line_located_from_the_residual_must_beat_the_larger_margin() -> None:
+    """A cogging's period (a disturbance's frequency) is the residual's strongest line,
+    chosen after seeing it: a 30 % drop adds a torque bias, not a cogging; 60 % adds
+    either."""
+    from types import SimpleNamespace
+
+    from rosdrill.identify.calibration import LINE_MIN_RELATIVE_DROP, MIN_RELATIVE_DROP, _choose
+    from rosdrill.identify.library import EFFECTS
+
+    assert MIN_RELATIVE_DROP < 0.3 < LINE_MIN_RELATIVE_DROP < 0.6
+    fit = SimpleNamespace(error_held=10.0, bic=0.0)
+
+    def trial(err: float) -> SimpleNamespace:
+        return SimpleNamespace(error_held=err, bic=-100.0, coef={"cog_a": 1.0, "bias": 1.0}, nonlinear={})
+
+    lib = {n: EFFECTS[n]() for n in ("cogging_torque", "torque_bias", "periodic_disturbance")}
+    for line in ("cogging_torque", "periodic_disturbance"):
+        assert _choose(fit, {line: trial(7.0)}, lib) is None  # type: ignore[arg-type]
+        assert _choose(fit, {line: trial(4.0)}, lib) == line  # type: ignore[arg-type]
+    assert _choose(fit, {"torque_bias": trial(7.0)}, lib) == "torque_bias"  # type: ignore[arg-type]

@@ -66,6 +66,14 @@ MIN_RELATIVE_DROP = 0.15
 #: small structure of a clean simulated run, from friction switching between samples,
 #: out of the model).
 MIN_ABSOLUTE_DROP = 0.1
+#: the relative drop an effect located at the residual's strongest line must give (a
+#: cogging's period, a disturbance's frequency): the best of thousands of candidate
+#: periods is chosen after seeing the residual, so, like a window (the best of some
+#: 200), it must beat a larger margin. Set from the tuning family and the second
+#: held-out family: there the spurious lines dropped the held-out error by 15-45 %,
+#: the real ones by 77-99 % over the whole run or, acting in part of it, 54-97 % in
+#: their window (README, issue 12)
+LINE_MIN_RELATIVE_DROP = 0.5
 PARSIMONY_SHARE = 0.5
 #: unexplained structure: a residual part predictable from state and input that would
 #: lower the held-out error by at least this share of it (and MIN_ABSOLUTE_DROP)
@@ -716,11 +724,10 @@ def _choose(
         if not lib[n].physical(trials[n].coef, trials[n].nonlinear.get(n)):
             continue  # e.g. a Stribeck curve below Coulomb, a negative stiffness
         drop = fit.error_held - trials[n].error_held
-        if (
-            drop / fit.error_held >= (MIN_RELATIVE_DROP if min_relative is None else min_relative)
-            and drop >= MIN_ABSOLUTE_DROP
-            and trials[n].bic < fit.bic
-        ):
+        bar = MIN_RELATIVE_DROP if min_relative is None else min_relative
+        if lib[n].refines_from_residual:
+            bar = max(bar, LINE_MIN_RELATIVE_DROP)
+        if drop / fit.error_held >= bar and drop >= MIN_ABSOLUTE_DROP and trials[n].bic < fit.bic:
             return n
     return None
 
