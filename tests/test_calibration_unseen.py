@@ -135,3 +135,22 @@ def test_a_line_located_from_the_residual_must_beat_the_larger_margin() -> None:
         assert _choose(fit, {line: trial(7.0)}, lib) is None  # type: ignore[arg-type]
         assert _choose(fit, {line: trial(4.0)}, lib) == line  # type: ignore[arg-type]
     assert _choose(fit, {"torque_bias": trial(7.0)}, lib) == "torque_bias"  # type: ignore[arg-type]
+
+
+@pytest.mark.slow
+def test_an_effect_in_half_the_run_is_tried_in_a_window_though_it_ranks_low_over_the_run(
+    tmp_path: Path,
+) -> None:
+    """Second held-out family case asymmetric_friction-2 (a chattering PID, the friction
+    asymmetric in 0.69-1.66 s): over the whole run it lowers the held-out error less
+    than five other candidates, so ranking the windowed tries by the whole-run error
+    never tried it (held-out error 4.25 % after, 0.37 % for the clean twin)."""
+    from rosdrill.identify.families import load_family
+
+    case = next(c for c in load_family("heldout2") if c.name == "asymmetric_friction-2")
+    r = _calibrated(tmp_path, case)
+    assert r["effects_added"] == ["asymmetric_friction"]
+    t0, t1 = case.windows_s["asymmetric_friction"]
+    assert r["parameters"]["asymmetric_friction_start_s"] == pytest.approx(t0, abs=5e-3)
+    assert r["parameters"]["asymmetric_friction_end_s"] == pytest.approx(t1, abs=5e-3)
+    assert r["error_after"] < 0.6

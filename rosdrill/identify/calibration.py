@@ -288,18 +288,22 @@ class Calibrator:
         self, prob: Problem, state: _State, trials: dict[str, Fit]
     ) -> tuple[str, Gated] | None:
         """Where no candidate passes over the whole run: the GATED_CANDIDATES that lower
-        the held-out error most, each restricted to its best window (an effect in part
-        of a run shows only a fraction of its drop over the whole run); the first that
-        passes the same criterion is returned with its gated effect (and its fit put in
+        the estimation residual most in their best window of whole segments (an effect
+        in part of a run shows only a fraction of its drop over the whole run, and may
+        rank low there), each restricted to its best window; the first that passes the
+        same criterion is returned with its gated effect (and its fit put in
         ``trials``)."""
         fit = state.fit
         t = prob.est.column("t_plain", prob.est.sig.t, cache=True)
-        order = sorted(trials, key=lambda n: trials[n].error_held)[:GATED_CANDIDATES]
+
+        def in_window(n: str) -> float:
+            effects = state.current + [state.lib[n]]
+            return _segment_window(prob, effects, dict(trials[n].nonlinear), len(effects) - 1, t)[2]
+
+        order = sorted(trials, key=in_window)[:GATED_CANDIDATES]
         gated_trials: dict[str, Fit] = {}
         gated_effects: dict[str, Gated] = {}
         for n in order:
-            if trials[n].error_held >= fit.error_held:
-                continue
             effects = state.current + [state.lib[n]]
             nl = dict(trials[n].nonlinear)
             t0, t1 = _best_window(prob, effects, nl, len(effects) - 1, t)
@@ -605,16 +609,7 @@ def _best_window(
     """The window [t0, t1) in which effect ``idx`` acts best: every window of
     GATE_SEGMENTS segments scored fast (`_window_cost`), then each end placed within a
     segment of it by the exact errors (`_place_end`)."""
-    edges = np.linspace(float(t[0]), float(t[-1]) + 1e-9, GATE_SEGMENTS + 1)
-    cost = _window_cost(prob, effects, nl, idx, t)
-    pairs = [
-        (i, j)
-        for i in range(GATE_SEGMENTS)
-        for j in range(i + 1, GATE_SEGMENTS + 1)
-        if not (i == 0 and j == GATE_SEGMENTS)
-    ]
-    i, j = min(pairs, key=lambda ij: cost(edges[ij[0]], edges[ij[1]]))
-    t0, t1 = float(edges[i]), float(edges[j])
+    edges, (t0, t1), _ = _segment_window(prob, effects, nl, idx, t)
     step = float(edges[1] - edges[0])
     e = effects[idx]
 
@@ -631,6 +626,26 @@ def _best_window(
     if hi1 > lo1:
         t1 = _place_end(lambda x: errors(t0, x), lo1, hi1)
     return t0, t1
+
+
+def _segment_window(
+    prob: Problem, effects: list[Effect], nl: dict[str, float], idx: int, t: NDArray[np.float64]
+) -> tuple[NDArray[np.float64], tuple[float, float], float]:
+    """The segment edges, the window of whole segments in which effect ``idx`` lowers
+    the estimation residual most (every window but the whole run, scored fast by
+    `_window_cost`), and that window's residual sum of squares."""
+    edges = np.linspace(float(t[0]), float(t[-1]) + 1e-9, GATE_SEGMENTS + 1)
+    cost = _window_cost(prob, effects, nl, idx, t)
+    pairs = [
+        (i, j)
+        for i in range(GATE_SEGMENTS)
+        for j in range(i + 1, GATE_SEGMENTS + 1)
+        if not (i == 0 and j == GATE_SEGMENTS)
+    ]
+    costs = [cost(edges[i], edges[j]) for i, j in pairs]
+    k = int(np.argmin(costs))
+    i, j = pairs[k]
+    return edges, (float(edges[i]), float(edges[j])), float(costs[k])
 
 
 #: grid points over the search range of a window's end (two segments: 5 ms steps on
