@@ -372,8 +372,8 @@ class Processed:
 
     def dec(self, x: F64) -> F64:
         """Decimated and trimmed: `scipy.signal.decimate` (order-8 Chebyshev I, zero
-        phase), with the filter designed once per chain instead of once per call (half
-        the cost of a column, measured)."""
+        phase), with the filter designed once per decimation factor instead of once per
+        call (half the cost of a column, measured)."""
         y = signal.sosfiltfilt(_decimation_sos(self.decimation), x)[:: self.decimation]
         return y[self.trim : len(y) - self.trim]
 
