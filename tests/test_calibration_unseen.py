@@ -154,3 +154,21 @@ def test_an_effect_in_half_the_run_is_tried_in_a_window_though_it_ranks_low_over
     assert r["parameters"]["asymmetric_friction_start_s"] == pytest.approx(t0, abs=5e-3)
     assert r["parameters"]["asymmetric_friction_end_s"] == pytest.approx(t1, abs=5e-3)
     assert r["error_after"] < 0.6
+
+
+@pytest.mark.slow
+def test_a_windowed_delay_names_the_lag_fitted_in_the_same_window(tmp_path: Path) -> None:
+    """Third held-out family case motor_inductance-2 (a lag in 0.12-0.93 s of a ramped
+    500 Hz sine): in its window a delay fits it best, and the lag was not among the
+    windowed tries, so the report named the delay alone. A delay and a lag look alike
+    (the library's note): the leader's pair is now fitted in the same window, and the
+    report names both."""
+    from rosdrill.identify.families import load_family
+
+    case = next(c for c in load_family("heldout3") if c.name == "motor_inductance-2")
+    r = _calibrated(tmp_path, case)
+    assert set(r["effects_added"]) & {"input_delay", "motor_inductance"}
+    assert any("input_delay" in n and "motor_inductance" in n for n in r["look_alike"]), r["look_alike"]
+    tau = case.hidden["motor_inductance"]["electrical_time_constant"]
+    found = r["parameters"].get("input_delay_s", r["parameters"].get("electrical_time_constant_s"))
+    assert found == pytest.approx(tau, rel=0.1)

@@ -26,13 +26,16 @@ on their own; the report says so.
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from collections import OrderedDict
+from dataclasses import dataclass, field
 from typing import Any, ClassVar
 
 import numpy as np
 from numpy.typing import NDArray
 
 F64 = NDArray[np.float64]
+#: inner column sets a run's `Signals` keeps for windowed effects
+GATED_MEMO_SIZE = 8
 
 __all__ = ["Effect", "Gated", "InputEffect", "JointTermOf", "OneColumn", "Signals", "describe_units"]
 
@@ -59,6 +62,8 @@ class Signals:
     #: the velocity the nonlinear (friction) columns are functions of, where it differs
     #: from qd (filtered at a higher cut-off: `rosdrill.identify.signals.Processed`)
     qd_nonlinear: F64 | None = None
+    #: full-rate columns of effects tried in many windows (`Gated.columns`), a few kept
+    memo: OrderedDict[Any, dict[str, F64]] = field(default_factory=OrderedDict, repr=False, compare=False)
 
     def of_speed(self, fn: Any) -> F64:
         """fn(q') at the samples, or its mean over each sample interval.
@@ -312,8 +317,17 @@ class Gated(Effect):
         return self.inner.refine_bounds(*args, **kwargs)
 
     def columns(self, sig: Signals, nl: float | None) -> dict[str, F64]:
+        # the inner columns do not depend on the window, which a search moves many times
+        key = (type(self.inner).__name__, self.inner.name, nl)
+        inner = sig.memo.get(key)
+        if inner is None:
+            inner = sig.memo[key] = self.inner.columns(sig, nl)
+            if len(sig.memo) > GATED_MEMO_SIZE:
+                sig.memo.popitem(last=False)
+        else:
+            sig.memo.move_to_end(key)
         w = self.window(sig.t)
-        return {k + self.suffix: v * w for k, v in self.inner.columns(sig, nl).items()}
+        return {k + self.suffix: v * w for k, v in inner.items()}
 
     def _inner_coef(self, coef: dict[str, float]) -> dict[str, float]:
         out = {k: v for k, v in coef.items() if "@" not in k}
