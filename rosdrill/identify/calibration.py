@@ -52,7 +52,7 @@ from scipy.optimize import minimize_scalar
 
 from rosdrill.identify.effects import Effect, Gated, describe_units
 from rosdrill.identify.encoder_fit import fit_encoder
-from rosdrill.identify.library import EFFECTS, NOMINAL, library
+from rosdrill.identify.library import EFFECTS, NOMINAL, TIME_LOOKALIKES, library
 from rosdrill.identify.problem import Fit, Problem
 from rosdrill.identify.residual import structure_test
 from rosdrill.identify.signals import Dataset, Processed, load_dataset
@@ -315,7 +315,7 @@ class Calibrator:
         # a delay and a lag look alike: the leader's pair is tried in the same window
         # too, so that the choice and the look-alike rule see both there
         lead = min(gated_trials, key=lambda n: gated_trials[n].error_held)
-        pair = TIME_PAIRS.get(lead)
+        pair = TIME_LOOKALIKES.get(lead)
         if pair is not None and pair in trials and pair not in gated_trials:
             g = gated_effects[lead]
             gated_effects[pair] = Gated(state.lib[pair], g.start_s, g.end_s)
@@ -326,8 +326,8 @@ class Calibrator:
         if best is None:
             return None
         trials[best] = gated_trials[best]
-        if TIME_PAIRS.get(best) in gated_trials:
-            trials[TIME_PAIRS[best]] = gated_trials[TIME_PAIRS[best]]
+        if TIME_LOOKALIKES.get(best) in gated_trials:
+            trials[TIME_LOOKALIKES[best]] = gated_trials[TIME_LOOKALIKES[best]]
         return best, gated_effects[best]
 
     def _add(self, prob: Problem, state: _State, best: str, trials: dict[str, Fit]) -> None:
@@ -660,9 +660,6 @@ def _segment_window(
     return edges, (float(edges[i]), float(edges[j])), float(costs[k])
 
 
-#: look-alikes in time: a delay d and a lag tau = d agree to first order in the
-#: frequency (the library's note); a windowed try of one is paired with the other
-TIME_PAIRS = {"input_delay": "motor_inductance", "motor_inductance": "input_delay"}
 #: grid points over the search range of a window's end (two segments: 5 ms steps on
 #: a 2 s run)
 END_GRID = 40

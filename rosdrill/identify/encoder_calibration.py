@@ -34,7 +34,7 @@ from numpy.typing import NDArray
 from scipy import signal
 
 from rosdrill.identify.edge_fit import EdgeFit, EdgeModel, EdgeProblem, fit_edges, residuals
-from rosdrill.identify.library import EFFECTS
+from rosdrill.identify.library import EFFECTS, TIME_LOOKALIKES
 from rosdrill.identify.simmodel import EFFECT_PARAMETERS, block_parameters
 from rosdrill.io.errors import InputError
 from rosdrill.sim.encoder import Encoder
@@ -75,10 +75,11 @@ PLANT_FIXED = ("inertia_kg_m2", "viscous_Nm_s_per_rad", "coulomb_Nm", "offset_an
 #: only by the lag's gain 1/sqrt(1 + (w tau)^2). Where one is the best of a round, the
 #: other is fitted (again) from that start, so that the look-alike rule and the choice of
 #: the best see both at their best (`_pair_fit`).
-PAIRS: dict[str, tuple[str, Any]] = {
-    "input_delay": ("motor_inductance", lambda b: {"electrical_time_constant": max(b["delay"], 1e-7)}),
-    "motor_inductance": ("input_delay", lambda b: {"delay": b["electrical_time_constant"]}),
+_EQUIVALENT_START: dict[str, Any] = {
+    "input_delay": lambda b: {"electrical_time_constant": max(b["delay"], 1e-7)},
+    "motor_inductance": lambda b: {"delay": b["electrical_time_constant"]},
 }
+PAIRS: dict[str, tuple[str, Any]] = {n: (TIME_LOOKALIKES[n], f) for n, f in _EQUIVALENT_START.items()}
 
 
 def _inertia_scale(ds: Dataset) -> float:

@@ -478,6 +478,12 @@ class EncoderHysteresis(Effect):
     acts_on = "encoder"  # the encoder's hysteresis_rad (`rosdrill.sim.encoder.Encoder`)
 
 
+#: look-alikes in time: a transport delay d and a first-order lag tau = d lag a line at
+#: w by the same phase to first order (they differ by the lag's gain); where one is
+#: chosen, each calibrator fits the other where it was chosen, so that the choice and
+#: the look-alike rule see both
+TIME_LOOKALIKES = {"input_delay": "motor_inductance", "motor_inductance": "input_delay"}
+
 EFFECTS: dict[str, type[Effect]] = {
     cls.name: cls
     for cls in (
