@@ -35,6 +35,7 @@ HELDOUT_SEED = 20261213
 HELDOUT2_SEED = 20261214
 HELDOUT3_SEED = 20261220  # frozen 2026-12-14, before this session's changes
 HELDOUT4_SEED = 20261221  # frozen 2026-12-14, after heldout3's final figures
+HELDOUT5_SEED = 20261222  # frozen 2026-12-17, after heldout4's final figures
 TUNING_SEED = 7
 
 
@@ -128,6 +129,8 @@ def test_heldout_family_is_frozen_and_has_the_composition_issue_12_asks() -> Non
     assert [c.as_dict() for c in draw_family(HELDOUT3_SEED)] == frozen3
     frozen4 = json.loads((FAMILY_DIR / "heldout4.json").read_text())
     assert [c.as_dict() for c in draw_family(HELDOUT4_SEED)] == frozen4
+    frozen5 = json.loads((FAMILY_DIR / "heldout5.json").read_text())
+    assert [c.as_dict() for c in draw_family(HELDOUT5_SEED)] == frozen5
     # the tuning family is another draw: no case in common
     tuning = {json.dumps(c.as_dict()["trajectory"], sort_keys=True) for c in load_family("tuning")}
     assert not tuning & {json.dumps(c.as_dict()["trajectory"], sort_keys=True) for c in cases}

@@ -67,6 +67,7 @@ def run_with_truth() -> tuple[BenchCase, object]:
         ("encoder_heldout2", 20261216),
         ("encoder_heldout3", 20261217),
         ("encoder_heldout4", 20261218),
+        ("encoder_heldout5", 20261219),
     ],
 )
 def test_the_encoder_heldout_families_are_the_frozen_draws(name: str, seed: int) -> None:
