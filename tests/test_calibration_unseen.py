@@ -172,3 +172,57 @@ def test_a_windowed_delay_names_the_lag_fitted_in_the_same_window(tmp_path: Path
     tau = case.hidden["motor_inductance"]["electrical_time_constant"]
     found = r["parameters"].get("input_delay_s", r["parameters"].get("electrical_time_constant_s"))
     assert found == pytest.approx(tau, rel=0.1)
+
+
+@pytest.mark.slow
+def test_two_effects_that_pass_only_together_are_added_as_a_pair(tmp_path: Path) -> None:
+    """Fourth held-out family case torque_bias+periodic_disturbance (a multisine): alone,
+    the disturbance lowers the held-out error by 48 % (under the line margin) and the
+    bias by 14 % (under 15 %), each judged against a model that lacks the other, so
+    nothing was added (32.8 % after, 0.75 % for the clean twin). Fitted together, each
+    passes against the model with the other alone."""
+    from rosdrill.identify.families import load_family
+
+    case = next(c for c in load_family("heldout4") if c.name == "torque_bias+periodic_disturbance")
+    r = _calibrated(tmp_path, case)
+    assert set(r["effects_added"]) == {"torque_bias", "periodic_disturbance"}
+    paired = [s for s in r["steps"] if "as_pair_with" in s]
+    assert {s["effect"] for s in paired} == {"torque_bias", "periodic_disturbance"}
+    assert r["error_after"] < 1.1  # 1.5x the clean twin's 0.75 %
+    f = case.hidden["periodic_disturbance"]["disturbance_frequency"]
+    assert r["parameters"]["disturbance_frequency_hz"] == pytest.approx(f, rel=1e-3)
+    bias = case.hidden["torque_bias"]["torque_bias"]
+    assert r["parameters"]["torque_bias_Nm"] == pytest.approx(bias, rel=0.05)
+
+
+@pytest.mark.slow
+def test_a_cogging_period_of_two_thirds_of_the_stroke_is_found(tmp_path: Path) -> None:
+    """Tuning-family case cogging_torque-0 (a ramped 500 Hz sine): the period is 0.66 of
+    the stroke. The search stopped at half the stroke, and the residual's strongest
+    line lies at about half the period, so the fit came back with 0.0030 rad for
+    0.0057 rad (held-out error 0.56 %), then with 0.0050 rad and a spurious clip once
+    the bound was the stroke. Both are searched now: the peak and twice its period."""
+    from rosdrill.identify.families import load_family
+
+    case = next(c for c in load_family("tuning") if c.name == "cogging_torque-0")
+    r = _calibrated(tmp_path, case)
+    assert r["effects_added"] == ["cogging_torque"]
+    truth = case.hidden["cogging_torque"]
+    assert r["parameters"]["cogging_period_rad"] == pytest.approx(truth["cogging_period"], rel=0.01)
+    assert r["parameters"]["cogging_Nm"] == pytest.approx(truth["cogging"], rel=0.05)
+
+
+def test_a_line_in_a_window_at_rest_keeps_its_bounds() -> None:
+    """A windowed cogging is located in its window; where the window holds rest only (a
+    step-and-hold run, fourth held-out family stribeck_friction-2) the residual there
+    is all zero, and the search keeps the plain bounds instead of failing."""
+    import numpy as np
+
+    from rosdrill.identify.library import EFFECTS
+
+    cog = EFFECTS["cogging_torque"]()
+    q = np.linspace(0.0, 0.01, 400)
+    assert cog.refine_bounds(np.zeros(400), 5e-4, 1e-3, 5e-3, [], position=q) == (1e-3, 5e-3, True)
+    # a residual with a line of period 2.5e-3 rad over a stroke of 0.01: located near it
+    lo, hi, _ = cog.refine_bounds(np.sin(2 * np.pi * q / 2.5e-3), 5e-4, 1e-3, 5e-3, [], position=q)
+    assert lo < 2.5e-3 < hi

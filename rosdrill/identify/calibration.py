@@ -34,7 +34,8 @@ starting from the nominal set, each candidate of the library is fitted in turn; 
 best is added if it lowers the held-out error by at least MIN_RELATIVE_DROP of its
 value and MIN_ABSOLUTE_DROP points, lowers the BIC on the estimation data, and its
 coefficients are physical; where none does, the best few are tried in a window of the
-run (an effect present in part of it). Every added effect is then tried in a window,
+run (an effect present in part of it), then in pairs (two effects a run has, each of
+which falls short alone against a model that lacks the other). Every added effect is then tried in a window,
 and effects a later one made redundant are removed (backward pass). The thresholds
 were tuned on the tuning family (``tests/families/tuning.json``) only.
 """
@@ -280,9 +281,42 @@ class Calibrator:
             if best is None:
                 found = self._gated_candidate(prob, state, trials)
                 if found is None:
-                    return
+                    pair = self._pair_candidate(prob, state, trials)
+                    if pair is None:
+                        return
+                    first, second, joint = pair
+                    self._add(prob, state, first, trials, pair_with=second)
+                    self._add(prob, state, second, {second: joint}, pair_with=first)
+                    continue
                 best, lib[best] = found
             self._add(prob, state, best, trials)
+
+    def _pair_candidate(
+        self, prob: Problem, state: _State, trials: dict[str, Fit]
+    ) -> tuple[str, str, Fit] | None:
+        """Two effects that pass together where neither passes alone: a torque bias and a
+        disturbance each explain part of a run that has both, so each alone falls short
+        of its margin, judged against a model that lacks the other. Of the PAIR_CANDIDATES
+        best single candidates, each pair is fitted together; a pair passes where each of
+        its two passes `_choose`'s criterion against the model with the other one alone
+        (what a forward step would ask of it once the other were in). Returns (the better
+        alone, the other, the joint fit) for the pair with the lowest held-out error."""
+        fit, lib = state.fit, state.lib
+        ranked = [
+            n
+            for n in sorted(trials, key=lambda n: trials[n].error_held)
+            if lib[n].physical(trials[n].coef, trials[n].nonlinear.get(n))
+            and trials[n].error_held < fit.error_held
+        ][:PAIR_CANDIDATES]
+        best: tuple[str, str, Fit] | None = None
+        for i, a in enumerate(ranked):
+            for b in ranked[i + 1 :]:
+                start = {**trials[a].nonlinear, **trials[b].nonlinear}
+                joint = prob.fit(state.current + [lib[a], lib[b]], start=start)
+                ok = all(_choose(trials[other], {n: joint}, lib) == n for n, other in ((a, b), (b, a)))
+                if ok and (best is None or joint.error_held < best[2].error_held):
+                    best = (a, b, joint)
+        return best
 
     def _gated_candidate(
         self, prob: Problem, state: _State, trials: dict[str, Fit]
@@ -330,7 +364,9 @@ class Calibrator:
             trials[TIME_LOOKALIKES[best]] = gated_trials[TIME_LOOKALIKES[best]]
         return best, gated_effects[best]
 
-    def _add(self, prob: Problem, state: _State, best: str, trials: dict[str, Fit]) -> None:
+    def _add(
+        self, prob: Problem, state: _State, best: str, trials: dict[str, Fit], pair_with: str | None = None
+    ) -> None:
         fit, bt, lib = state.fit, trials[best], state.lib
         gain_b = fit.error_held - bt.error_held
         close = [n for n in trials if n != best and (fit.error_held - trials[n].error_held) > 0.8 * gain_b]
@@ -360,6 +396,7 @@ class Calibrator:
                 "estimation_error": new.error_est,
                 "relative_drop": gain_b / fit.error_held,
                 "bic": new.bic,
+                **({"as_pair_with": pair_with} if pair_with is not None else {}),
             }
         )
 
@@ -590,6 +627,8 @@ GATED_CANDIDATES = 3
 #: the drop a candidate in a window must give: twice the plain margin, as the best of
 #: some 200 windows is chosen after seeing the data
 GATED_MIN_RELATIVE_DROP = 0.3
+#: where no candidate passes alone, the best this many are tried in pairs (`_pair_candidate`)
+PAIR_CANDIDATES = 3
 MIN_BLOCK = 20
 GUARD = 2
 

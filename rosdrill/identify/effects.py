@@ -143,7 +143,7 @@ class Effect:
 
     def applicable(self, sig: Signals) -> bool:
         """Whether this run can identify the effect at all (a cogging period needs a
-        stroke of two periods); a candidate that is not is not tried."""
+        stroke that covers it); a candidate that is not is not tried."""
         return True
 
     def physical(self, coef: dict[str, float], nl: float | None) -> bool:

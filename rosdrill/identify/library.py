@@ -340,12 +340,15 @@ class CoggingTorque(Effect):
     refines_from_residual = True
 
     def bounds(self, sig: Signals) -> tuple[float, float, bool]:
-        """From 2 encoder counts (or 1/400 of the stroke without an encoder) to half the
-        stroke: a period the motion does not cover twice is a smooth function of
-        position on this run (a spring, a bias), not something the data can call
-        periodic."""
+        """From 2 encoder counts (or 1/400 of the stroke without an encoder) to the
+        stroke: over a period the motion covers once, the sine has its maximum and its
+        minimum inside the stroke, which no smooth function of position (a spring, a
+        bias) has; a longer period is such a smooth function on this run, not something
+        the data can call periodic. (Half the stroke, before, left out the periods of
+        0.55-0.85 strokes of three ramped-sine and chirp runs: two were missed and one
+        came back with a stiffness beside it.)"""
         low = 2.0 * sig.encoder_resolution if sig.encoder_resolution else sig.stroke / 400.0
-        return max(min(low, sig.stroke / 8.0), 1e-12), 0.5 * sig.stroke, True
+        return max(min(low, sig.stroke / 8.0), 1e-12), sig.stroke, True
 
     def applicable(self, sig: Signals) -> bool:
         lo, hi, _ = self.bounds(sig)
@@ -370,6 +373,8 @@ class CoggingTorque(Effect):
         if position is None:
             return lo, hi, True
         keep = residual != 0.0
+        if keep.sum() < 10:  # a window at rest throughout: nothing to locate a line in
+            return lo, hi, True
         q, r = position[keep], residual[keep] - residual[keep].mean()
         span = float(np.ptp(q)) or hi
         # resolution in spatial frequency 1/span; 5 points per resolution width
@@ -385,7 +390,14 @@ class CoggingTorque(Effect):
         power = lombscargle(q, r, 2 * np.pi * k[ok])
         best = float(period[ok][int(np.argmax(power))])
         width = best * best / span  # one resolution width, as a period
-        return max(best - 1.5 * width, lo), min(best + 1.5 * width, hi), True
+        top = best + 1.5 * width
+        if best > 0.25 * span and 2.0 * best <= hi:
+            # fewer than four periods over the stroke: the line is broad, and the
+            # residual's strongest line can be the second harmonic of the cost's minimum
+            # (tuning run cogging_torque-0: the peak at 0.47 of the true period); twice
+            # the period is searched too
+            top = 2.0 * best + 1.5 * (2.0 * best) ** 2 / span
+        return max(best - 1.5 * width, lo), min(top, hi), True
 
     def excluded(self, sig: Signals) -> list[tuple[float, float]]:
         """Periods within 7 % of the encoder's resolution and its first fractions: a loop

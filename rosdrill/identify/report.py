@@ -220,6 +220,8 @@ def _markdown(r: dict[str, Any]) -> str:
             drop = f"removed: the error rises {100 * max(-rd, 0.0):.1f} % without it"
         else:
             drop = f"{100 * rd:.1f} %"
+        if "as_pair_with" in s:
+            drop += f" (added with {s['as_pair_with']}, as a pair: each passes once the other is in)"
         if "judged_on" in s:
             before, after = 100 * s["encoder_mismatch_before"], 100 * s["encoder_mismatch"]
             drop += f" ({s['judged_on']}: {before:.2f} % -> {after:.2f} %)"
