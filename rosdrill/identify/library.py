@@ -394,7 +394,7 @@ class CoggingTorque(Effect):
         if best > 0.25 * span and 2.0 * best <= hi:
             # fewer than four periods over the stroke: the line is broad, and the
             # residual's strongest line can be the second harmonic of the cost's minimum
-            # (tuning run cogging_torque-0: the peak at 0.47 of the true period); twice
+            # (tuning run cogging_torque-0: the peak at 0.55 of the true period); twice
             # the period is searched too
             top = 2.0 * best + 1.5 * (2.0 * best) ** 2 / span
         return max(best - 1.5 * width, lo), min(top, hi), True
