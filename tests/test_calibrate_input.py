@@ -60,3 +60,13 @@ def test_a_zero_torque_per_volt_is_refused_before_any_work(tmp_path: Path) -> No
     assert res.stderr.startswith(
         "rosdrill: error: r.json: torque_per_volt_Nm_per_V: must be a finite number > 0"
     )
+
+
+@pytest.mark.parametrize(("n", "q"), [(30, 2), (61, 10), (40_001, 10), (40_001, 4)])
+def test_the_decimation_filter_with_its_initial_conditions_computed_once_equals_scipy(n: int, q: int) -> None:
+    from scipy import signal
+
+    from rosdrill.identify.signals import _decimation_sos, zero_phase_decimation_filter
+
+    x = np.cumsum(np.random.default_rng(n + q).standard_normal(n))
+    assert np.array_equal(zero_phase_decimation_filter(x, q), signal.sosfiltfilt(_decimation_sos(q), x))

@@ -53,7 +53,26 @@ def test_clean_step_and_hold_run_with_long_rests_adds_nothing(tmp_path: Path) ->
 
 
 @pytest.mark.slow
-def test_a_bias_present_in_part_of_the_run_is_found_with_its_window(tmp_path: Path) -> None:
+def test_a_bias_present_in_part_of_the_run_is_found_with_its_window(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    # every window's cost from the summed normal equations is checked against a direct
+    # least-squares fit over the same samples (the reference `_window_cost`)
+    import numpy as np
+
+    from rosdrill.identify import calibration as cal
+
+    fast = cal._segment_costs
+    worst: list[float] = []
+
+    def checked(prob, effects, nl, idx, t, edges, pairs):  # type: ignore[no-untyped-def]
+        costs = fast(prob, effects, nl, idx, t, edges, pairs)
+        direct = cal._window_cost(prob, effects, nl, idx, t)
+        ref = np.array([direct(edges[i], edges[j]) for i, j in pairs])
+        worst.append(float(np.max(np.abs(costs - ref) / ref)))
+        return costs
+
+    monkeypatch.setattr(cal, "_segment_costs", checked)
     case = BenchCase(
         "partial",
         6,
@@ -64,6 +83,7 @@ def test_a_bias_present_in_part_of_the_run_is_found_with_its_window(tmp_path: Pa
         duration_s=2.0,
     )
     r = _calibrated(tmp_path, case)
+    assert worst and max(worst) < 1e-8  # measured 2e-9 on the bench cases
     assert "torque_bias" in r["effects_added"]
     p = r["parameters"]
     assert p["torque_bias_start_s"] == pytest.approx(0.55, abs=0.03)

@@ -622,6 +622,9 @@ class _State:
 N_BLOCKS = 40
 #: an added effect may act in a window of this many equal segments of the run
 GATE_SEGMENTS = 20
+#: relative difference under which two windows' costs are equal (the normal equations'
+#: rounding, measured at 2e-9 against direct fits)
+WINDOW_COST_TIE = 1e-8
 #: candidates tried in a window when none passes over the whole run
 GATED_CANDIDATES = 3
 #: the drop a candidate in a window must give: twice the plain margin, as the best of
@@ -684,17 +687,19 @@ def _segment_window(
 ) -> tuple[NDArray[np.float64], tuple[float, float], float]:
     """The segment edges, the window of whole segments in which effect ``idx`` lowers
     the estimation residual most (every window but the whole run, scored fast by
-    `_window_cost`), and that window's residual sum of squares."""
+    `_segment_costs`), and that window's residual sum of squares."""
     edges = np.linspace(float(t[0]), float(t[-1]) + 1e-9, GATE_SEGMENTS + 1)
-    cost = _window_cost(prob, effects, nl, idx, t)
     pairs = [
         (i, j)
         for i in range(GATE_SEGMENTS)
         for j in range(i + 1, GATE_SEGMENTS + 1)
         if not (i == 0 and j == GATE_SEGMENTS)
     ]
-    costs = [cost(edges[i], edges[j]) for i, j in pairs]
-    k = int(np.argmin(costs))
+    costs = _segment_costs(prob, effects, nl, idx, t, edges, pairs)
+    # costs within the normal equations' rounding of the lowest are equal: the first
+    # such window is taken, as a direct fit takes the first of exactly equal costs
+    # (an effect with nothing to fit in any window)
+    k = int(np.flatnonzero(costs <= costs.min() * (1 + WINDOW_COST_TIE) + 1e-300)[0])
     i, j = pairs[k]
     return edges, (float(edges[i]), float(edges[j])), float(costs[k])
 
@@ -739,12 +744,73 @@ def _place_end(errors: Any, lo: float, hi: float) -> float:
     return min(pts[k], (x, *errors(x)), key=lambda p: p[1 + which])[0]
 
 
+def _segment_costs(
+    prob: Problem,
+    effects: list[Effect],
+    nl: dict[str, float],
+    idx: int,
+    t: NDArray[np.float64],
+    edges: NDArray[np.float64],
+    pairs: list[tuple[int, int]],
+) -> NDArray[np.float64]:
+    """The estimation residual's sum of squares with effect ``idx`` acting only in the
+    segments [edges[i], edges[j]) of each pair (i, j), on the decimated columns: its
+    own columns, or the torque its input transform makes, switched by the window at the
+    decimated instants.
+
+    A window of whole segments is a sum of per-segment normal equations (inside: every
+    column and the effect's torque; outside: its own columns zero and the torque
+    without it), so each window costs a k-by-k solve, not a least-squares fit over
+    every sample. The columns are scaled to unit norm first (the rss does not change)
+    to keep the normal equations' condition low; tests/test_calibration_unseen.py
+    checks the costs against the direct least-squares fits."""
+    from rosdrill.identify.problem import _design
+
+    e = effects[idx]
+    names, x, y = _design(prob.est, effects, nl)
+    others = [x2 for k, x2 in enumerate(effects) if k != idx]
+    names_wo, _, y_wo = _design(prob.est, others, {k: v for k, v in nl.items() if k != e.name})
+    own = set(e.columns(prob.est.sig, nl.get(e.name))) - set(names_wo) if e.kind == "torque" else set()
+    gate_cols = np.array([n in own for n in names], dtype=bool)
+    sel = prob.est_sel
+    xs, ts = x[sel], t[sel]
+    y_in, y_out = y[sel], (y[sel] if e.kind == "torque" else y_wo[sel])
+    scale = np.linalg.norm(xs, axis=0)
+    scale[scale == 0] = 1.0
+    xs = xs / scale
+    x_out = xs.copy()
+    x_out[:, gate_cols] = 0.0
+    seg = np.clip(np.searchsorted(edges, ts, side="right") - 1, 0, len(edges) - 2)
+    n_seg, k = len(edges) - 1, xs.shape[1]
+
+    def sums(xm: NDArray[np.float64], ym: NDArray[np.float64]) -> tuple[NDArray[np.float64], ...]:
+        g = np.zeros((n_seg + 1, k, k))
+        b = np.zeros((n_seg + 1, k))
+        yy = np.zeros(n_seg + 1)
+        for s_ in range(n_seg):
+            m = seg == s_
+            g[s_ + 1] = xm[m].T @ xm[m]
+            b[s_ + 1] = xm[m].T @ ym[m]
+            yy[s_ + 1] = ym[m] @ ym[m]
+        return np.cumsum(g, axis=0), np.cumsum(b, axis=0), np.cumsum(yy)
+
+    g_in, b_in, yy_in = sums(xs, y_in)
+    g_out, b_out, yy_out = sums(x_out, y_out)
+    out = np.empty(len(pairs))
+    for n, (i, j) in enumerate(pairs):
+        g = g_in[j] - g_in[i] + g_out[n_seg] - g_out[j] + g_out[i]
+        b = b_in[j] - b_in[i] + b_out[n_seg] - b_out[j] + b_out[i]
+        yy = yy_in[j] - yy_in[i] + yy_out[n_seg] - yy_out[j] + yy_out[i]
+        coef, *_ = np.linalg.lstsq(g, b, rcond=None)
+        out[n] = max(float(yy - b @ coef), 0.0)
+    return out
+
+
 def _window_cost(
     prob: Problem, effects: list[Effect], nl: dict[str, float], idx: int, t: NDArray[np.float64]
 ) -> Any:
-    """cost(t0, t1): the estimation residual's sum of squares with effect ``idx`` acting
-    only in [t0, t1), on the decimated columns (its own columns, or the torque its
-    input transform makes, switched by the window at the decimated instants)."""
+    """cost(t0, t1) by a direct least-squares fit over the estimation samples: the
+    reference `_segment_costs` is checked against."""
     from rosdrill.identify.problem import _design
 
     e = effects[idx]

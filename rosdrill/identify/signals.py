@@ -218,6 +218,28 @@ def _decimation_sos(q: int) -> F64:
     return np.asarray(signal.cheby1(8, 0.05, 0.8 / q, output="sos"), dtype=np.float64)
 
 
+@lru_cache(maxsize=8)
+def _decimation_filter(q: int) -> tuple[F64, F64, int]:
+    """The decimation filter's sections, its steady-state initial conditions and the odd
+    extension's length: what `scipy.signal.sosfiltfilt` derives on every call."""
+    sos = _decimation_sos(q)
+    ntaps = 2 * len(sos) + 1 - min(int((sos[:, 2] == 0).sum()), int((sos[:, 5] == 0).sum()))
+    return sos, signal.sosfilt_zi(sos), 3 * ntaps
+
+
+def zero_phase_decimation_filter(x: F64, q: int) -> F64:
+    """`scipy.signal.sosfiltfilt(_decimation_sos(q), x)` (odd extension, default pad
+    length), with the initial conditions computed once per factor instead of once per
+    call: the same arithmetic in the same order (tests/test_calibrate_input.py checks it equal)."""
+    sos, zi, edge = _decimation_filter(q)
+    if len(x) <= edge:
+        return np.asarray(signal.sosfiltfilt(sos, x), dtype=np.float64)
+    ext = np.concatenate([2 * x[0] - x[edge:0:-1], x, 2 * x[-1] - x[-2 : -edge - 2 : -1]])
+    y, _ = signal.sosfilt(sos, ext, zi=zi * ext[0])
+    y, _ = signal.sosfilt(sos, y[::-1], zi=zi * y[-1])
+    return np.asarray(y[::-1][edge:-edge], dtype=np.float64)
+
+
 class Processed:
     """The IDIM signal chain of one data set (Butterworth, derivatives, decimation)."""
 
@@ -373,8 +395,8 @@ class Processed:
     def dec(self, x: F64) -> F64:
         """Decimated and trimmed: `scipy.signal.decimate` (order-8 Chebyshev I, zero
         phase), with the filter designed once per decimation factor instead of once per
-        call (half the cost of a column, measured)."""
-        y = signal.sosfiltfilt(_decimation_sos(self.decimation), x)[:: self.decimation]
+        call (half the cost of a column, measured), and its initial conditions once too."""
+        y = zero_phase_decimation_filter(x, self.decimation)[:: self.decimation]
         return y[self.trim : len(y) - self.trim]
 
     def column(self, key: str, values: F64, cache: bool) -> F64:
