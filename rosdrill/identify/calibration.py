@@ -744,6 +744,22 @@ def _place_end(errors: Any, lo: float, hi: float) -> float:
     return min(pts[k], (x, *errors(x)), key=lambda p: p[1 + which])[0]
 
 
+def _gated_design(
+    prob: Problem, effects: list[Effect], nl: dict[str, float], idx: int
+) -> tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.float64], NDArray[np.bool_]]:
+    """The estimation design with effect ``idx`` in it (columns, torque), the torque
+    without it (an input effect's window switches the torque), and which columns are
+    its own (a torque effect's window switches those)."""
+    from rosdrill.identify.problem import _design
+
+    e = effects[idx]
+    names, x, y = _design(prob.est, effects, nl)
+    others = [x2 for k, x2 in enumerate(effects) if k != idx]
+    names_wo, _, y_wo = _design(prob.est, others, {k: v for k, v in nl.items() if k != e.name})
+    own = set(e.columns(prob.est.sig, nl.get(e.name))) - set(names_wo) if e.kind == "torque" else set()
+    return x, y, y_wo, np.array([n in own for n in names], dtype=bool)
+
+
 def _segment_costs(
     prob: Problem,
     effects: list[Effect],
@@ -764,14 +780,8 @@ def _segment_costs(
     every sample. The columns are scaled to unit norm first (the rss does not change)
     to keep the normal equations' condition low; tests/test_calibration_unseen.py
     checks the costs against the direct least-squares fits."""
-    from rosdrill.identify.problem import _design
-
+    x, y, y_wo, gate_cols = _gated_design(prob, effects, nl, idx)
     e = effects[idx]
-    names, x, y = _design(prob.est, effects, nl)
-    others = [x2 for k, x2 in enumerate(effects) if k != idx]
-    names_wo, _, y_wo = _design(prob.est, others, {k: v for k, v in nl.items() if k != e.name})
-    own = set(e.columns(prob.est.sig, nl.get(e.name))) - set(names_wo) if e.kind == "torque" else set()
-    gate_cols = np.array([n in own for n in names], dtype=bool)
     sel = prob.est_sel
     xs, ts = x[sel], t[sel]
     y_in, y_out = y[sel], (y[sel] if e.kind == "torque" else y_wo[sel])
@@ -811,14 +821,8 @@ def _window_cost(
 ) -> Any:
     """cost(t0, t1) by a direct least-squares fit over the estimation samples: the
     reference `_segment_costs` is checked against."""
-    from rosdrill.identify.problem import _design
-
+    x, y, y_wo, gate_cols = _gated_design(prob, effects, nl, idx)
     e = effects[idx]
-    names, x, y = _design(prob.est, effects, nl)
-    others = [x2 for k, x2 in enumerate(effects) if k != idx]
-    names_wo, _, y_wo = _design(prob.est, others, {k: v for k, v in nl.items() if k != e.name})
-    own = set(e.columns(prob.est.sig, nl.get(e.name))) - set(names_wo) if e.kind == "torque" else set()
-    gate_cols = np.array([n in own for n in names])
     sel = prob.est_sel
     ts = t[sel]
 
