@@ -36,6 +36,9 @@ from numpy.typing import NDArray
 F64 = NDArray[np.float64]
 #: inner column sets a run's `Signals` keeps for windowed effects
 GATED_MEMO_SIZE = 8
+#: fewest nonzero residual samples a line (a cogging's period, a disturbance's
+#: frequency) is located from; fewer: a window at rest throughout
+MIN_LINE_SAMPLES = 10
 
 __all__ = ["Effect", "Gated", "InputEffect", "JointTermOf", "OneColumn", "Signals", "describe_units"]
 

@@ -7,7 +7,7 @@ from typing import Any
 
 import numpy as np
 
-from rosdrill.identify.effects import F64, Effect, InputEffect, OneColumn, Signals
+from rosdrill.identify.effects import F64, MIN_LINE_SAMPLES, Effect, InputEffect, OneColumn, Signals
 from rosdrill.sim.blocks import ClipStage, DelayStage, LagStage
 
 __all__ = ["EFFECTS", "NOMINAL", "library"]
@@ -373,7 +373,7 @@ class CoggingTorque(Effect):
         if position is None:
             return lo, hi, True
         keep = residual != 0.0
-        if keep.sum() < 10:  # a window at rest throughout: nothing to locate a line in
+        if keep.sum() < MIN_LINE_SAMPLES:  # a window at rest throughout: nothing to locate a line in
             return lo, hi, True
         q, r = position[keep], residual[keep] - residual[keep].mean()
         span = float(np.ptp(q)) or hi

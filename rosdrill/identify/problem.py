@@ -10,7 +10,7 @@ from numpy.typing import NDArray
 from scipy import signal
 from scipy.optimize import minimize_scalar
 
-from rosdrill.identify.effects import Effect, Gated
+from rosdrill.identify.effects import MIN_LINE_SAMPLES, Effect, Gated
 from rosdrill.identify.signals import Dataset, Processed
 
 F64 = NDArray[np.float64]
@@ -147,7 +147,7 @@ class Problem:
             located = base.residual_full
             if isinstance(e, Gated):  # a line acting in part of the run: located in its window
                 inside = located * (self.est.dec(e.window(self.est.sig.t)) > 0.5)
-                if np.count_nonzero(inside) >= 10:  # else the window holds rest only
+                if np.count_nonzero(inside) >= MIN_LINE_SAMPLES:  # else the window holds rest only
                     located = inside
             lo, hi, log = e.refine_bounds(
                 located,
