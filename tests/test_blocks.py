@@ -91,3 +91,53 @@ def test_a_hook_reused_on_the_same_plant_gives_the_same_run() -> None:
     assert runs[0].angle_true_rad is not None and runs[1].angle_true_rad is not None
     np.testing.assert_array_equal(runs[0].angle_true_rad, runs[1].angle_true_rad)
     assert float(plant.model.dof_frictionloss[0]) > 0
+
+
+def test_a_command_sequence_is_the_stages_applied_step_by_step() -> None:
+    """`command_sequence` (the stages over a whole window at once, as the edge fit's
+    side-by-side windows use them) against the stages applied one physics step at a time,
+    as the loop does: the same numbers, bit for bit, with a window and per-drill starts."""
+    from rosdrill.sim.blocks import WindowedStage, command_sequence
+
+    h, n, steps = 2.5e-5, 5, 300
+    rng = np.random.default_rng(3)
+    u = rng.normal(0.0, 2.0, (steps, n))
+    first = np.array([0, 40, 2000, 7, 13000])  # physics step of each drill's first row
+
+    class StepOnly:
+        """A stage with no whole-sequence form: `command_sequence` then steps it."""
+
+        def __init__(self) -> None:
+            self.inner = ClipStage(3.0)
+
+        def reset(self, n: int, timestep_s: float) -> None:
+            self.inner.reset(n, timestep_s)
+
+        def apply(self, command_V: np.ndarray, sl: slice) -> np.ndarray:
+            return np.asarray(self.inner.apply(command_V, sl))
+
+    def chain(step_only: bool) -> list[object]:
+        out: list[object] = [
+            DelayStage(np.array([3e-5, 0.0, 1.1e-4, 2.5e-5, 7.7e-5])),
+            WindowedStage(LagStage(np.array([1e-5, 4e-5, 2e-4, 3e-6, 9e-5])), 0.04, 0.3),
+            WindowedStage(ClipStage(1.5), 0.001, 0.05),
+        ]
+        return [*out, StepOnly()] if step_only else out
+
+    for step_only in (False, True):  # each stage over the whole sequence; step by step
+        got = command_sequence(chain(step_only), h, u, first)
+        stages = chain(step_only)
+        for st in stages:
+            st.reset(n, h)  # type: ignore[attr-defined]
+        want = np.empty_like(u)
+        for i in range(n):  # one drill at a time, each its own step counter
+            col = slice(i, i + 1)
+            for st in stages:
+                if isinstance(st, WindowedStage):
+                    st.start_at(int(first[i]))
+            for s in range(steps):
+                x = u[s, col]
+                for st in stages:
+                    x = st.apply(x, col)  # type: ignore[attr-defined]
+                want[s, i] = x[0]
+        assert np.array_equal(got, want)

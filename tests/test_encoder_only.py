@@ -440,3 +440,50 @@ def test_the_papers_operating_case_gives_the_inertia_where_friction_is_known(tmp
     assert abs(p["offset_angle_rad"] - a) < 0.02 * DELTA
     assert p["viscous_Nm_s_per_rad"] == truth["viscous_Nm_s_per_rad"]  # held, not fitted
     assert rep["encoder_only"]["fixed"]["coulomb_Nm"] == truth["coulomb_Nm"]
+
+
+def test_windows_side_by_side_are_the_windows_shot_one_at_a_time(
+    saved: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """The edge fit simulates a call's windows side by side, as the drills of one batched
+    model stepped by two threads, each under its own window's staged command. Each window
+    is the same simulation as on its own through the loop's hook (`Batch.start` and
+    `run_fine`: the command stages primed sample by sample), with command stages,
+    state-dependent terms and terms in part of the run (per-drill times). The angles agree
+    bit for bit; the speeds to 1e-15 of their scale: PGS stops on all the friction rows of
+    a model together, so a stuck rotor's speed (its 1e-18 rad/s residual) depends on how
+    many drills share the model."""
+    from rosdrill.identify.edge_fit import _Shooter
+
+    monkeypatch.setenv("ROSDRILL_THREADS", "2")
+    prob, _ = _problem(saved)
+    base = {
+        "inertia_kg_m2": 8e-7,
+        "viscous_Nm_s_per_rad": 2e-5,
+        "coulomb_Nm": 1.2e-3,
+        "torque_per_volt_Nm_per_V": 0.012,
+    }
+    effects = {
+        "input_delay": {"delay": 3.3e-5},
+        "motor_inductance": {"electrical_time_constant": 2e-5},
+        "command_saturation": {"saturation": 2.0, "start_s": 0.1, "end_s": 0.3},
+        "stribeck_friction": {"stribeck": 3e-4, "stribeck_velocity": 0.5},
+        "periodic_disturbance": {
+            "disturbance": 2e-4,
+            "disturbance_frequency": 37.0,
+            "disturbance_phase": 0.2,
+            "start_s": 0.15,
+            "end_s": 0.35,
+        },
+    }
+    models = [EdgeModel(dict(base, inertia_kg_m2=j), effects, 0.4 * DELTA) for j in (8e-7, 7e-7, 9e-7)]
+    sh = _Shooter(prob, models)
+    try:
+        side = sh._run(prob.estimation)
+        assert sh._batch(3 * len(models) * len(prob.estimation)).plant._pool is not None  # two threads
+        for (a, b, q, w), (q0, v0) in zip(side, sh._starts(prob.estimation), strict=True):
+            q1, w1 = sh._simulate(a, b, q0, v0)
+            assert np.array_equal(q, q1), (a, b)
+            np.testing.assert_allclose(w, w1, rtol=0, atol=1e-15 * np.max(np.abs(w1)))
+    finally:
+        sh.close()

@@ -40,6 +40,7 @@ from scipy.optimize import least_squares
 
 from rosdrill.identify.encoder_targets import EdgeTargets
 from rosdrill.identify.shooting import Batch, batched_least_squares
+from rosdrill.sim.plant import available_threads
 
 __all__ = [
     "ANCHOR_TARGETS",
@@ -81,6 +82,8 @@ MAX_HELD_OUT_WINDOWS = 16
 MAX_NFEV = 12
 #: the residual (counts) of a target where the simulation went unstable
 UNSTABLE_COUNTS = 100.0
+#: drills side by side per thread at least (windows times models; below, one thread)
+SIDE_BY_SIDE_DRILLS_PER_THREAD = 16
 PLANT_KEYS = ("inertia_kg_m2", "viscous_Nm_s_per_rad", "coulomb_Nm")
 #: block parameters not fitted (periods, frequencies and windows have minima too narrow
 #: for a local fit; `rosdrill.identify.refine` leaves the same ones)
@@ -195,52 +198,177 @@ def _hermite(q: F64, w: F64, h: float, x: F64) -> tuple[F64, F64]:
     return theta, (1 - s) * w0 + s * w1
 
 
+@dataclass
+class _StateFit:
+    """One window's initial-state fit (Levenberg-Marquardt per model, on (theta_0, theta'_0)):
+    its state, targets, damping, and the residual and sensitivities at the state."""
+
+    a: int
+    q: F64
+    v: F64
+    idx: NDArray[np.int64]
+    #: physics-step states its targets need (the first `FIT_SHARE` of the window)
+    rows: int
+    target: F64
+    eq: float
+    ev: float
+    #: a cost below this is a fit to 1e-4 of a count at every target: done
+    tiny: float
+    lam: F64
+    active: bool = True
+    r0: F64 = field(default_factory=lambda: np.zeros(0))
+    gq: F64 = field(default_factory=lambda: np.zeros(0))
+    gv: F64 = field(default_factory=lambda: np.zeros(0))
+    cost: F64 = field(default_factory=lambda: np.zeros(0))
+
+    def take(self, r0: F64, gq: F64, gv: F64) -> None:
+        self.r0, self.gq, self.gv = r0, gq, gv
+        self.cost = np.sum(r0 * r0, axis=0)
+
+    def proposal(self) -> tuple[F64, F64]:
+        """The next damped Gauss-Newton state (the state itself once the fit is done)."""
+        if not self.active:
+            return self.q, self.v
+        gq, gv, r0, lam = self.gq, self.gv, self.r0, self.lam
+        aqq, avv, aqv = np.sum(gq * gq, 0), np.sum(gv * gv, 0), np.sum(gq * gv, 0)
+        bq, bv = -np.sum(gq * r0, 0), -np.sum(gv * r0, 0)
+        dqq, dvv = aqq * (1 + lam) + 1e-30, avv * (1 + lam) + 1e-30
+        det = dqq * dvv - aqv * aqv
+        return self.q + (dvv * bq - aqv * bv) / det, self.v + (dqq * bv - aqv * bq) / det
+
+    def update(self, q1: F64, v1: F64, r1: F64, gq1: F64, gv1: F64) -> None:
+        """Keep the proposal where it lowers the cost (else raise the damping); done at a
+        step that gained < 0.1 %, or a failed one at a damping that leaves only a gradient
+        step."""
+        c1 = np.sum(r1 * r1, axis=0)
+        cost, lam = self.cost, self.lam
+        ok = c1 < cost
+        settled = bool(np.all((ok & (c1 > (1 - 1e-3) * cost)) | (~ok & (lam >= 1e2))))
+        self.q, self.v = np.where(ok, q1, self.q), np.where(ok, v1, self.v)
+        keep = ok[None, :]
+        self.r0 = np.where(keep, r1, self.r0)
+        self.gq, self.gv = np.where(keep, gq1, self.gq), np.where(keep, gv1, self.gv)
+        self.cost = np.where(ok, c1, cost)
+        self.lam = np.where(ok, lam / 3, lam * 10)
+        self.active = not settled
+
+
 class _Shooter:
     """K models of one problem; residuals at the targets of a list of windows.
 
-    A window's initial-state fit runs 3K drills at once (each model, and each with its
-    initial angle and its initial speed perturbed): one batched simulation per
-    Levenberg-Marquardt step gives the residuals and both sensitivities."""
+    The windows of a call run side by side, as the drills of one batched model (K per
+    window; the anchor, which starts at rest and runs longest, on its own): one physics
+    loop for all of them, each drill under its own window's command. A window's
+    initial-state fit runs 3K drills per window (each model, and each with its initial
+    angle and its initial speed perturbed): one batched simulation per
+    Levenberg-Marquardt step of every window gives their residuals and sensitivities.
+    Each window's fit is the same as on its own (its steps, its stopping rule)."""
 
     def __init__(self, prob: EdgeProblem, models: list[EdgeModel]) -> None:
         self.prob = prob
+        self.models = models
         self.k = len(models)
         self.a = np.array([m.offset_angle_rad for m in models])
         self.h = np.array([m.hysteresis_rad for m in models])
         self.batch = Batch(prob.spec, self.k, *_batched(models), prob.dt)
-        self.fit_batch = Batch(prob.spec, 3 * self.k, *_batched(models * 3), prob.dt)
+        self._batches: dict[int, Batch] = {}
         self.n_sub = self.batch.n_sub
         self.step = prob.dt / self.n_sub
         self.recon_speed = np.gradient(prob.reconstruction, prob.dt)
 
     def close(self) -> None:
         self.batch.close()
-        self.fit_batch.close()
+        for b in self._batches.values():
+            b.close()
+
+    def _batch(self, drills: int) -> Batch:
+        """A batch of ``drills`` (a multiple of K: model i of each group of K drills is model i)."""
+        if drills not in self._batches:
+            copies = drills // self.k
+            threads = max(1, min(available_threads(), drills // SIDE_BY_SIDE_DRILLS_PER_THREAD))
+            self._batches[drills] = Batch(
+                self.prob.spec, drills, *_batched(self.models * copies), self.prob.dt, threads=threads
+            )
+        return self._batches[drills]
 
     def _levels(self, idx: NDArray[np.int64]) -> F64:
         tg, delta = self.prob.targets, self.prob.delta_rad
         base = (tg.boundary[idx] * delta)[:, None] - self.a[None, :]
         return base + 0.5 * tg.direction[idx][:, None] * self.h[None, :]
 
-    def _simulate(self, a: int, b: int, q0: F64, v0: F64, batch: Batch | None = None) -> tuple[F64, F64]:
-        batch = batch or self.batch
+    def _simulate(self, a: int, b: int, q0: F64, v0: F64) -> tuple[F64, F64]:
+        """One window (the anchor) on the K-drill batch."""
+        batch = self.batch
         n = (b - a) * self.n_sub + 1
         q, w = np.empty((n, batch.k)), np.empty((n, batch.k))
         batch.start(q0, v0, self.prob.command_V, a)
         batch.run_fine(self.prob.command_V, a, b, q, w)
         return q, w
 
+    def _simulate_side_by_side(
+        self, starts: list[int], n_samples: int, q0: F64, v0: F64, per_window: int
+    ) -> tuple[F64, F64]:
+        """Windows starting at samples ``starts``, ``per_window`` drills each (their
+        initial states q0, v0, window by window), for ``n_samples`` samples:
+        q, w[(n_samples n_sub + 1), drills]."""
+        drills = per_window * len(starts)
+        batch = self._batch(drills)
+        ctrl, times = batch.commands(
+            self.prob.command_V, np.repeat(np.asarray(starts, dtype=np.int64), per_window), n_samples
+        )
+        q, w = np.empty((len(ctrl) + 1, drills)), np.empty((len(ctrl) + 1, drills))
+        batch.start_states(q0, v0)
+        batch.run_steps(ctrl, times, q, w)
+        return q, w
+
     def _at(self, a: int, q: F64, w: F64, idx: NDArray[np.int64]) -> tuple[F64, F64]:
         x = (self.prob.targets.time_s[idx] - self.prob.time_s[a]) / self.step
         return _hermite(q, w, self.step, x)
 
-    def _start(self, a: int, b: int) -> tuple[F64, F64]:
-        """The window's initial state: at rest at the origin for the anchor, else fitted
-        to the targets of its first part (Levenberg-Marquardt per model)."""
-        k = self.k
-        if a == 0:
-            return np.zeros(k), np.zeros(k)
-        prob = self.prob
+    def _starts(self, windows: list[tuple[int, int]]) -> list[tuple[F64, F64]]:
+        """The windows' initial states (none is the anchor), each fitted to the targets of
+        its first part (Levenberg-Marquardt per model), all windows in one batch per step."""
+        k, prob = self.k, self.prob
+        fits = [self._state_fit(a, b) for a, b in windows]
+        starts = [f.a for f in fits]
+        longest = max((f.rows - 1) // self.n_sub for f in fits)
+
+        def probe(qs: list[F64], vs: list[F64]) -> list[tuple[F64, F64, F64]]:
+            """Each window's residuals at (q, v) and their sensitivities to q and v."""
+            qq = np.concatenate([np.concatenate([q, q + f.eq, q]) for q, f in zip(qs, fits, strict=True)])
+            vv = np.concatenate([np.concatenate([v, v, v + f.ev]) for v, f in zip(vs, fits, strict=True)])
+            qa, wa = self._simulate_side_by_side(starts, longest, qq, vv, 3 * k)
+            out = []
+            for i, f in enumerate(fits):
+                cols = slice(3 * k * i, 3 * k * (i + 1))
+                theta = self._at(f.a, qa[: f.rows, cols], wa[: f.rows, cols], f.idx)[0]
+                base = theta[:, :k]
+                gq = (theta[:, k : 2 * k] - base) / f.eq
+                out.append((base - f.target, gq, (theta[:, 2 * k :] - base) / f.ev))
+            return out
+
+        for f, got in zip(fits, probe([f.q for f in fits], [f.v for f in fits]), strict=True):
+            f.take(*got)
+        for _ in range(STATE_ITERATIONS):
+            for f in fits:
+                f.active = f.active and not bool(np.all(f.cost < f.tiny))
+            if not any(f.active for f in fits):
+                break
+            steps = [f.proposal() for f in fits]
+            for f, (q1, v1), got in zip(
+                fits, steps, probe(*map(list, zip(*steps, strict=True))), strict=True
+            ):
+                if f.active:
+                    f.update(q1, v1, *got)
+        if k == 1:
+            for f in fits:
+                prob.states[f.a] = (float(f.q[0] + self.a[0]), float(f.v[0]))
+        return [(f.q, f.v) for f in fits]
+
+    def _state_fit(self, a: int, b: int) -> _StateFit:
+        """Window [a, b)'s initial-state fit at its start: the last fit's state where there
+        is one, else the reconstruction; the targets of its first `FIT_SHARE`."""
+        k, prob = self.k, self.prob
         if a in prob.states:
             q = prob.states[a][0] - self.a
             v = np.full(k, prob.states[a][1])
@@ -253,70 +381,51 @@ class _Shooter:
         idx = idx[:m]
         last = int(np.searchsorted(prob.time_s, prob.targets.time_s[idx[-1]])) + 1
         end = min(b, max(last, a + 2))
-        target = self._levels(idx)
         span = max(float(prob.time_s[end - 1] - prob.time_s[a]), prob.dt)
-        eq, ev = 1e-3 * prob.delta_rad, 1e-3 * prob.delta_rad / span
+        return _StateFit(
+            a=a,
+            q=q,
+            v=v,
+            idx=idx,
+            rows=(end - a) * self.n_sub + 1,
+            target=self._levels(idx),
+            eq=1e-3 * prob.delta_rad,
+            ev=1e-3 * prob.delta_rad / span,
+            tiny=(1e-4 * prob.delta_rad) ** 2 * len(idx),
+            lam=np.full(k, 1e-3),
+        )
 
-        def probe(q: F64, v: F64) -> tuple[F64, F64, F64]:
-            """Residuals at (q, v) and their sensitivities to q and v (one batched run)."""
-            qq = np.concatenate([q, q + eq, q])
-            vv = np.concatenate([v, v, v + ev])
-            theta = self._at(a, *self._simulate(a, end, qq, vv, self.fit_batch), idx)[0]
-            r = theta[:, :k] - target
-            return r, (theta[:, k : 2 * k] - theta[:, :k]) / eq, (theta[:, 2 * k :] - theta[:, :k]) / ev
-
-        # Levenberg-Marquardt per model: a step that raises the cost is taken back and
-        # the damping raised
-        lam = np.full(k, 1e-3)
-        r0, gq, gv = probe(q, v)
-        cost = np.sum(r0 * r0, axis=0)
-        tiny = (1e-4 * prob.delta_rad) ** 2 * len(idx)
-        for _ in range(STATE_ITERATIONS):
-            if np.all(cost < tiny):
-                break
-            aqq, avv, aqv = np.sum(gq * gq, 0), np.sum(gv * gv, 0), np.sum(gq * gv, 0)
-            bq, bv = -np.sum(gq * r0, 0), -np.sum(gv * r0, 0)
-            dqq, dvv = aqq * (1 + lam) + 1e-30, avv * (1 + lam) + 1e-30
-            det = dqq * dvv - aqv * aqv
-            q1 = q + (dvv * bq - aqv * bv) / det
-            v1 = v + (dqq * bv - aqv * bq) / det
-            r1, gq1, gv1 = probe(q1, v1)
-            c1 = np.sum(r1 * r1, axis=0)
-            ok = c1 < cost
-            # settled: a step that gained < 0.1 %, or a failed one at a damping that
-            # leaves only a gradient step
-            settled = bool(np.all((ok & (c1 > (1 - 1e-3) * cost)) | (~ok & (lam >= 1e2))))
-            q, v = np.where(ok, q1, q), np.where(ok, v1, v)
-            keep = ok[None, :]
-            r0, gq, gv = np.where(keep, r1, r0), np.where(keep, gq1, gq), np.where(keep, gv1, gv)
-            cost = np.where(ok, c1, cost)
-            lam = np.where(ok, lam / 3, lam * 10)
-            if settled:
-                break
-        if k == 1:
-            prob.states[a] = (float(q[0] + self.a[0]), float(v[0]))
-        return q, v
+    def _run(self, windows: list[tuple[int, int]]) -> list[tuple[int, int, F64, F64]]:
+        """Each window's simulated step states (N, K), from its initial state."""
+        out: dict[tuple[int, int], tuple[F64, F64]] = {}
+        others = [w for w in windows if w[0] != 0]
+        for a, b in windows:
+            if a == 0:  # the anchor: at rest at the origin
+                out[(a, b)] = self._simulate(a, b, np.zeros(self.k), np.zeros(self.k))
+        if others:
+            states = self._starts(others)
+            q0 = np.concatenate([q for q, _ in states])
+            v0 = np.concatenate([v for _, v in states])
+            longest = max(b - a for a, b in others)
+            qa, wa = self._simulate_side_by_side([a for a, _ in others], longest, q0, v0, self.k)
+            for i, (a, b) in enumerate(others):
+                cols, rows = slice(self.k * i, self.k * (i + 1)), (b - a) * self.n_sub + 1
+                out[(a, b)] = (qa[:rows, cols], wa[:rows, cols])
+        return [(a, b, *out[(a, b)]) for a, b in windows]
 
     def residuals(self, windows: list[tuple[int, int]]) -> F64:
         """(targets of the windows, K) residuals in counts."""
+        with_targets = [(a, b) for a, b in windows if len(self.prob.window_targets(a, b))]
         out = []
-        for a, b in windows:
+        for a, b, q, w in self._run(with_targets):
             idx = self.prob.window_targets(a, b)
-            if not len(idx):
-                continue
-            q0, v0 = self._start(a, b)
-            theta = self._at(a, *self._simulate(a, b, q0, v0), idx)[0]
+            theta = self._at(a, q, w, idx)[0]
             out.append((theta - self._levels(idx)) / self.prob.delta_rad)
         return np.concatenate(out) if out else np.zeros((0, self.k))
 
     def trajectories(self, windows: list[tuple[int, int]]) -> list[tuple[int, int, F64, F64]]:
         """Each window's simulated step states (model 0)."""
-        out = []
-        for a, b in windows:
-            q0, v0 = self._start(a, b)
-            q, w = self._simulate(a, b, q0, v0)
-            out.append((a, b, q[:, 0], w[:, 0]))
-        return out
+        return [(a, b, q[:, 0], w[:, 0]) for a, b, q, w in self._run(windows)]
 
 
 def _batched(models: list[EdgeModel]) -> tuple[dict[str, Any], dict[str, dict[str, Any]]]:

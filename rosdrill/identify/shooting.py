@@ -27,7 +27,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from rosdrill.identify.simmodel import effect_hook
-from rosdrill.sim.blocks import EffectHook, WindowedStage
+from rosdrill.sim.blocks import EffectHook, WindowedStage, command_sequence
 from rosdrill.sim.loop import control_substeps
 from rosdrill.sim.plant import Plant
 
@@ -66,9 +66,10 @@ class Batch:
         overrides: Mapping[str, Any],
         effects: Mapping[str, Mapping[str, Any]],
         dt: float,
+        threads: int = 1,
     ) -> None:
         self.k = k
-        self.plant = Plant(k, spec.copy(), overrides=dict(overrides) or None, threads=1)
+        self.plant = Plant(k, spec.copy(), overrides=dict(overrides) or None, threads=threads)
         self.hook: EffectHook | None = effect_hook(effects)
         h = float(self.plant.model.opt.timestep)
         self.n_sub = control_substeps(1.0 / dt, h)
@@ -135,6 +136,63 @@ class Batch:
             i = 1 + (j - a) * n
             q_out[i : i + n] = self._theta
             w_out[i : i + n] = self._omega
+
+    # -- windows side by side: each drill its own window of the run --------------------------
+    def start_states(self, position: F64, speed: F64) -> None:
+        """Every drill at its own (position, speed); its command comes from `commands`."""
+        plant = self.plant
+        for m, d, sl, drv in zip(plant.models, plant.datas, plant.slices, plant.drives, strict=True):
+            mujoco.mj_resetData(m, d)
+            d.qpos[drv.qpos] = position[sl]
+            d.qvel[drv.dof] = speed[sl]
+            mujoco.mj_forward(m, d)
+        if self.hook is not None:
+            self.hook.reset(plant)
+
+    def commands(self, command: F64, starts: NDArray[np.int64], n_samples: int) -> tuple[F64, F64]:
+        """The amplifier's input at each physics step of ``n_samples`` samples from each
+        drill's start sample (``starts``, one per drill), and each step's time: the command
+        held per sample through the command stages, primed by the `PRIME_SAMPLES` samples
+        before the start (those before the run's first count as zero: fresh stages); past
+        the run's end the last sample is held. ((n_samples n_sub, K) each.)"""
+        n, h, total = self.n_sub, float(self.plant.model.opt.timestep), len(command)
+        rows = np.arange(-PRIME_SAMPLES, n_samples)
+        j = starts[None, :] + rows[:, None]
+        u = np.where(j >= 0, command[np.clip(j, 0, total - 1)], 0.0)
+        u = np.repeat(u, n, axis=0)
+        skip = PRIME_SAMPLES * n
+        if self.hook is not None and self.hook.stages:
+            u = command_sequence(self.hook.stages, h, u, (starts - PRIME_SAMPLES) * n)
+        sample = starts[None, :] + np.repeat(np.arange(n_samples), n)[:, None]
+        sub = np.tile(np.arange(n), n_samples)[:, None]
+        return np.ascontiguousarray(u[skip:]), sample * self.dt + sub * h
+
+    def run_steps(self, ctrl: F64, time_s: F64, q_out: F64, w_out: F64) -> None:
+        """Physics steps under per-drill inputs ``ctrl`` (steps, K) at times ``time_s``:
+        q_out, w_out[(steps + 1), K], the state at the start first, then after each step.
+        The plant's chunks step in parallel (``threads``; mj_step releases the GIL)."""
+        plant = self.plant
+        if len(plant.models) == 1:
+            self._run_chunk(0, ctrl, time_s, q_out, w_out)
+        else:
+            plant._each(lambda i: self._run_chunk(i, ctrl, time_s, q_out, w_out))
+
+    def _run_chunk(self, i: int, ctrl: F64, time_s: F64, q_out: F64, w_out: F64) -> None:
+        plant, hook = self.plant, self.hook
+        m, d, sl, drv = plant.models[i], plant.datas[i], plant.slices[i], plant.drives[i]
+        qpos, qvel, act, jq, jv = d.qpos, d.qvel, drv.actuator, drv.qpos, drv.dof
+        u, t = ctrl[:, sl], time_s[:, sl]
+        q_out[0, sl] = qpos[jq]
+        w_out[0, sl] = qvel[jv]
+        terms = hook is not None and bool(hook.terms)
+        for s in range(u.shape[0]):
+            d.ctrl[act] = u[s]
+            if terms:
+                assert hook is not None
+                hook.joint_step(m, d, sl, drv, t[s])
+            mujoco.mj_step(m, d)
+            q_out[s + 1, sl] = qpos[jq]
+            w_out[s + 1, sl] = qvel[jv]
 
     def close(self) -> None:
         self.plant.close()

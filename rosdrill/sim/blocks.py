@@ -33,6 +33,7 @@ __all__ = [
     "LagStage",
     "WindowedStage",
     "WindowedTerm",
+    "command_sequence",
 ]
 
 F64 = NDArray[np.float64]
@@ -81,10 +82,15 @@ class EffectHook:
         for stage in self.stages:
             applied = stage.apply(applied, sl)
         d.ctrl[drive.actuator] = applied
-        if not self.terms:
-            return
+        if self.terms:
+            self.joint_step(m, d, sl, drive, time_s)
+
+    def joint_step(self, m: mujoco.MjModel, d: mujoco.MjData, sl: slice, drive: Any, time_s: Any) -> None:
+        """The joint terms before a physics step: their torque and friction level at the
+        drills' state. ``time_s`` is the step's time, or one time per drill of the chunk
+        (windows of a run simulated side by side: `rosdrill.identify.shooting.Batch`)."""
         q, qd = d.qpos[drive.qpos], d.qvel[drive.dof]
-        if sl.stop - sl.start == 1:  # one drill: floats (the same arithmetic, cheaper)
+        if sl.stop - sl.start == 1 and np.ndim(time_s) == 0:  # one drill: floats (cheaper)
             q, qd = float(q[0]), float(qd[0])
         torque: Any = 0
         level: Any = 0
@@ -139,6 +145,16 @@ class DelayStage:
         older = self.buffer[rows, (p - k - 1) % length]
         return newer + f * (older - newer)
 
+    def sequence(self, command_V: F64) -> F64:
+        """`apply` over a whole (steps, n) sequence from a fresh state (zeros before it)."""
+        steps, n = command_V.shape
+        pad = int(self.steps.max()) + 1
+        u = np.vstack([np.zeros((pad, n)), command_V])
+        rows = pad + np.arange(steps)[:, None] - self.steps[None, :]
+        cols = np.arange(n)[None, :]
+        newer, older = u[rows, cols], u[rows - 1, cols]
+        return newer + self.fraction[None, :] * (older - newer)
+
 
 class ClipStage:
     """The amplifier's clip at +-level."""
@@ -152,6 +168,9 @@ class ClipStage:
     def apply(self, command_V: Any, sl: slice) -> Any:
         level = self.level[sl]
         return np.minimum(np.maximum(command_V, -level), level)
+
+    def sequence(self, command_V: F64) -> F64:
+        return np.minimum(np.maximum(command_V, -self.level), self.level)
 
 
 class LagStage:
@@ -176,20 +195,37 @@ class LagStage:
         self.state[sl] = command_V + (state - command_V) * decay
         return mean
 
+    def sequence(self, command_V: F64) -> F64:
+        """`apply` over a whole (steps, n) sequence from a fresh state (the same arithmetic)."""
+        out = np.empty_like(command_V)
+        state, decay, tau, h = np.zeros(command_V.shape[1]), self.decay, self.tau, self.h
+        for s, u in enumerate(command_V):
+            out[s] = u + (state - u) * tau / h * (1.0 - decay)
+            state = u + (state - u) * decay
+        return out
+
 
 class WindowedTerm:
     """A joint term that acts only for start <= t < end (a load put on part way through)."""
 
     def __init__(self, term: Any, start_s: float, end_s: float) -> None:
         self.term, self.start_s, self.end_s = term, start_s, end_s
-        self._on = False
+        #: per chunk of drills (chunks may step in parallel threads): on at the last torque
+        self._on: dict[int, Any] = {}
 
-    def torque(self, q: Any, qd: Any, t: float, sl: slice) -> Any:
-        self._on = self.start_s <= t < self.end_s
-        return self.term.torque(q, qd, t, sl) if self._on else 0.0
+    def torque(self, q: Any, qd: Any, t: Any, sl: slice) -> Any:
+        if np.ndim(t) == 0:
+            on = self._on[sl.start] = self.start_s <= t < self.end_s
+            return self.term.torque(q, qd, t, sl) if on else 0.0
+        # one time per drill: on where each drill's time is inside the window
+        on = self._on[sl.start] = (self.start_s <= t) & (t < self.end_s)
+        return np.where(on, self.term.torque(q, qd, t, sl), 0.0) if on.any() else 0.0
 
     def friction_level(self, qd: Any, sl: slice) -> Any:
-        return self.term.friction_level(qd, sl) if self._on else 0.0
+        on = self._on.get(sl.start, False)
+        if np.ndim(on) == 0:
+            return self.term.friction_level(qd, sl) if on else 0.0
+        return np.where(on, self.term.friction_level(qd, sl), 0.0) if on.any() else 0.0
 
 
 class WindowedStage:
@@ -214,3 +250,38 @@ class WindowedStage:
         self.k += 1
         out = self.stage.apply(command_V, sl)
         return out if self.start_s <= t < self.end_s else command_V
+
+
+def command_sequence(stages: list[Any], timestep_s: float, command_V: F64, first_step: Any) -> F64:
+    """The command stages run over a whole sequence at once: ``command_V`` (steps, n) held
+    per physics step for n drills, from fresh stage states; drill i's first row is physics
+    step ``first_step[i]`` of its run (where a windowed stage is on). The same arithmetic
+    as `EffectHook.before_step` applying them step by step (the stages depend on the
+    command alone, not on the state), without a physics step in between."""
+    steps, n = command_V.shape
+    for stage in stages:
+        stage.reset(n, timestep_s)
+    sl = slice(0, n)
+    k0 = np.asarray(first_step, dtype=np.int64)
+    inner = [st.stage if isinstance(st, WindowedStage) else st for st in stages]
+    if all(hasattr(st, "sequence") for st in inner):  # each stage over the whole sequence
+        x = command_V
+        for stage, block in zip(stages, inner, strict=True):
+            y = block.sequence(x)
+            if isinstance(stage, WindowedStage):
+                t = (k0[None, :] + np.arange(steps)[:, None]) * timestep_s
+                y = np.where((stage.start_s <= t) & (t < stage.end_s), y, x)
+            x = y
+        return np.asarray(x)
+    out = np.empty_like(command_V)
+    for s in range(steps):
+        x = command_V[s]
+        for stage in stages:
+            if isinstance(stage, WindowedStage):
+                t = (k0 + s) * timestep_s
+                inner = stage.stage.apply(x, sl)
+                x = np.where((stage.start_s <= t) & (t < stage.end_s), inner, x)
+            else:
+                x = stage.apply(x, sl)
+        out[s] = x
+    return out

@@ -42,6 +42,7 @@ __all__ = [
     "PlantParameters",
     "StepHook",
     "asset_path",
+    "available_threads",
     "build_batched_model",
     "check_plant_parameters",
 ]
@@ -191,6 +192,36 @@ def build_batched_model(source: str | Path | mujoco.MjSpec, n: int) -> mujoco.Mj
     return mujoco.MjSpec.from_string(ET.tostring(root, encoding="unicode")).compile()
 
 
+def available_threads() -> int:
+    """Threads a process steps MuJoCo in at most: ``ROSDRILL_THREADS`` where set (a
+    process among others on the same cores: a test worker, a job of a family run), else
+    the number of cores."""
+    raw = os.environ.get("ROSDRILL_THREADS", "").strip()
+    if raw:
+        try:
+            return max(1, int(raw))
+        except ValueError:
+            raise InputError("ROSDRILL_THREADS", "an integer >= 1", raw) from None
+    return os.cpu_count() or 1
+
+
+#: batched models compiled so far, by the single model's MJCF and the number of copies
+#: (the edge fit builds plants of the same few sizes hundreds of times); the oldest go first
+_BATCHED: dict[tuple[str, int], mujoco.MjModel] = {}
+_BATCHED_MAX = 32
+
+
+def _batched_model(spec: mujoco.MjSpec, n: int) -> mujoco.MjModel:
+    """`build_batched_model`, compiled once per (MJCF, n): the cached model, which the
+    caller copies before changing it (a copy is the same model, bit for bit)."""
+    key = (spec.to_xml(), n)
+    if key not in _BATCHED:
+        if len(_BATCHED) >= _BATCHED_MAX:
+            _BATCHED.pop(next(iter(_BATCHED)))
+        _BATCHED[key] = build_batched_model(spec, n)
+    return _BATCHED[key]
+
+
 class StepHook(Protocol):
     """Acts before every physics step of a chunk of drills (effect blocks, `rosdrill.sim.blocks`).
 
@@ -255,7 +286,7 @@ class Plant:
         hinge = int(single.jnt_type[joint]) == int(mujoco.mjtJoint.mjJNT_HINGE)
         self.joint_type = "hinge" if hinge else "slide"
         if threads is None:
-            threads = max(1, min(os.cpu_count() or 1, self.n // 64))
+            threads = max(1, min(available_threads(), self.n // 64))
         threads = max(1, min(int(threads), self.n))
         bounds = np.linspace(0, self.n, threads + 1).round().astype(int)
         self.slices = [slice(int(a), int(b)) for a, b in zip(bounds[:-1], bounds[1:], strict=True)]
@@ -264,8 +295,8 @@ class Plant:
         for sl in self.slices:
             size = sl.stop - sl.start
             if size not in cache:
-                cache[size] = build_batched_model(self.spec, size)
-            self.models.append(copy.copy(cache[size]) if self.models else cache[size])
+                cache[size] = _batched_model(self.spec, size)
+            self.models.append(copy.copy(cache[size]) if self.models or size > 1 else cache[size])
         self.datas = [mujoco.MjData(m) for m in self.models]
         self.drives = [
             self._drives_of(m, sl.stop - sl.start) for m, sl in zip(self.models, self.slices, strict=True)
