@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import hashlib
 import json
+import os
 import subprocess
 import sys
 from pathlib import Path
@@ -157,3 +158,21 @@ def test_sigterm_during_simulate_leaves_no_partial_file(tmp_path: Path) -> None:
     assert proc.returncode == 128 + signal.SIGTERM, err
     assert "Traceback" not in err
     assert not (tmp_path / "runs").exists()  # made by this run, removed with what it held
+
+
+@pytest.mark.parametrize("value", ["0", "two", "-1"])
+def test_a_bad_thread_cap_gets_one_line_exit_2_and_no_output(tmp_path: Path, value: str) -> None:
+    """``ROSDRILL_THREADS`` (the threads a process steps MuJoCo in) is checked like a flag."""
+    env = {**os.environ, "ROSDRILL_THREADS": value}
+    res = subprocess.run(
+        [sys.executable, "-m", "rosdrill", "simulate", "--rerun", "none", "--out", "out"],
+        cwd=tmp_path,
+        capture_output=True,
+        text=True,
+        timeout=300,
+        env=env,
+    )
+    assert res.returncode == 2, (res.stdout, res.stderr)
+    lines = res.stderr.strip().splitlines()
+    assert len(lines) == 1 and "ROSDRILL_THREADS" in lines[0] and ">= 1" in lines[0]
+    assert not (tmp_path / "out").exists() or not any((tmp_path / "out").iterdir())

@@ -197,12 +197,15 @@ def available_threads() -> int:
     process among others on the same cores: a test worker, a job of a family run), else
     the number of cores."""
     raw = os.environ.get("ROSDRILL_THREADS", "").strip()
-    if raw:
-        try:
-            return max(1, int(raw))
-        except ValueError:
-            raise InputError("ROSDRILL_THREADS", "an integer >= 1", raw) from None
-    return os.cpu_count() or 1
+    if not raw:
+        return os.cpu_count() or 1
+    try:
+        threads = int(raw)
+    except ValueError:
+        threads = 0
+    if threads < 1:
+        raise InputError("ROSDRILL_THREADS", "an integer >= 1", raw)
+    return threads
 
 
 #: batched models compiled so far, by the single model's MJCF and the number of copies
