@@ -297,7 +297,9 @@ class _Shooter:
         return base + 0.5 * tg.direction[idx][:, None] * self.h[None, :]
 
     def _simulate(self, a: int, b: int, q0: F64, v0: F64) -> tuple[F64, F64]:
-        """One window (the anchor) on the K-drill batch."""
+        """One window on the K-drill batch through the loop's hook, sample by sample (the
+        command stages primed and applied step by step): the reference the side-by-side
+        windows are tested and timed against."""
         batch = self.batch
         n = (b - a) * self.n_sub + 1
         q, w = np.empty((n, batch.k)), np.empty((n, batch.k))
@@ -400,8 +402,9 @@ class _Shooter:
         out: dict[tuple[int, int], tuple[F64, F64]] = {}
         others = [w for w in windows if w[0] != 0]
         for a, b in windows:
-            if a == 0:  # the anchor: at rest at the origin
-                out[(a, b)] = self._simulate(a, b, np.zeros(self.k), np.zeros(self.k))
+            if a == 0:  # the anchor: at rest at the origin, on its own (it runs longest)
+                rest = np.zeros(self.k)
+                out[(a, b)] = self._simulate_side_by_side([0], b - a, rest, rest, self.k)
         if others:
             states = self._starts(others)
             q0 = np.concatenate([q for q, _ in states])
