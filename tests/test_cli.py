@@ -14,9 +14,15 @@ import pytest
 ROOT = Path(__file__).resolve().parent.parent
 
 
-def rosdrill(*args: str, cwd: Path) -> subprocess.CompletedProcess[str]:
+def rosdrill(*args: str, cwd: Path, env: dict[str, str] | None = None) -> subprocess.CompletedProcess[str]:
+    """The CLI in a subprocess; ``env``: variables set on top of this process's environment."""
     return subprocess.run(
-        [sys.executable, "-m", "rosdrill", *args], cwd=cwd, capture_output=True, text=True, timeout=300
+        [sys.executable, "-m", "rosdrill", *args],
+        cwd=cwd,
+        capture_output=True,
+        text=True,
+        timeout=300,
+        env={**os.environ, **env} if env else None,
     )
 
 
@@ -163,14 +169,8 @@ def test_sigterm_during_simulate_leaves_no_partial_file(tmp_path: Path) -> None:
 @pytest.mark.parametrize("value", ["0", "two", "-1"])
 def test_a_bad_thread_cap_gets_one_line_exit_2_and_no_output(tmp_path: Path, value: str) -> None:
     """``ROSDRILL_THREADS`` (the threads a process steps MuJoCo in) is checked like a flag."""
-    env = {**os.environ, "ROSDRILL_THREADS": value}
-    res = subprocess.run(
-        [sys.executable, "-m", "rosdrill", "simulate", "--rerun", "none", "--out", "out"],
-        cwd=tmp_path,
-        capture_output=True,
-        text=True,
-        timeout=300,
-        env=env,
+    res = rosdrill(
+        "simulate", "--rerun", "none", "--out", "out", cwd=tmp_path, env={"ROSDRILL_THREADS": value}
     )
     assert res.returncode == 2, (res.stdout, res.stderr)
     lines = res.stderr.strip().splitlines()
