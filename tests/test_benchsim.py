@@ -37,6 +37,7 @@ HELDOUT3_SEED = 20261220  # frozen 2026-12-14, before this session's changes
 HELDOUT4_SEED = 20261221  # frozen 2026-12-14, after heldout3's final figures
 HELDOUT5_SEED = 20261222  # frozen 2026-12-17, after heldout4's final figures
 HELDOUT6_SEED = 20261223  # frozen 2026-12-17 (second session), after heldout5's final figures
+HELDOUT7_SEED = 20261225  # frozen 2026-12-17 (fourth session), before anything of it was tuned
 TUNING_SEED = 7
 
 
@@ -134,6 +135,8 @@ def test_heldout_family_is_frozen_and_has_the_composition_issue_12_asks() -> Non
     assert [c.as_dict() for c in draw_family(HELDOUT5_SEED)] == frozen5
     frozen6 = json.loads((FAMILY_DIR / "heldout6.json").read_text())
     assert [c.as_dict() for c in draw_family(HELDOUT6_SEED)] == frozen6
+    frozen7 = json.loads((FAMILY_DIR / "heldout7.json").read_text())
+    assert [c.as_dict() for c in draw_family(HELDOUT7_SEED)] == frozen7
     # the tuning family is another draw: no case in common
     tuning = {json.dumps(c.as_dict()["trajectory"], sort_keys=True) for c in load_family("tuning")}
     assert not tuning & {json.dumps(c.as_dict()["trajectory"], sort_keys=True) for c in cases}

@@ -69,6 +69,7 @@ def run_with_truth() -> tuple[BenchCase, object]:
         ("encoder_heldout4", 20261218),
         ("encoder_heldout5", 20261219),
         ("encoder_heldout6", 20261224),
+        ("encoder_heldout7", 20261226),
     ],
 )
 def test_the_encoder_heldout_families_are_the_frozen_draws(name: str, seed: int) -> None:
