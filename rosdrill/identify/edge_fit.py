@@ -329,19 +329,19 @@ class _Shooter:
 
     def _starts(self, windows: list[tuple[int, int]]) -> list[tuple[F64, F64]]:
         """The windows' initial states (none is the anchor), each fitted to the targets of
-        its first part (Levenberg-Marquardt per model), all windows in one batch per step."""
+        its first part (Levenberg-Marquardt per model), the windows still fitting in one
+        batch per step (a window that has settled is not simulated again)."""
         k, prob = self.k, self.prob
         fits = [self._state_fit(a, b) for a, b in windows]
-        starts = [f.a for f in fits]
-        longest = max((f.rows - 1) // self.n_sub for f in fits)
 
-        def probe(qs: list[F64], vs: list[F64]) -> list[tuple[F64, F64, F64]]:
+        def probe(group: list[_StateFit], qs: list[F64], vs: list[F64]) -> list[tuple[F64, F64, F64]]:
             """Each window's residuals at (q, v) and their sensitivities to q and v."""
-            qq = np.concatenate([np.concatenate([q, q + f.eq, q]) for q, f in zip(qs, fits, strict=True)])
-            vv = np.concatenate([np.concatenate([v, v, v + f.ev]) for v, f in zip(vs, fits, strict=True)])
-            qa, wa = self._simulate_side_by_side(starts, longest, qq, vv, 3 * k)
+            qq = np.concatenate([np.concatenate([q, q + f.eq, q]) for q, f in zip(qs, group, strict=True)])
+            vv = np.concatenate([np.concatenate([v, v, v + f.ev]) for v, f in zip(vs, group, strict=True)])
+            longest = max((f.rows - 1) // self.n_sub for f in group)
+            qa, wa = self._simulate_side_by_side([f.a for f in group], longest, qq, vv, 3 * k)
             out = []
-            for i, f in enumerate(fits):
+            for i, f in enumerate(group):
                 cols = slice(3 * k * i, 3 * k * (i + 1))
                 theta = self._at(f.a, qa[: f.rows, cols], wa[: f.rows, cols], f.idx)[0]
                 base = theta[:, :k]
@@ -349,19 +349,19 @@ class _Shooter:
                 out.append((base - f.target, gq, (theta[:, 2 * k :] - base) / f.ev))
             return out
 
-        for f, got in zip(fits, probe([f.q for f in fits], [f.v for f in fits]), strict=True):
+        for f, got in zip(fits, probe(fits, [f.q for f in fits], [f.v for f in fits]), strict=True):
             f.take(*got)
         for _ in range(STATE_ITERATIONS):
             for f in fits:
                 f.active = f.active and not bool(np.all(f.cost < f.tiny))
-            if not any(f.active for f in fits):
+            group = [f for f in fits if f.active]
+            if not group:
                 break
-            steps = [f.proposal() for f in fits]
+            steps = [f.proposal() for f in group]
             for f, (q1, v1), got in zip(
-                fits, steps, probe(*map(list, zip(*steps, strict=True))), strict=True
+                group, steps, probe(group, *map(list, zip(*steps, strict=True))), strict=True
             ):
-                if f.active:
-                    f.update(q1, v1, *got)
+                f.update(q1, v1, *got)
         if k == 1:
             for f in fits:
                 prob.states[f.a] = (float(f.q[0] + self.a[0]), float(f.v[0]))
