@@ -69,56 +69,17 @@ POLISH_NFEV = 8
 #: the hysteresis' start in the fit (share of a count)
 HYSTERESIS_START = 0.05
 PLANT_FIXED = ("inertia_kg_m2", "viscous_Nm_s_per_rad", "coulomb_Nm", "offset_angle")
-
-
 #: effects whose signature at the edges is nearly the same, each with the map from its
-#: block parameters and the plant to the other's equivalent start: (block, plant changes).
-#: Where one is the best of a round, the other is fitted (again) from that start, so that
-#: the look-alike rule and the choice of the best see both at their best (`_pair_fit`).
-#:
-#: - A transport delay d and a first-order lag tau lag a line at w by the same phase,
-#:   w d = w tau, to first order; they differ only by the lag's gain 1/sqrt(1 + (w tau)^2).
-#: - A torque bias b (the joint sees -b) and an asymmetric Coulomb friction resist motion
-#:   by Fc + b moving up and Fc - b moving down alike: the asymmetric model with the lower
-#:   level Fc - |b| and the extra 2|b| on the side the bias opposes. They differ at rest
-#:   only, where the bias still pushes.
-def _delay_as_lag(b: dict[str, float], plant: dict[str, float]) -> tuple[dict[str, float], dict[str, float]]:
-    return {"electrical_time_constant": max(b["delay"], 1e-7)}, {}
-
-
-def _lag_as_delay(b: dict[str, float], plant: dict[str, float]) -> tuple[dict[str, float], dict[str, float]]:
-    return {"delay": b["electrical_time_constant"]}, {}
-
-
-def _bias_as_asymmetry(
-    b: dict[str, float], plant: dict[str, float]
-) -> tuple[dict[str, float], dict[str, float]]:
-    bias, fc = b["torque_bias"], plant["coulomb_Nm"]
-    low = max(fc - abs(bias), 0.0)
-    extra = fc + abs(bias) - low
-    block = {"coulomb_extra_pos": extra if bias > 0 else 0.0, "coulomb_extra_neg": extra if bias < 0 else 0.0}
-    return {**block, "viscous_extra_pos": 0.0}, {"coulomb_Nm": low}
-
-
-def _asymmetry_as_bias(
-    b: dict[str, float], plant: dict[str, float]
-) -> tuple[dict[str, float], dict[str, float]]:
-    pos, neg = b.get("coulomb_extra_pos", 0.0), b.get("coulomb_extra_neg", 0.0)
-    return {"torque_bias": 0.5 * (pos - neg)}, {
-        "coulomb_Nm": plant["coulomb_Nm"] + 0.5 * (pos + neg),
-        "viscous_Nm_s_per_rad": max(
-            plant["viscous_Nm_s_per_rad"] + 0.5 * b.get("viscous_extra_pos", 0.0), 0.0
-        ),
-    }
-
-
-PAIRS: dict[str, tuple[str, Any]] = {
-    "input_delay": ("motor_inductance", _delay_as_lag),
-    "motor_inductance": ("input_delay", _lag_as_delay),
-    "torque_bias": ("asymmetric_friction", _bias_as_asymmetry),
-    "asymmetric_friction": ("torque_bias", _asymmetry_as_bias),
+#: block parameters to the other's equivalent start. A transport delay d and a first-order
+#: lag tau lag a line at w by the same phase, w d = w tau, to first order; they differ
+#: only by the lag's gain 1/sqrt(1 + (w tau)^2). Where one is the best of a round, the
+#: other is fitted (again) from that start, so that the look-alike rule and the choice of
+#: the best see both at their best (`_pair_fit`).
+_EQUIVALENT_START: dict[str, Any] = {
+    "input_delay": lambda b: {"electrical_time_constant": max(b["delay"], 1e-7)},
+    "motor_inductance": lambda b: {"delay": b["electrical_time_constant"]},
 }
-assert all(TIME_LOOKALIKES[n] == PAIRS[n][0] for n in TIME_LOOKALIKES)
+PAIRS: dict[str, tuple[str, Any]] = {n: (TIME_LOOKALIKES[n], f) for n, f in _EQUIVALENT_START.items()}
 
 
 def _inertia_scale(ds: Dataset) -> float:
@@ -425,11 +386,9 @@ def _pair_fit(
 ) -> tuple[str, EdgeFit] | None:
     """The fit of the best candidate's look-alike (`PAIRS`) from the equivalent start:
     the best's fitted model with the one effect swapped for the other (its window, if
-    any, kept; the plant's friction moved as the pair's map says, where the effect acts
-    in the whole run: in a window, the plant's level outside it stays). None where the
-    best has no pair or the pair is not in the pool. A pair fitted this round from the
-    screen's default is fitted again from here: from the default, a lag's fit stopped
-    short of the delay's drop on a tuning run."""
+    any, kept). None where the best has no pair or the pair is not in the pool. A pair
+    fitted this round from the screen's default is fitted again from here: from the
+    default, a lag's fit stopped short of the delay's drop on a tuning run."""
     if best not in PAIRS or best not in model.effects:
         return None
     other, convert = PAIRS[best]
@@ -437,8 +396,7 @@ def _pair_fit(
         return None
     block = dict(model.effects[best])
     swapped = {k: v for k, v in block.items() if k in ("start_s", "end_s")}
-    converted, plant = convert(block, model.overrides)
-    swapped.update(converted)
+    swapped.update(convert(block))
     start = EdgeModel(
         dict(model.overrides),
         {k: dict(v) for k, v in model.effects.items() if k != best},
@@ -446,8 +404,6 @@ def _pair_fit(
         model.hysteresis_rad,
     )
     start.effects[other] = swapped
-    if "start_s" not in block:
-        start.overrides.update({k: v for k, v in plant.items() if k not in held})
     return other, _candidate_fit(prob, start, held)
 
 
