@@ -30,6 +30,7 @@ from rosdrill.sim.reference import (
     RampedSineReference,
     StepHoldReference,
 )
+from tests.draws import assert_same_draw, differences
 
 HELDOUT_SEED = 20261213
 HELDOUT2_SEED = 20261214
@@ -100,11 +101,28 @@ def test_pd_feedforward_is_the_inverse_model_of_the_set_point() -> None:
     assert out[k] == pytest.approx((2e-6 * accel + 1e-5 * rate + 1e-3) / 0.01, rel=1e-12)
 
 
+def test_the_frozen_draw_check_sees_a_changed_generator_and_not_an_ulp() -> None:
+    frozen = json.loads((FAMILY_DIR / "heldout.json").read_text())
+    # another seed is another family: caught in the first digits
+    assert differences([c.as_dict() for c in draw_family(HELDOUT_SEED + 1)], frozen)
+
+    # one ulp on every drawn float (another CPU's rounding) is the same family; a zero is
+    # a constant of the generator, exact on any CPU
+    def ulp_up(x: str) -> float:
+        return math.nextafter(float(x), math.inf) if float(x) != 0.0 else 0.0
+
+    nudged = json.loads(json.dumps(frozen), parse_float=ulp_up)
+    assert nudged != frozen and not differences(nudged, frozen)
+    # a renamed effect or a changed integer is caught exactly
+    renamed = json.loads(json.dumps(frozen).replace('"torque_bias"', '"torque_bias_x"', 1))
+    assert differences(renamed, frozen)
+
+
 def test_heldout_family_is_frozen_and_has_the_composition_issue_12_asks() -> None:
     cases = load_family("heldout")
     frozen = json.loads((FAMILY_DIR / "heldout.json").read_text())
     # the generator still draws exactly the frozen file (a change to it shows here)
-    assert [c.as_dict() for c in draw_family(HELDOUT_SEED)] == frozen
+    assert_same_draw([c.as_dict() for c in draw_family(HELDOUT_SEED)], frozen)
     assert len(cases) >= 48
     clean = [c for c in cases if not c.hidden and c.outside is None]
     one = [c for c in cases if len(c.hidden) == 1]
@@ -125,18 +143,18 @@ def test_heldout_family_is_frozen_and_has_the_composition_issue_12_asks() -> Non
     assert any(c.windows_s for c in cases)
     # the second held-out family (frozen before the last change) is frozen too
     frozen2 = json.loads((FAMILY_DIR / "heldout2.json").read_text())
-    assert [c.as_dict() for c in draw_family(HELDOUT2_SEED)] == frozen2
+    assert_same_draw([c.as_dict() for c in draw_family(HELDOUT2_SEED)], frozen2)
     # and so is the third (frozen before the changes after the second's figures)
     frozen3 = json.loads((FAMILY_DIR / "heldout3.json").read_text())
-    assert [c.as_dict() for c in draw_family(HELDOUT3_SEED)] == frozen3
+    assert_same_draw([c.as_dict() for c in draw_family(HELDOUT3_SEED)], frozen3)
     frozen4 = json.loads((FAMILY_DIR / "heldout4.json").read_text())
-    assert [c.as_dict() for c in draw_family(HELDOUT4_SEED)] == frozen4
+    assert_same_draw([c.as_dict() for c in draw_family(HELDOUT4_SEED)], frozen4)
     frozen5 = json.loads((FAMILY_DIR / "heldout5.json").read_text())
-    assert [c.as_dict() for c in draw_family(HELDOUT5_SEED)] == frozen5
+    assert_same_draw([c.as_dict() for c in draw_family(HELDOUT5_SEED)], frozen5)
     frozen6 = json.loads((FAMILY_DIR / "heldout6.json").read_text())
-    assert [c.as_dict() for c in draw_family(HELDOUT6_SEED)] == frozen6
+    assert_same_draw([c.as_dict() for c in draw_family(HELDOUT6_SEED)], frozen6)
     frozen7 = json.loads((FAMILY_DIR / "heldout7.json").read_text())
-    assert [c.as_dict() for c in draw_family(HELDOUT7_SEED)] == frozen7
+    assert_same_draw([c.as_dict() for c in draw_family(HELDOUT7_SEED)], frozen7)
     # the tuning family is another draw: no case in common
     tuning = {json.dumps(c.as_dict()["trajectory"], sort_keys=True) for c in load_family("tuning")}
     assert not tuning & {json.dumps(c.as_dict()["trajectory"], sort_keys=True) for c in cases}

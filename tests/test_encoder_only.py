@@ -22,6 +22,7 @@ from rosdrill.identify.identifiability import identifiability
 from rosdrill.identify.refine import _asset_spec
 from rosdrill.identify.signals import load_dataset
 from rosdrill.io.record import load_run
+from tests.draws import assert_same_draw
 
 ROOT = Path(__file__).resolve().parent.parent
 DELTA = 2 * math.pi / 4000
@@ -74,7 +75,7 @@ def run_with_truth() -> tuple[BenchCase, object]:
 )
 def test_the_encoder_heldout_families_are_the_frozen_draws(name: str, seed: int) -> None:
     frozen = json.loads((ROOT / "tests" / "families" / f"{name}.json").read_text())
-    assert [c.as_dict() for c in draw_encoder_family(seed)] == frozen
+    assert_same_draw([c.as_dict() for c in draw_encoder_family(seed)], frozen)
     cases = load_family(name)
     assert all(c.sensor == "none" and c.edge_resolution_s == ENCODER_EDGE_RESOLUTION_S for c in cases)
 
