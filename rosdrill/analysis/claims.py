@@ -225,7 +225,7 @@ def claim_c0(out_dir: Path, quick: bool) -> dict[str, Any]:
         monotone_ok &= bool(np.all(np.diff(half) > 0))
         # Eq. (19) as printed: (1/pi) sum asin(2 eta_i / A12), eta = Delta-a, 2Delta-a, -a, -Delta-a.
         etas = [DELTA - a_eq, 2 * DELTA - a_eq, -a_eq, -DELTA - a_eq]
-        c0_19 = DELTA / math.pi * sum(np.arcsin(2 * e / a12) for e in etas)
+        c0_19 = DELTA / math.pi * np.sum([np.arcsin(2 * e / a12) for e in etas], axis=0)
         eq19_sign_agrees += int(np.sum(np.sign(c0_19[nz]) == np.sign(c0_num[nz])))
         nonzero += int(nz.sum())
         curves.append((a12, eb, c0_num, c0_cf))
