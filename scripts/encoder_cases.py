@@ -71,6 +71,11 @@ def _one(args: tuple[dict[str, Any], str, bool]) -> dict[str, Any]:
         "effects": case.effects + ([case.outside] if case.outside else []),
         "proposed": e.get("proposed_by_idim"),
         "added": r.effects_added,
+        "removed": e.get("effects_removed"),
+        "steps": [
+            [st["effect"], st["action"], st.get("held_out_rms_counts_before"), st["held_out_rms_counts"]]
+            for st in e.get("steps", [])[1:]
+        ],
         "look_alike": list(r.look_alike),
         "inertia": rel("inertia_kg_m2", case.inertia_kg_m2),
         "viscous": rel("viscous_Nm_s_per_rad", case.viscous_Nm_s_per_rad),

@@ -255,6 +255,46 @@ def test_a_lag_is_fitted_from_the_delay_that_stood_in_for_it(tmp_path: Path) -> 
     assert fit.rms_estimation_counts < as_delay
 
 
+def test_the_backward_pass_takes_out_an_effect_the_final_fit_does_not_need(
+    run_with_truth, saved: Path, tmp_path: Path
+) -> None:  # type: ignore[no-untyped-def]
+    """`_prune` reads the add rule backwards: on the clean run, a torque bias fitted
+    beside the true plant (it goes to about nothing) is taken out, the plant refitted
+    from the final values; on a run with a 40 us motor lag, the lag stays (without it
+    the held-out residual rises by far more than `KEEP_EDGE_DROP` of its value)."""
+    from rosdrill.identify.encoder_calibration import KEEP_EDGE_DROP, _prune
+
+    case, _ = run_with_truth
+    prob, _ = _problem(saved)
+    spurious = _truth_model(case)
+    spurious.effects = {"torque_bias": {"torque_bias": 0.05 * case.coulomb_Nm}}
+    fit = fit_edges(prob, spurious, coarse=False, staged=False, max_nfev=8)
+    added, steps = ["torque_bias"], []
+    got, removed = _prune(prob, fit, added, [], set(), steps)
+    assert removed == ["torque_bias"] and added == [] and "torque_bias" not in got.model.effects
+    assert steps[-1]["action"] == "removed"
+    assert got.rms_held_out_counts < 0.02  # the plant alone explains the clean run
+    assert got.model.overrides["inertia_kg_m2"] == pytest.approx(case.inertia_kg_m2, rel=0.01)
+
+    tau = 40e-6
+    lag_case = replace(_case(0.4), hidden={"motor_inductance": {"electrical_time_constant": tau}})
+    run_case(lag_case).save(tmp_path / "lag")
+    blind = load_run(tmp_path / "lag.csv")
+    blind.angle_true_rad = None
+    blind.save(tmp_path / "lagb")
+    lag_prob, _ = _problem(tmp_path / "lagb.csv")
+    lagged = _truth_model(lag_case)
+    lagged.effects = {"motor_inductance": {"electrical_time_constant": tau}}
+    lag_fit = fit_edges(lag_prob, lagged, coarse=False, staged=False, max_nfev=8)
+    added, steps = ["motor_inductance"], []
+    kept, removed = _prune(lag_prob, lag_fit, added, [], set(), steps)
+    assert removed == [] and added == ["motor_inductance"] and steps == []
+    assert kept is lag_fit
+    without = fit_edges(lag_prob, _truth_model(lag_case), coarse=False, staged=False, max_nfev=8)
+    drop = without.rms_held_out_counts - lag_fit.rms_held_out_counts
+    assert drop > 2 * KEEP_EDGE_DROP * without.rms_held_out_counts  # kept by a margin, not by a hair
+
+
 def test_a_run_that_rests_most_of_the_time_is_fitted_on_its_moving_windows(
     saved: Path, tmp_path: Path
 ) -> None:

@@ -44,6 +44,7 @@ if TYPE_CHECKING:
     from rosdrill.identify.signals import Dataset
 
 __all__ = [
+    "KEEP_EDGE_DROP",
     "MAX_ADDED",
     "MIN_EDGE_DROP",
     "MIN_EDGE_DROP_COUNTS",
@@ -58,6 +59,14 @@ F64 = NDArray[np.float64]
 #: share of it and this many counts (tuned on the encoder tuning family only)
 MIN_EDGE_DROP = 0.2
 MIN_EDGE_DROP_COUNTS = 0.005
+#: an added effect stays where taking it out again (the rest refitted from the final
+#: values) raises the held-out rms by this share of the value without it (and half of
+#: `MIN_EDGE_DROP_COUNTS`): half the add rule, as stepwise selection removes at a looser
+#: level than it enters, so that a choice near the line is not undone by the refit's
+#: own noise (`_prune`; set on the sixth encoder family, where a spurious effect's
+#: removal cost 3-5 % and a true motor lag's 19 %)
+KEEP_EDGE_DROP = 0.1
+KEEP_EDGE_DROP_COUNTS = 0.0025
 MAX_ADDED = 2
 #: a candidate fitted in the same round whose drop is this share of the added one's is
 #: named beside it as a look-alike (issue 12's rule)
@@ -659,6 +668,9 @@ def calibrate_encoder_only(result: CalibrationResult, fixed: dict[str, float] | 
         steps[-1]["held_out_rms_counts_polished"] = chosen.rms_held_out_counts
         current, current_model = chosen, chosen.model
         pool.remove(best)
+    current, removed = _prune(prob, current, added, given, held, steps)
+    current_model = current.model
+    look_alike = [m for m in look_alike if m.split(" and ", 1)[0] not in removed]
     enc_before = _encoder_terms(prob, nominal.model)
     enc_after = _encoder_terms(prob, current_model)
     ident = identifiability(current, prob)
@@ -676,6 +688,7 @@ def calibrate_encoder_only(result: CalibrationResult, fixed: dict[str, float] | 
         "fixed": dict(fixed or {}),
         "proposed_by_idim": list(proposals),
         "effects_added": added,
+        "effects_removed": removed,
         "steps": steps,
         "look_alike": look_alike,
         "idim_look_alike": list(result.look_alike),
@@ -709,6 +722,74 @@ _REPORTED_PREFIXES = {
     "periodic_disturbance": ("disturbance_", "periodic_disturbance_"),
     "encoder_hysteresis": ("encoder_hysteresis_",),
 }
+
+
+def _without(model: EdgeModel, name: str) -> EdgeModel:
+    out = EdgeModel(
+        dict(model.overrides),
+        {k: dict(v) for k, v in model.effects.items() if k != name},
+        model.offset_angle_rad,
+        0.0 if name == "encoder_hysteresis" else model.hysteresis_rad,
+    )
+    return out
+
+
+def _prune(
+    prob: EdgeProblem,
+    current: EdgeFit,
+    added: list[str],
+    given: list[str],
+    held: set[str],
+    steps: list[dict[str, Any]],
+) -> tuple[EdgeFit, list[str]]:
+    """The add criterion read backwards, from the final fit.
+
+    An effect is added where it lowers the held-out rms by `MIN_EDGE_DROP` of the value
+    before; but "before" is the fit without it from the start it had, and a nominal fit
+    can end in a window it does not start right, out of which the added terms let it
+    climb. So each added effect is taken out again, the rest refitted from the final
+    values (`POLISH_NFEV`), and the effect stays only where it lowers that fit's
+    held-out rms by `KEEP_EDGE_DROP` and `KEEP_EDGE_DROP_COUNTS`. The one whose removal
+    costs least goes first; again until each left passes. ``added`` is changed in
+    place; returns the fit and what was removed."""
+    removed: list[str] = []
+    while True:
+        best: tuple[str, EdgeFit] | None = None
+        for name in [n for n in added if n not in given]:
+            reduced = fit_edges(
+                prob,
+                _without(current.model, name),
+                fit_hysteresis="encoder_hysteresis" in added and name != "encoder_hysteresis",
+                fixed=held,
+                coarse=False,
+                staged=False,
+                max_nfev=POLISH_NFEV,
+            )
+            before, after = reduced.rms_held_out_counts, current.rms_held_out_counts
+            drop = before - after
+            if drop >= KEEP_EDGE_DROP * before and drop >= KEEP_EDGE_DROP_COUNTS:
+                continue
+            if best is None or reduced.rms_held_out_counts < best[1].rms_held_out_counts:
+                best = (name, reduced)
+        if best is None:
+            return current, removed
+        name, reduced = best
+        steps.append(
+            {
+                "effect": name,
+                "action": "removed",
+                "held_out_rms_counts": reduced.rms_held_out_counts,
+                "held_out_rms_counts_before": current.rms_held_out_counts,
+                "relative_drop": (
+                    (reduced.rms_held_out_counts - current.rms_held_out_counts) / reduced.rms_held_out_counts
+                    if reduced.rms_held_out_counts > 0
+                    else None
+                ),
+            }
+        )
+        added.remove(name)
+        removed.append(name)
+        current = reduced
 
 
 def _write_back(result: CalibrationResult, model: EdgeModel, added: list[str]) -> None:
