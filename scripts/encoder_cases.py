@@ -27,6 +27,13 @@ import numpy as np
 
 #: the issue's tolerances (edges); counts only: twice these
 TOLERANCE = {"inertia": 0.05, "viscous": 0.20, "coulomb": 0.10, "offset_counts": 0.02}
+#: the parameter each figure is of, as the report's undetermined combinations name it
+PARAMETER = {
+    "inertia": "inertia_kg_m2",
+    "viscous": "viscous_Nm_s_per_rad",
+    "coulomb": "coulomb_Nm",
+    "offset_counts": "offset_angle_rad",
+}
 
 
 def _one(args: tuple[dict[str, Any], str, bool]) -> dict[str, Any]:
@@ -170,9 +177,14 @@ def _report(rows: list[dict[str, Any]], args: argparse.Namespace, total: float) 
         n = sum(within(r, key) for r in clean)
         print(f"  clean: {key:14s} within {factor * TOLERANCE[key]:g}: {n}/{len(clean)}")
     print(f"  clean: nothing added: {sum(not r['added'] for r in clean)}/{len(clean)}")
+
+    def accounted(r: dict[str, Any], key: str) -> bool:
+        # within its tolerance, or in a combination the report names as not determined
+        return within(r, key) or any(PARAMETER[key] in u for u in r["undetermined"])
+
     print(
-        f"  clean: every figure within, or undetermined named: "
-        f"{sum(all(within(r, k) for k in TOLERANCE) or bool(r['undetermined']) for r in clean)}/{len(clean)}"
+        f"  clean: every figure within, or in a combination named as undetermined: "
+        f"{sum(all(accounted(r, k) for k in TOLERANCE) for r in clean)}/{len(clean)}"
     )
     # named: added, or named by the report as a look-alike of one it added (issue 12's rule)
     named = sum(_named(r) for r in one)
