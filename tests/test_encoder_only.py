@@ -135,6 +135,15 @@ def _problem(path: Path) -> tuple[EdgeProblem, object]:
     return prob, ds
 
 
+def _blind_run(case: BenchCase, root: Path, name: str) -> Path:
+    """The case simulated and saved as an encoder-only run (no true angle in the file)."""
+    run_case(case).save(root / name)
+    blind = load_run(root / f"{name}.csv")
+    blind.angle_true_rad = None
+    blind.save(root / f"{name}b")
+    return root / f"{name}b.csv"
+
+
 def _truth_model(case: BenchCase, a: float | None = None) -> EdgeModel:
     return EdgeModel(
         {
@@ -207,11 +216,7 @@ def test_the_screen_places_an_effect_acting_in_part_of_the_run(tmp_path: Path) -
     bias = 0.33 * case.coulomb_Nm
     hidden = {"torque_bias": {"torque_bias": bias}}
     case = replace(case, hidden=hidden, windows_s={"torque_bias": (0.45, 0.8)})
-    run_case(case).save(tmp_path / "w")
-    blind = load_run(tmp_path / "w.csv")
-    blind.angle_true_rad = None
-    blind.save(tmp_path / "wb")
-    prob, _ = _problem(tmp_path / "wb.csv")
+    prob, _ = _problem(_blind_run(case, tmp_path, "w"))
     starts = [prob.time_s[a] for a, _ in prob.estimation]
     spacing = float(np.max(np.diff(starts)))
     got = screen(prob, _truth_model(case), {"torque_bias": {"torque_bias": 0.1 * case.coulomb_Nm}}, DELTA)
@@ -232,11 +237,7 @@ def test_a_lag_is_fitted_from_the_delay_that_stood_in_for_it(tmp_path: Path) -> 
 
     tau = 40e-6
     case = replace(_case(0.4), hidden={"motor_inductance": {"electrical_time_constant": tau}})
-    run_case(case).save(tmp_path / "lag")
-    blind = load_run(tmp_path / "lag.csv")
-    blind.angle_true_rad = None
-    blind.save(tmp_path / "lagb")
-    prob, _ = _problem(tmp_path / "lagb.csv")
+    prob, _ = _problem(_blind_run(case, tmp_path, "lag"))
     windows = [prob.anchor, *prob.estimation]
 
     def rms(effects: dict[str, dict[str, float]]) -> float:
@@ -279,11 +280,7 @@ def test_the_backward_pass_takes_out_an_effect_the_final_fit_does_not_need(
 
     tau = 40e-6
     lag_case = replace(_case(0.4), hidden={"motor_inductance": {"electrical_time_constant": tau}})
-    run_case(lag_case).save(tmp_path / "lag")
-    blind = load_run(tmp_path / "lag.csv")
-    blind.angle_true_rad = None
-    blind.save(tmp_path / "lagb")
-    lag_prob, _ = _problem(tmp_path / "lagb.csv")
+    lag_prob, _ = _problem(_blind_run(lag_case, tmp_path, "lag"))
     lagged = _truth_model(lag_case)
     lagged.effects = {"motor_inductance": {"electrical_time_constant": tau}}
     lag_fit = fit_edges(lag_prob, lagged, coarse=False, staged=False, max_nfev=8)
@@ -307,11 +304,7 @@ def test_a_run_that_rests_most_of_the_time_is_fitted_on_its_moving_windows(
 
     traj = {"kind": "step-hold", "levels_rad": [0.0, 6e-3, -4e-3, 9e-3, 1e-3], "hold_s": 0.2, "ramp_s": 0.008}
     case = _case(1.0, trajectory=traj)
-    run_case(case).save(tmp_path / "s")
-    blind = load_run(tmp_path / "s.csv")
-    blind.angle_true_rad = None
-    blind.save(tmp_path / "sb")
-    prob, ds = _problem(tmp_path / "sb.csv")
+    prob, ds = _problem(_blind_run(case, tmp_path, "s"))
 
     def visits(w: tuple[int, int]) -> int:
         return len(np.unique(ds.targets.boundary[prob.window_targets(*w)]))
