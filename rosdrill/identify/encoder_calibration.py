@@ -406,12 +406,7 @@ def _pair_fit(
     block = dict(model.effects[best])
     swapped = {k: v for k, v in block.items() if k in ("start_s", "end_s")}
     swapped.update(convert(block))
-    start = EdgeModel(
-        dict(model.overrides),
-        {k: dict(v) for k, v in model.effects.items() if k != best},
-        model.offset_angle_rad,
-        model.hysteresis_rad,
-    )
+    start = _without(model, best)
     start.effects[other] = swapped
     return other, _candidate_fit(prob, start, held)
 
@@ -725,13 +720,13 @@ _REPORTED_PREFIXES = {
 
 
 def _without(model: EdgeModel, name: str) -> EdgeModel:
-    out = EdgeModel(
+    """A copy of ``model`` without the effect ``name`` (the hysteresis at zero)."""
+    return EdgeModel(
         dict(model.overrides),
         {k: dict(v) for k, v in model.effects.items() if k != name},
         model.offset_angle_rad,
         0.0 if name == "encoder_hysteresis" else model.hysteresis_rad,
     )
-    return out
 
 
 def _prune(
