@@ -226,6 +226,44 @@ def test_the_screen_places_an_effect_acting_in_part_of_the_run(tmp_path: Path) -
     assert abs(s.span_s[0] - 0.45) < spacing and abs(s.span_s[1] - 0.8) < spacing
 
 
+def test_the_screen_scores_a_one_sided_effect_only_in_its_physical_direction() -> None:
+    """The score gain is the drop of the sum of squares at the least-squares step along
+    the residual change m, (m r0)^2 / (m m), with the step c = -(m r0)/(m m); for a
+    delay, a lag, a Stribeck excess, a stiffness, a clip or a hysteresis only c > 0 is
+    physical, and the gain of a change that would need c < 0 is zero."""
+    from rosdrill.identify.encoder_calibration import ONE_SIDED, _gain, _step
+
+    rng = np.random.default_rng(5)
+    m = rng.normal(size=50)
+    r0 = -0.3 * m + 0.1 * rng.normal(size=50)  # fitted best by c = +0.3 (plus noise)
+    c = -float(m @ r0) / float(m @ m)
+    assert _step(m, r0) == pytest.approx(c) and c > 0
+    # the gain is what the step removes from the sum of squares, exactly
+    assert _gain(m, r0, True) == pytest.approx(float(r0 @ r0) - float((r0 + c * m) @ (r0 + c * m)))
+    assert _gain(m, r0, False) == _gain(m, r0, True)
+    # the opposite change: the same gain two-sided, none one-sided
+    assert _gain(-m, r0, False) == pytest.approx(_gain(m, r0, False))
+    assert _gain(-m, r0, True) == 0.0 and _step(-m, r0) < 0
+    assert {"input_delay", "motor_inductance", "stribeck_friction"} <= ONE_SIDED
+    assert not {"torque_bias", "asymmetric_friction", "cogging_torque"} & ONE_SIDED
+
+
+def test_a_candidate_start_moves_from_the_neutral_block_by_the_screens_step() -> None:
+    from rosdrill.identify.encoder_calibration import STEP_BOUNDS, _scaled
+
+    lag = _scaled("motor_inductance", {"electrical_time_constant": 4e-5}, 0.025)
+    assert lag is not None
+    assert lag["electrical_time_constant"] == pytest.approx(1e-12 + 0.025 * (4e-5 - 1e-12), rel=1e-12)
+    # the keys without a neutral value (a Stribeck velocity scale, a window) are kept
+    st = _scaled("stribeck_friction", {"stribeck": 2e-4, "stribeck_velocity": 1.5, "start_s": 0.2}, 0.5)
+    assert st == {"stribeck": 1e-4, "stribeck_velocity": 1.5, "start_s": 0.2}
+    # no other start: a clip's level, the block itself, a step out of bounds
+    assert _scaled("command_saturation", {"saturation": 8.0}, 0.5) is None
+    assert _scaled("input_delay", {"delay": 1e-5}, 1.0) is None
+    assert _scaled("input_delay", {"delay": 1e-5}, 0.5 * STEP_BOUNDS[0]) is None
+    assert _scaled("input_delay", {"delay": 1e-5}, 2 * STEP_BOUNDS[1]) is None
+
+
 def test_a_lag_is_fitted_from_the_delay_that_stood_in_for_it(tmp_path: Path) -> None:
     """A motor lag of 40 us (w tau = 0.11 at the 430 Hz line): a transport delay of the
     same time lags each line by the same phase to first order, so it explains part of

@@ -220,15 +220,49 @@ class Screened:
     drop: float
     drop_whole: float
     span_s: tuple[float, float] | None = None
+    #: the least-squares step along the change from the neutral block to the screened
+    #: one (1: the screened block itself), over the span where there is one
+    step: float = 1.0
 
 
-def _span_gain(d: F64, r0: F64, q: F64, seg: list[tuple[int, int]], i: int, j: int) -> float:
+#: effects physical on one side of their neutral block only: a delay, a lag, a Stribeck
+#: excess, a stiffness, a clip and a hysteresis cannot be negative. Their score counts
+#: only where the least-squares step along the change from the neutral block to the
+#: screened one is positive (the constrained optimum is the neutral block otherwise);
+#: a bias, an asymmetry, a cogging and a disturbance take either sign (or phase)
+ONE_SIDED = frozenset(
+    {
+        "input_delay",
+        "motor_inductance",
+        "stribeck_friction",
+        "torsional_stiffness",
+        "command_saturation",
+        "encoder_hysteresis",
+    }
+)
+
+
+def _step(m: F64, r0: F64) -> float:
+    mm = float(m @ m)
+    return -float(m @ r0) / mm if mm > 0 else 0.0
+
+
+def _gain(m: F64, r0: F64, one_sided: bool) -> float:
+    """The score gain of the residual change m (already less what the fitted parameters
+    span): the drop of the sum of squares at the least-squares step c = -(m r0)/(m m),
+    zero where c <= 0 and only c > 0 is physical."""
+    mm, mr = float(m @ m), float(m @ r0)
+    if mm <= 0 or (one_sided and mr >= 0):
+        return 0.0
+    return mr * mr / mm
+
+
+def _span_gain(d: F64, r0: F64, q: F64, seg: list[tuple[int, int]], i: int, j: int, one_sided: bool) -> float:
     """The score gain of the candidate's residual change d restricted to windows i..j."""
     m = np.zeros_like(d)
     m[seg[i][0] : seg[j][1]] = d[seg[i][0] : seg[j][1]]
     m = m - q @ (q.T @ m)
-    mm = float(m @ m)
-    return (float(m @ r0) ** 2) / mm if mm > 0 else 0.0
+    return _gain(m, r0, one_sided)
 
 
 def screen(
@@ -310,12 +344,13 @@ def screen(
         if dd <= 0 or sse <= 0:
             out[n] = Screened(0.0, 0.0)
             continue
-        whole = drop((float(dp @ r0) ** 2) / dd)
+        one_sided = n in ONE_SIDED
+        whole = drop(_gain(dp, r0, one_sided))
         best, span = whole, None
         nw = len(seg)
         if n != "encoder_hysteresis" and nw >= 4:
             gains = {
-                (lo, hi): drop(_span_gain(d, r0, q, seg, lo, hi))
+                (lo, hi): drop(_span_gain(d, r0, q, seg, lo, hi, one_sided))
                 for lo in range(nw)
                 for hi in range(lo, nw)
                 if nw - (hi - lo + 1) >= SPAN_MIN_OUT
@@ -332,9 +367,11 @@ def screen(
             lo, hi = span
             t0 = 0.0 if lo == 0 else 0.5 * (ends_s[lo - 1] + starts_s[lo])
             t1 = float(prob.time_s[-1]) + prob.dt if hi == nw - 1 else 0.5 * (ends_s[hi] + starts_s[hi + 1])
-            out[n] = Screened(best, whole, (t0, t1))
+            m = np.zeros_like(d)
+            m[seg[lo][0] : seg[hi][1]] = d[seg[lo][0] : seg[hi][1]]
+            out[n] = Screened(best, whole, (t0, t1), _step(m - q @ (q.T @ m), r0))
         else:
-            out[n] = Screened(whole, whole)
+            out[n] = Screened(whole, whole, None, _step(dp, r0))
     return out
 
 
@@ -348,6 +385,26 @@ def _idim_plant(result: CalibrationResult) -> dict[str, float]:
     }
 
 
+#: the screen's step scales a candidate's start only within these bounds (the screen is a
+#: linearisation: a step far outside them is not where the optimum is)
+STEP_BOUNDS = (1e-3, 3.0)
+
+
+def _scaled(name: str, block: dict[str, float], step: float) -> dict[str, float] | None:
+    """The block moved from the effect's neutral block by ``step`` times the screened
+    change (the screen's least-squares step), or None where that is no other start: a
+    clip's level is not linear in its effect, a step outside `STEP_BOUNDS` or at 1."""
+    if name == "command_saturation" or name not in _NEUTRAL or not STEP_BOUNDS[0] <= step <= STEP_BOUNDS[1]:
+        return None
+    if step == 1.0:
+        return None
+    out = dict(block)
+    for key, neutral in _NEUTRAL[name].items():
+        if key in out:
+            out[key] = neutral + step * (out[key] - neutral)
+    return out
+
+
 def _candidate_start(
     prob: EdgeProblem,
     current: EdgeModel,
@@ -356,21 +413,33 @@ def _candidate_start(
     idim_plant: dict[str, float],
     delta: float,
     held: set[str],
+    step: float = 1.0,
 ) -> EdgeModel:
-    """A candidate's start: the model so far with the effect's IDIM values, or the IDIM's
-    own plant with them, whichever fits the estimation windows better (where the model
-    so far lacks an effect that matters, its fitted plant can be far off: a stiffness
-    run's nominal inertia came out 460 times the truth)."""
-    first = _with_effect(current, name, block, delta)
-    if not idim_plant["inertia_kg_m2"] > 0 or name == "encoder_hysteresis":
-        return first
-    second = _with_effect(current, name, block, delta)
-    for key, value in idim_plant.items():
-        if key not in held:
-            second.overrides[key] = value
-    r = residuals(prob, [first, second], prob.estimation)
+    """A candidate's start: the model so far with the effect's block (the IDIM's values
+    or the screen's default), or the IDIM's own plant with it, whichever fits the
+    estimation windows better (where the model so far lacks an effect that matters, its
+    fitted plant can be far off: a stiffness run's nominal inertia came out 460 times
+    the truth); each also with the block scaled by the screen's step (`_scaled`: the
+    screen's linear optimum along the block, where the block itself can be too big a
+    start for a fit of `CANDIDATE_NFEV` evaluations)."""
+    blocks = [block]
+    scaled = _scaled(name, block, step)
+    if scaled is not None:
+        blocks.append(scaled)
+    plants: list[dict[str, float]] = [{}]
+    if idim_plant["inertia_kg_m2"] > 0 and name != "encoder_hysteresis":
+        plants.append({k: v for k, v in idim_plant.items() if k not in held})
+    starts = []
+    for plant in plants:
+        for b in blocks:
+            m = _with_effect(current, name, b, delta)
+            m.overrides.update(plant)
+            starts.append(m)
+    if len(starts) == 1:
+        return starts[0]
+    r = residuals(prob, starts, prob.estimation)
     cost = np.sum(r * r, axis=0)
-    return first if cost[0] <= cost[1] else second
+    return starts[int(np.argmin(cost))]
 
 
 def _candidate_fit(prob: EdgeProblem, start: EdgeModel, held: set[str]) -> EdgeFit:
@@ -606,7 +675,8 @@ def calibrate_encoder_only(result: CalibrationResult, fixed: dict[str, float] | 
             if span is not None and name != "encoder_hysteresis":
                 # the screen places it in part of the run: a window the fit holds
                 block.update(start_s=span[0], end_s=span[1])
-            cand = _candidate_start(prob, current_model, name, block, idim_plant, delta, held)
+            step = predicted[name].step if name in predicted else 1.0
+            cand = _candidate_start(prob, current_model, name, block, idim_plant, delta, held, step)
             fit = _candidate_fit(prob, cand, held)
             trials[name] = fit
             tried[name].append(fit.rms_held_out_counts)
