@@ -394,9 +394,8 @@ def _scaled(name: str, block: dict[str, float], step: float) -> dict[str, float]
     """The block moved from the effect's neutral block by ``step`` times the screened
     change (the screen's least-squares step), or None where that is no other start: a
     clip's level is not linear in its effect, a step outside `STEP_BOUNDS` or at 1."""
-    if name == "command_saturation" or name not in _NEUTRAL or not STEP_BOUNDS[0] <= step <= STEP_BOUNDS[1]:
-        return None
-    if step == 1.0:
+    lo, hi = STEP_BOUNDS
+    if name == "command_saturation" or name not in _NEUTRAL or step == 1.0 or not lo <= step <= hi:
         return None
     out = dict(block)
     for key, neutral in _NEUTRAL[name].items():
