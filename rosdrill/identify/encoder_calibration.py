@@ -257,12 +257,17 @@ def _gain(m: F64, r0: F64, one_sided: bool) -> float:
     return mr * mr / mm
 
 
-def _span_gain(d: F64, r0: F64, q: F64, seg: list[tuple[int, int]], i: int, j: int, one_sided: bool) -> float:
-    """The score gain of the candidate's residual change d restricted to windows i..j."""
+def _restricted(d: F64, q: F64, seg: list[tuple[int, int]], i: int, j: int) -> F64:
+    """The candidate's residual change d restricted to windows i..j, less what the fitted
+    parameters span (the columns of q)."""
     m = np.zeros_like(d)
     m[seg[i][0] : seg[j][1]] = d[seg[i][0] : seg[j][1]]
-    m = m - q @ (q.T @ m)
-    return _gain(m, r0, one_sided)
+    return m - q @ (q.T @ m)
+
+
+def _span_gain(d: F64, r0: F64, q: F64, seg: list[tuple[int, int]], i: int, j: int, one_sided: bool) -> float:
+    """The score gain of the candidate's residual change d restricted to windows i..j."""
+    return _gain(_restricted(d, q, seg, i, j), r0, one_sided)
 
 
 def screen(
@@ -367,9 +372,7 @@ def screen(
             lo, hi = span
             t0 = 0.0 if lo == 0 else 0.5 * (ends_s[lo - 1] + starts_s[lo])
             t1 = float(prob.time_s[-1]) + prob.dt if hi == nw - 1 else 0.5 * (ends_s[hi] + starts_s[hi + 1])
-            m = np.zeros_like(d)
-            m[seg[lo][0] : seg[hi][1]] = d[seg[lo][0] : seg[hi][1]]
-            out[n] = Screened(best, whole, (t0, t1), _step(m - q @ (q.T @ m), r0))
+            out[n] = Screened(best, whole, (t0, t1), _step(_restricted(d, q, seg, lo, hi), r0))
         else:
             out[n] = Screened(whole, whole, None, _step(dp, r0))
     return out
