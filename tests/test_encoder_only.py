@@ -562,3 +562,44 @@ def test_windows_side_by_side_are_the_windows_shot_one_at_a_time(
             np.testing.assert_allclose(w, w1, rtol=0, atol=1e-15 * np.max(np.abs(w1)))
     finally:
         sh.close()
+
+
+def test_a_candidate_fitted_afresh_from_the_start_plant_finds_a_stiffness_the_nominal_fit_lost(
+    tmp_path: Path,
+) -> None:
+    """A step-and-hold run under the PID with a stiff torsional spring (the eighth encoder
+    family's `torsional_stiffness-0`, seen): the nominal edge fit from the IDIM's plant
+    ends far off (the held-out rms near a count), and the stiffness the IDIM proposes,
+    fitted from there in a candidate's few evaluations, does not recover; fitted as the
+    nominal was, from the IDIM's plant (`_fresh_fits`), it reaches the true plant and
+    stiffness."""
+    from rosdrill.identify.calibration import Calibrator
+    from rosdrill.identify.encoder_calibration import (
+        _candidate_fit,
+        _fresh_fits,
+        _proposal_blocks,
+        _start_model,
+        _with_effect,
+    )
+
+    case = next(c for c in load_family("encoder_heldout8") if c.name == "torsional_stiffness-0")
+    path = _blind_run(case, tmp_path, "k")
+    prob, ds = _problem(path)
+    idim = Calibrator().fit(load_dataset(path)).result_
+    proposals = _proposal_blocks(idim)
+    assert "torsional_stiffness" in proposals
+    start, _ = _start_model(idim, ds, DELTA)
+    nominal = fit_edges(prob, start)
+    assert nominal.rms_held_out_counts > 0.5
+    from_nominal = _candidate_fit(
+        prob,
+        _with_effect(nominal.model, "torsional_stiffness", proposals["torsional_stiffness"], DELTA),
+        set(),
+    )
+    assert from_nominal.rms_held_out_counts > 0.5
+    fresh = _fresh_fits(prob, start, ds, proposals, ["torsional_stiffness"], DELTA, set())
+    fit = fresh["torsional_stiffness"]
+    assert fit.rms_held_out_counts < 0.01
+    assert fit.model.overrides["inertia_kg_m2"] == pytest.approx(case.inertia_kg_m2, rel=0.01)
+    k = case.hidden["torsional_stiffness"]["stiffness"]
+    assert fit.model.effects["torsional_stiffness"]["stiffness"] == pytest.approx(k, rel=0.01)

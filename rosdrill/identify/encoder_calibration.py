@@ -77,6 +77,7 @@ CANDIDATE_NFEV = 4
 POLISH_NFEV = 8
 #: the hysteresis' start in the fit (share of a count)
 HYSTERESIS_START = 0.05
+SPAN_KEYS = ("start_s", "end_s")
 PLANT_FIXED = ("inertia_kg_m2", "viscous_Nm_s_per_rad", "coulomb_Nm", "offset_angle")
 #: effects whose signature at the edges is nearly the same, each with the map from its
 #: block parameters to the other's equivalent start. A transport delay d and a first-order
@@ -444,6 +445,65 @@ def _candidate_start(
     return starts[int(np.argmin(cost))]
 
 
+def _enters(before: float, after: float) -> bool:
+    """The add rule: the held-out rms drops by `MIN_EDGE_DROP` of its value before and
+    by `MIN_EDGE_DROP_COUNTS`."""
+    drop = before - after
+    return drop >= MIN_EDGE_DROP * before and drop >= MIN_EDGE_DROP_COUNTS
+
+
+def _round_best(
+    prob: EdgeProblem,
+    trials: dict[str, EdgeFit],
+    pool: list[str],
+    held: set[str],
+    tried: dict[str, list[float]],
+) -> str:
+    """The round's best candidate by held-out rms, its look-alike (`PAIRS`) fitted from
+    the equivalent start first (``trials`` and ``tried`` gain that fit)."""
+    best = min(trials, key=lambda n: trials[n].rms_held_out_counts)
+    twin = _pair_fit(prob, trials[best].model, best, pool, held)
+    if twin is not None:
+        other, fit = twin
+        tried[other].append(fit.rms_held_out_counts)
+        if other not in trials or fit.rms_held_out_counts < trials[other].rms_held_out_counts:
+            trials[other] = fit
+        best = min(trials, key=lambda n: trials[n].rms_held_out_counts)
+    return best
+
+
+def _fresh_fits(
+    prob: EdgeProblem,
+    start: EdgeModel,
+    ds: Dataset,
+    proposals: dict[str, dict[str, float]],
+    names: list[str],
+    delta: float,
+    held: set[str],
+) -> dict[str, EdgeFit]:
+    """Each candidate fitted as the nominal model was (the coarse grid over inertia and
+    friction, then staged, `MAX_NFEV`), from the start plant (the IDIM's, not fitted) with
+    the candidate's block at its default size for that plant (`_screen_defaults` of the
+    start: a stiffness at 5 % of the start inertia's, not of a degenerate fitted one's),
+    over the whole run (the screen's span is a linearisation at the fit that is off).
+
+    On the eighth encoder family (seen), a stiffness run's nominal fit ended at 1600 times
+    the inertia; the stiffness fitted so from the start plant reached the truth within
+    0.3 %; from the nominal fit it did not, nor within the screen's span."""
+    defaults = _screen_defaults(ds, start, proposals)
+    out: dict[str, EdgeFit] = {}
+    for name in names:
+        block = {k: v for k, v in defaults.get(name, proposals.get(name, {})).items() if k not in SPAN_KEYS}
+        out[name] = fit_edges(
+            prob,
+            _with_effect(start, name, block, delta),
+            fit_hysteresis=name == "encoder_hysteresis",
+            fixed=held,
+            coarse=not held & {"inertia_kg_m2"},
+        )
+    return out
+
+
 def _candidate_fit(prob: EdgeProblem, start: EdgeModel, held: set[str]) -> EdgeFit:
     """A candidate's fit from ``start``: everything together, `CANDIDATE_NFEV` evaluations."""
     return fit_edges(
@@ -659,7 +719,8 @@ def calibrate_encoder_only(result: CalibrationResult, fixed: dict[str, float] | 
         chosen_names += [
             n for n in proposals if n in pool and n not in chosen_names and pred.get(n, 0.0) >= SCREEN_FLOOR
         ]
-        if not chosen_names:
+        first = len(added) == len(given)
+        if not chosen_names and not first:
             steps.append(
                 {
                     "effect": ranked[0],
@@ -682,17 +743,31 @@ def calibrate_encoder_only(result: CalibrationResult, fixed: dict[str, float] | 
             fit = _candidate_fit(prob, cand, held)
             trials[name] = fit
             tried[name].append(fit.rms_held_out_counts)
-        best = min(trials, key=lambda n: trials[n].rms_held_out_counts)
-        twin = _pair_fit(prob, trials[best].model, best, pool, held)
-        if twin is not None:
-            other, fit = twin
-            tried[other].append(fit.rms_held_out_counts)
-            if other not in trials or fit.rms_held_out_counts < trials[other].rms_held_out_counts:
-                trials[other] = fit
-            best = min(trials, key=lambda n: trials[n].rms_held_out_counts)
-        before, after = current.rms_held_out_counts, trials[best].rms_held_out_counts
+        before = current.rms_held_out_counts
+        accepted = False
+        if trials:
+            best = _round_best(prob, trials, pool, held, tried)
+            after = trials[best].rms_held_out_counts
+            accepted = _enters(before, after)
+        fresh: set[str] = set()
+        if not accepted and first and before > MIN_EDGE_DROP_COUNTS:
+            # nothing added yet, and no candidate fitted from the nominal fit helps (or
+            # none passed the screen's floor): the nominal fit may have ended far off (an
+            # effect that moves the run by counts drives a plant without it to a
+            # degenerate inertia), out of which a few evaluations do not climb. The
+            # round's candidates (else the screen's first) fitted afresh (`_fresh_fits`).
+            # Not where the nominal rms is within `MIN_EDGE_DROP_COUNTS`: no fit can pass
+            # the add rule there
+            fresh_names = (chosen_names or ranked[:SCREEN_KEEP])[:SCREEN_MAX_FITS]
+            for name, fit in _fresh_fits(prob, start, ds, proposals, fresh_names, delta, held).items():
+                tried[name].append(fit.rms_held_out_counts)
+                if name not in trials or fit.rms_estimation_counts < trials[name].rms_estimation_counts:
+                    trials[name] = fit
+                    fresh.add(name)
+            best = _round_best(prob, trials, pool, held, tried)
+            after = trials[best].rms_held_out_counts
+            accepted = _enters(before, after)
         drop = before - after
-        accepted = drop >= MIN_EDGE_DROP * before and drop >= MIN_EDGE_DROP_COUNTS
         steps.append(
             {
                 "effect": best,
@@ -702,6 +777,8 @@ def calibrate_encoder_only(result: CalibrationResult, fixed: dict[str, float] | 
                 "relative_drop": drop / before if before > 0 else None,
             }
         )
+        if best in fresh:
+            steps[-1]["start"] = "afresh"
         blk = trials[best].model.effects.get(best, {})
         if "start_s" in blk:
             steps[-1]["window_s"] = [float(blk["start_s"]), float(blk["end_s"])]
