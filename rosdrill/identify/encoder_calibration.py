@@ -719,8 +719,12 @@ def calibrate_encoder_only(result: CalibrationResult, fixed: dict[str, float] | 
         chosen_names += [
             n for n in proposals if n in pool and n not in chosen_names and pred.get(n, 0.0) >= SCREEN_FLOOR
         ]
-        first = len(added) == len(given)
-        if not chosen_names and not first:
+        before = current.rms_held_out_counts
+        # nothing added yet: the round's candidates may be fitted afresh (below); not
+        # where the nominal rms is within `MIN_EDGE_DROP_COUNTS`, as no fit can pass the
+        # add rule there
+        afresh = len(added) == len(given) and before > MIN_EDGE_DROP_COUNTS
+        if not chosen_names and not afresh:
             steps.append(
                 {
                     "effect": ranked[0],
@@ -743,21 +747,18 @@ def calibrate_encoder_only(result: CalibrationResult, fixed: dict[str, float] | 
             fit = _candidate_fit(prob, cand, held)
             trials[name] = fit
             tried[name].append(fit.rms_held_out_counts)
-        before = current.rms_held_out_counts
         accepted = False
         if trials:
             best = _round_best(prob, trials, pool, held, tried)
             after = trials[best].rms_held_out_counts
             accepted = _enters(before, after)
         fresh: set[str] = set()
-        if not accepted and first and before > MIN_EDGE_DROP_COUNTS:
+        if not accepted and afresh:
             # nothing added yet, and no candidate fitted from the nominal fit helps (or
             # none passed the screen's floor): the nominal fit may have ended far off (an
             # effect that moves the run by counts drives a plant without it to a
             # degenerate inertia), out of which a few evaluations do not climb. The
-            # round's candidates (else the screen's first) fitted afresh (`_fresh_fits`).
-            # Not where the nominal rms is within `MIN_EDGE_DROP_COUNTS`: no fit can pass
-            # the add rule there
+            # round's candidates (else the screen's first) fitted afresh (`_fresh_fits`)
             fresh_names = (chosen_names or ranked[:SCREEN_KEEP])[:SCREEN_MAX_FITS]
             for name, fit in _fresh_fits(prob, start, ds, proposals, fresh_names, delta, held).items():
                 tried[name].append(fit.rms_held_out_counts)
