@@ -80,7 +80,13 @@ def _one(args: tuple[dict[str, Any], str, bool]) -> dict[str, Any]:
         "added": r.effects_added,
         "removed": e.get("effects_removed"),
         "steps": [
-            [st["effect"], st["action"], st.get("held_out_rms_counts_before"), st["held_out_rms_counts"]]
+            [
+                st["effect"],
+                st["action"],
+                st.get("held_out_rms_counts_before"),
+                st["held_out_rms_counts"],
+                *([st["start"]] if "start" in st else []),
+            ]
             for st in e.get("steps", [])[1:]
         ],
         "look_alike": list(r.look_alike),

@@ -73,6 +73,7 @@ def run_with_truth() -> tuple[BenchCase, object]:
         ("encoder_heldout7", 20261226),
         ("encoder_heldout8", 20261227),
         ("encoder_heldout9", 20261228),
+        ("encoder_heldout10", 20261229),
     ],
 )
 def test_the_encoder_heldout_families_are_the_frozen_draws(name: str, seed: int) -> None:
