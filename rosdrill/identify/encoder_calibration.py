@@ -77,6 +77,7 @@ CANDIDATE_NFEV = 4
 POLISH_NFEV = 8
 #: the hysteresis' start in the fit (share of a count)
 HYSTERESIS_START = 0.05
+#: the keys of an effect's window in its block (present only where it acts in part of the run)
 SPAN_KEYS = ("start_s", "end_s")
 PLANT_FIXED = ("inertia_kg_m2", "viscous_Nm_s_per_rad", "coulomb_Nm", "offset_angle")
 #: effects whose signature at the edges is nearly the same, each with the map from its
@@ -289,7 +290,7 @@ def screen(
     union = {k: dict(v) for k, v in base.effects.items()}
     for n in blocks:
         merged = {**candidates[n], **_NEUTRAL[n]}
-        union[n] = {k: v for k, v in merged.items() if k not in ("start_s", "end_s")}
+        union[n] = {k: v for k, v in merged.items() if k not in SPAN_KEYS}
     models = []
 
     def variant(**changes: Any) -> EdgeModel:
@@ -306,7 +307,7 @@ def screen(
                 m.overrides[key] = value
             else:
                 eff, par = key.split(".", 1)
-                m.effects[eff] = {k: v for k, v in dict(value).items() if k not in ("start_s", "end_s")}
+                m.effects[eff] = {k: v for k, v in dict(value).items() if k not in SPAN_KEYS}
         return m
 
     models.append(variant())
@@ -535,7 +536,7 @@ def _pair_fit(
     if other not in pool:
         return None
     block = dict(model.effects[best])
-    swapped = {k: v for k, v in block.items() if k in ("start_s", "end_s")}
+    swapped = {k: v for k, v in block.items() if k in SPAN_KEYS}
     swapped.update(convert(block))
     start = _without(model, best)
     start.effects[other] = swapped
@@ -954,7 +955,7 @@ def _write_back(result: CalibrationResult, model: EdgeModel, added: list[str]) -
     names = reported_names(result.joint)
     for eff, block in model.effects.items():  # an effect the IDIM did not propose has no names yet
         for key, value in block.items():
-            if key in ("start_s", "end_s"):
+            if key in SPAN_KEYS:
                 params.setdefault(f"{eff}_{key}", float(value))
             elif key in names.get(eff, {}):
                 params.setdefault(names[eff][key], float(value))
