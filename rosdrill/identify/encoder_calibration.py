@@ -446,11 +446,14 @@ def _candidate_start(
     return starts[int(np.argmin(cost))]
 
 
-def _enters(before: float, after: float) -> bool:
-    """The add rule: the held-out rms drops by `MIN_EDGE_DROP` of its value before and
-    by `MIN_EDGE_DROP_COUNTS`."""
+def _enters(
+    before: float, after: float, share: float = MIN_EDGE_DROP, counts: float = MIN_EDGE_DROP_COUNTS
+) -> bool:
+    """The add rule: the held-out rms drops by ``share`` of its value before and by
+    ``counts`` (`MIN_EDGE_DROP`, `MIN_EDGE_DROP_COUNTS`; the backward pass keeps an
+    effect by the same rule at `KEEP_EDGE_DROP`, `KEEP_EDGE_DROP_COUNTS`)."""
     drop = before - after
-    return drop >= MIN_EDGE_DROP * before and drop >= MIN_EDGE_DROP_COUNTS
+    return drop >= share * before and drop >= counts
 
 
 def _round_best(
@@ -911,9 +914,12 @@ def _prune(
                 staged=False,
                 max_nfev=POLISH_NFEV,
             )
-            before, after = reduced.rms_held_out_counts, current.rms_held_out_counts
-            drop = before - after
-            if drop >= KEEP_EDGE_DROP * before and drop >= KEEP_EDGE_DROP_COUNTS:
+            if _enters(
+                reduced.rms_held_out_counts,
+                current.rms_held_out_counts,
+                KEEP_EDGE_DROP,
+                KEEP_EDGE_DROP_COUNTS,
+            ):
                 continue
             if best is None or reduced.rms_held_out_counts < best[1].rms_held_out_counts:
                 best = (name, reduced)
