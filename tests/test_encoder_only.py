@@ -604,3 +604,49 @@ def test_a_candidate_fitted_afresh_from_the_start_plant_finds_a_stiffness_the_no
     assert fit.model.overrides["inertia_kg_m2"] == pytest.approx(case.inertia_kg_m2, rel=0.01)
     k = case.hidden["torsional_stiffness"]["stiffness"]
     assert fit.model.effects["torsional_stiffness"]["stiffness"] == pytest.approx(k, rel=0.01)
+
+
+def test_a_line_the_idim_located_but_did_not_add_is_fitted_at_the_edges_where_the_screen_misses_it(
+    tmp_path: Path,
+) -> None:
+    """A multisine run under the PID with a torque line of its own (the ninth encoder
+    family's `periodic_disturbance-0`, seen): the IDIM on the edge reconstruction locates
+    the line's frequency but does not add it (short of its line margin), and the edge
+    screen at the nominal fit, which the line drives counts off, predicts too small a
+    drop to fit it. The line is kept (`CalibrationResult.located`), its IDIM trial passes
+    the IDIM's own margin (`_line_supported`), and fitted at the edges afresh from the
+    IDIM's plant it reaches the true disturbance and plant."""
+    from rosdrill.identify.calibration import Calibrator
+    from rosdrill.identify.encoder_calibration import (
+        SCREEN_FLOOR,
+        _fresh_fits,
+        _line_blocks,
+        _line_supported,
+        _screen_defaults,
+        _start_model,
+        screen,
+    )
+
+    case = next(c for c in load_family("encoder_heldout9") if c.name == "periodic_disturbance-0")
+    truth = case.hidden["periodic_disturbance"]
+    path = _blind_run(case, tmp_path, "d")
+    prob, ds = _problem(path)
+    idim = Calibrator().fit(load_dataset(path)).result_
+    assert "periodic_disturbance" not in idim.effects_added
+    lines = _line_blocks(idim)
+    assert lines["periodic_disturbance"]["disturbance_frequency"] == pytest.approx(
+        truth["disturbance_frequency"], abs=0.05
+    )  # the spectrum's bin is 0.5 Hz
+    assert _line_supported(idim, "periodic_disturbance")
+    start, _ = _start_model(idim, ds, DELTA)
+    nominal = fit_edges(prob, start)
+    assert nominal.rms_held_out_counts > 1.0
+    defaults = _screen_defaults(ds, nominal.model, lines)
+    predicted = screen(prob, nominal.model, {"periodic_disturbance": defaults["periodic_disturbance"]}, DELTA)
+    assert predicted["periodic_disturbance"].drop < SCREEN_FLOOR
+    fit = _fresh_fits(prob, start, ds, lines, ["periodic_disturbance"], DELTA, set())["periodic_disturbance"]
+    assert fit.rms_held_out_counts < 0.1
+    assert fit.model.effects["periodic_disturbance"]["disturbance"] == pytest.approx(
+        truth["disturbance"], rel=0.01
+    )
+    assert fit.model.overrides["inertia_kg_m2"] == pytest.approx(case.inertia_kg_m2, rel=0.01)

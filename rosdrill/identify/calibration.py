@@ -142,6 +142,11 @@ class CalibrationResult:
     sim_error_after: dict[str, Any] | None = None
     sim_error_before_estimation: dict[str, Any] | None = None
     sim_error_after_estimation: dict[str, Any] | None = None
+    #: each effect located at a line of the residual (a cogging's period, a disturbance's
+    #: frequency) as its best trial fitted it, added or not: its reported parameters and
+    #: ``relative_drop``, the share of the held-out error the trial took off the model it
+    #: was tried with. An encoder-only run's edge fit screens the lines the IDIM located
+    located: dict[str, dict[str, float]] = field(default_factory=dict)
     #: an encoder-only run's edge fit (`rosdrill.identify.encoder_calibration`), else None
     encoder_only: dict[str, Any] | None = None
     sim_error_closed_loop: dict[str, Any] | None = None
@@ -277,6 +282,9 @@ class Calibrator:
             for n in state.pool:
                 state.cand_scores[n].append(trials[n].error_held if n in trials else None)
                 state.cand_est[n].append(trials[n].error_est if n in trials else None)
+            for n, trial in trials.items():
+                if lib[n].refines_from_residual:
+                    state.locate(lib[n], trial, fit.error_held)
             best = _choose(fit, trials, lib)
             if best is None:
                 found = self._gated_candidate(prob, state, trials)
@@ -567,6 +575,7 @@ class Calibrator:
             nonlinear=state.fit.nonlinear,
             candidates=state.cand_scores,
             candidates_estimation_error=state.cand_est,
+            located={n: {**params, "relative_drop": drop} for n, (_, params, drop) in state.located.items()},
             encoder_mismatch_before=enc["before"],
             encoder_mismatch_after=enc["after"],
             encoder=enc["encoder"],
@@ -610,11 +619,23 @@ class _State:
     history: list[Fit] = field(default_factory=list)
     cand_scores: dict[str, list[float | None]] = field(default_factory=dict)
     cand_est: dict[str, list[float | None]] = field(default_factory=dict)
+    #: each line effect's best trial so far: its held-out error, its parameters and its
+    #: relative drop of the held-out error (`CalibrationResult.located`)
+    located: dict[str, tuple[float, dict[str, float], float]] = field(default_factory=dict)
 
     def __post_init__(self) -> None:
         self.history = [self.fit]
         self.cand_scores = {n: [] for n in self.pool}
         self.cand_est = {n: [] for n in self.pool}
+
+    def locate(self, effect: Effect, trial: Fit, before: float) -> None:
+        """Keep a line effect's trial (from the model so far, of held-out error
+        ``before``) where its held-out error is the lowest yet."""
+        kept = self.located.get(effect.name)
+        if kept is None or trial.error_held < kept[0]:
+            params = effect.parameters(trial.coef, trial.nonlinear.get(effect.name), self.units)
+            drop = (before - trial.error_held) / before if before > 0 else 0.0
+            self.located[effect.name] = (trial.error_held, params, drop)
 
 
 #: hold-out blocks: how many across a run (at least MIN_BLOCK samples each), and the

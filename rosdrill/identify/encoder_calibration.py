@@ -563,6 +563,34 @@ def _proposal_blocks(result: CalibrationResult) -> dict[str, dict[str, float]]:
     return out
 
 
+def _line_blocks(result: CalibrationResult) -> dict[str, dict[str, float]]:
+    """The block of each line effect the IDIM located (`CalibrationResult.located`: a
+    disturbance's frequency, a cogging's period, with the amplitude and phase its best
+    trial fitted there), added or not. The edge fit holds the line where it is
+    (`rosdrill.identify.edge_fit.FIXED`), and no default size of the screen's has one: a
+    line the IDIM tried but did not add is screened at the edges only so."""
+    out: dict[str, dict[str, float]] = {}
+    for name, params in result.located.items():
+        try:
+            out[name] = block_parameters(name, params, result.joint)
+        except KeyError:
+            continue
+    return out
+
+
+def _line_supported(result: CalibrationResult, name: str) -> bool:
+    """Whether the IDIM's best trial of a line it located lowered its held-out error by
+    its own add margin (`rosdrill.identify.calibration.MIN_RELATIVE_DROP`; a line is
+    added there only at the larger `LINE_MIN_RELATIVE_DROP`, as the best of thousands
+    of frequencies). On the ninth encoder family (seen), a disturbance of 0.45 counts
+    at 318 Hz took 47 % off the IDIM's error, short of the line margin; the edge screen
+    at the nominal fit (1.37 counts off) predicted 4 %, and the disturbance fitted
+    afresh took 95 % off the edges' rms."""
+    from rosdrill.identify.calibration import MIN_RELATIVE_DROP
+
+    return float(result.located.get(name, {}).get("relative_drop", 0.0)) >= MIN_RELATIVE_DROP
+
+
 def parse_fixed(items: list[str]) -> dict[str, float]:
     """``NAME=VALUE`` strings (``--fix``) as a dict, each name and value checked."""
     out: dict[str, float] = {}
@@ -680,10 +708,14 @@ def calibrate_encoder_only(result: CalibrationResult, fixed: dict[str, float] | 
     start, notes = _start_model(result, ds, delta)
     start, held = _fixed_model(start, dict(fixed or {}))
     proposals = _proposal_blocks(result)
+    # the screen's blocks: the proposals', and the lines the IDIM located but did not add
+    lines = {n: b for n, b in _line_blocks(result).items() if n not in proposals}
+    supported = {n for n in lines if _line_supported(result, n)}
+    seeds = {**lines, **proposals}
     idim_plant = _idim_plant(result)
     given = list(start.effects)  # effects a user holds a parameter of: in the structure from the start
     for name in given:
-        fill = {**_screen_defaults(ds, start, proposals).get(name, {}), **start.effects[name]}
+        fill = {**_screen_defaults(ds, start, seeds).get(name, {}), **start.effects[name]}
         missing = [k for k, (req, _) in EFFECT_PARAMETERS[name].items() if req and k not in fill]
         if missing:
             raise InputError(
@@ -701,7 +733,7 @@ def calibrate_encoder_only(result: CalibrationResult, fixed: dict[str, float] | 
     ]
     current, current_model = nominal, nominal.model
     added: list[str] = list(given)
-    defaults = _screen_defaults(ds, current_model, proposals)
+    defaults = _screen_defaults(ds, current_model, seeds)
     pool = [n for n in dict.fromkeys([*defaults, *proposals, "encoder_hysteresis"]) if n not in given]
     tried: dict[str, list[float]] = {n: [] for n in pool}
     screens: list[dict[str, Any]] = []
@@ -719,16 +751,28 @@ def calibrate_encoder_only(result: CalibrationResult, fixed: dict[str, float] | 
         )
         pred = {n: v.drop for n, v in predicted.items()}
         ranked = sorted(pool, key=lambda n: -pred.get(n, 0.0))
-        chosen_names = [n for n in ranked[:SCREEN_KEEP] if pred.get(n, 0.0) >= SCREEN_FLOOR]
+        # the lines are fitted beside the round's others, which are chosen as without them
+        others = [n for n in ranked if n not in lines]
+        chosen_names = [n for n in others[:SCREEN_KEEP] if pred.get(n, 0.0) >= SCREEN_FLOOR]
         chosen_names += [
             n for n in proposals if n in pool and n not in chosen_names and pred.get(n, 0.0) >= SCREEN_FLOOR
+        ]
+        # a line is fitted where it is among the screen's first and passes its floor, or
+        # whatever the screen says where the IDIM's own margin supports it: the screen is
+        # a linearisation at the fit so far, which a line that moves the run by counts
+        # drives far off (`_line_supported`)
+        lines_fitted = [
+            n
+            for n in lines
+            if n in pool
+            and (n in supported or n in ranked[:SCREEN_KEEP] and pred.get(n, 0.0) >= SCREEN_FLOOR)
         ]
         before = current.rms_held_out_counts
         # nothing added yet: the round's candidates may be fitted afresh (below); not
         # where the nominal rms is within `MIN_EDGE_DROP_COUNTS`, as no fit can pass the
         # add rule there
         afresh = len(added) == len(given) and before > MIN_EDGE_DROP_COUNTS
-        if not chosen_names and not afresh:
+        if not chosen_names and not lines_fitted and not afresh:
             steps.append(
                 {
                     "effect": ranked[0],
@@ -740,7 +784,7 @@ def calibrate_encoder_only(result: CalibrationResult, fixed: dict[str, float] | 
                 }
             )
             break
-        for name in chosen_names[:SCREEN_MAX_FITS]:
+        for name in [*chosen_names[:SCREEN_MAX_FITS], *lines_fitted]:
             block = dict(defaults.get(name, {}))
             span = predicted[name].span_s if name in predicted else None
             if span is not None and name != "encoder_hysteresis":
@@ -763,8 +807,8 @@ def calibrate_encoder_only(result: CalibrationResult, fixed: dict[str, float] | 
             # effect that moves the run by counts drives a plant without it to a
             # degenerate inertia), out of which a few evaluations do not climb. The
             # round's candidates (else the screen's first) fitted afresh (`_fresh_fits`)
-            fresh_names = (chosen_names or ranked[:SCREEN_KEEP])[:SCREEN_MAX_FITS]
-            for name, fit in _fresh_fits(prob, start, ds, proposals, fresh_names, delta, held).items():
+            fresh_names = [*(chosen_names or others[:SCREEN_KEEP])[:SCREEN_MAX_FITS], *lines_fitted]
+            for name, fit in _fresh_fits(prob, start, ds, seeds, fresh_names, delta, held).items():
                 tried[name].append(fit.rms_held_out_counts)
                 if name not in trials or fit.rms_estimation_counts < trials[name].rms_estimation_counts:
                     trials[name] = fit

@@ -450,10 +450,15 @@ def reported_names(joint: str) -> dict[str, dict[str, str]]:
         "input_delay": {"delay": "input_delay_s"},
         "motor_inductance": {"electrical_time_constant": "electrical_time_constant_s"},
         "command_saturation": {"saturation": "saturation_V"},
-        "cogging_torque": {"cogging": f"cogging_{u['torque']}", "cogging_phase": "cogging_phase_rad"},
+        "cogging_torque": {
+            "cogging": f"cogging_{u['torque']}",
+            "cogging_phase": "cogging_phase_rad",
+            "cogging_period": f"cogging_period_{u['position']}",
+        },
         "periodic_disturbance": {
             "disturbance": f"disturbance_{u['torque']}",
             "disturbance_phase": "disturbance_phase_rad",
+            "disturbance_frequency": "disturbance_frequency_hz",
         },
     }
 
