@@ -74,6 +74,7 @@ def run_with_truth() -> tuple[BenchCase, object]:
         ("encoder_heldout8", 20261227),
         ("encoder_heldout9", 20261228),
         ("encoder_heldout10", 20261229),
+        ("encoder_heldout11", 20261230),
     ],
 )
 def test_the_encoder_heldout_families_are_the_frozen_draws(name: str, seed: int) -> None:
@@ -486,6 +487,14 @@ def test_calibrate_an_encoder_only_run_from_the_cli(run_with_truth, saved: Path,
     for side in ("before", "after"):
         assert e[side]["edge_residual_rms_counts"] < 0.05
         assert e[side]["counts_agreement"] > 0.95
+    # nothing was added at any step: the final model is the nominal one, and its terms
+    # are the same figures (from the same window states)
+    assert [s["action"] for s in e["steps"]] in (
+        ["fitted"],
+        ["fitted", "rejected"],
+        ["fitted", "screened out"],
+    )
+    assert e["after"] == e["before"]
     assert (tmp_path / "rep" / "calibrated.toml").exists()
 
 

@@ -8,7 +8,8 @@ A Ros-Drill has the command and its encoder, nothing else. `calibrate` on such a
    its nominal fit is the edge fit's start, and the effects it adds are proposals;
 2. the edge fit of the nominal model (`rosdrill.identify.edge_fit`, with its batched
    coarse start): inertia, viscous damping, Coulomb friction and the offset angle;
-3. each proposal, and the encoder's hysteresis, fitted in turn with the model so far;
+3. each proposal, the lines the IDIM located but did not add (`_line_blocks`), and the
+   encoder's hysteresis, screened and fitted in turn with the model so far;
    the best is added where it lowers the held-out rms residual at the edges by
    `MIN_EDGE_DROP` of its value and `MIN_EDGE_DROP_COUNTS`; again with the rest, at
    most `MAX_ADDED` times;
@@ -583,9 +584,10 @@ def _line_supported(result: CalibrationResult, name: str) -> bool:
     its own add margin (`rosdrill.identify.calibration.MIN_RELATIVE_DROP`; a line is
     added there only at the larger `LINE_MIN_RELATIVE_DROP`, as the best of thousands
     of frequencies). On the ninth encoder family (seen), a disturbance of 0.45 counts
-    at 318 Hz took 47 % off the IDIM's error, short of the line margin; the edge screen
-    at the nominal fit (1.37 counts off) predicted 4 %, and the disturbance fitted
-    afresh took 95 % off the edges' rms."""
+    at 318 Hz took 47 % off the IDIM's nominal error, short of the line margin, and 21 %
+    off its model with a lag (the trial kept); the edge screen at the nominal fit (1.37
+    counts off) predicted 4 %, and the disturbance fitted afresh took 94 % off the
+    edges' rms."""
     from rosdrill.identify.calibration import MIN_RELATIVE_DROP
 
     return float(result.located.get(name, {}).get("relative_drop", 0.0)) >= MIN_RELATIVE_DROP
@@ -864,7 +866,13 @@ def calibrate_encoder_only(result: CalibrationResult, fixed: dict[str, float] | 
     current, removed = _prune(prob, current, added, given, held, steps)
     current_model = current.model
     look_alike = [m for m in look_alike if m.split(" and ", 1)[0] not in removed]
+    # both from the same window states (each term's passes move them): the nominal
+    # model's terms as the final model's where nothing was added (on the tenth encoder
+    # family's clean-7, 0.0026 and 0.0032 counts from the states each found)
+    states = dict(prob.states)
     enc_before = _encoder_terms(prob, nominal.model)
+    prob.states.clear()
+    prob.states.update(states)
     enc_after = _encoder_terms(prob, current_model)
     ident = identifiability(current, prob)
     _write_back(result, current_model, added)
