@@ -16,7 +16,7 @@ from rosdrill.identify.benchsim import BenchCase, run_case
 from rosdrill.identify.effects import Signals, describe_units
 from rosdrill.identify.library import EFFECTS
 from rosdrill.identify.replay import load_replay_run, model_from_config, model_from_run, replay
-from rosdrill.identify.simmodel import block_parameters, coulomb_base
+from rosdrill.identify.simmodel import EFFECT_PARAMETERS, block_parameters, coulomb_base
 from rosdrill.io.record import load_run
 from rosdrill.sim.control import LoopContext, make_controller
 
@@ -193,6 +193,21 @@ def test_a_block_from_the_reported_parameters_applies_the_torque_the_regression_
         assert low is not None
         applied += (low - base["sign_qd"]) * np.sign(sig.qd)
     np.testing.assert_allclose(applied, explained, rtol=1e-9, atol=1e-12)
+
+
+@pytest.mark.parametrize(
+    "name", [n for n in EFFECT_PARAMETERS if n not in ("asymmetric_friction", "encoder_hysteresis")]
+)
+def test_a_block_written_under_the_reported_names_reads_back_whole(name: str) -> None:
+    """A fitted block written back under `reported_names` (as an encoder-only fit writes an
+    effect the IDIM did not add) reads back as the same block: every block parameter has a
+    reported name, a line's frequency and a cogging's period included."""
+    from rosdrill.identify.refine import reported_names
+
+    names = reported_names("hinge")[name]
+    block = {key: 1.0 + 0.25 * i for i, key in enumerate(EFFECT_PARAMETERS[name])}
+    assert set(names) == set(block)
+    assert block_parameters(name, {names[k]: v for k, v in block.items()}) == block
 
 
 BAD_EFFECTS = {
