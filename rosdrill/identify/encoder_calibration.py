@@ -759,15 +759,22 @@ def calibrate_encoder_only(result: CalibrationResult, fixed: dict[str, float] | 
         chosen_names += [
             n for n in proposals if n in pool and n not in chosen_names and pred.get(n, 0.0) >= SCREEN_FLOOR
         ]
-        # a line is fitted where it is among the screen's first and passes its floor, or
-        # whatever the screen says where the IDIM's own margin supports it: the screen is
-        # a linearisation at the fit so far, which a line that moves the run by counts
-        # drives far off (`_line_supported`)
+        # a line is fitted where it is among the screen's first and passes its floor, or,
+        # in the first round it is in, whatever the screen says where the IDIM's own
+        # margin supports it: the screen is a linearisation at the fit so far, which a
+        # line that moves the run by counts drives far off (`_line_supported`). A line
+        # rejected once is fitted again only as the screen says (on the tenth encoder
+        # family's clean-4, a supported line fitted again in the second round cost 60 s)
         lines_fitted = [
             n
             for n in lines
             if n in pool
-            and (n in supported or n in ranked[:SCREEN_KEEP] and pred.get(n, 0.0) >= SCREEN_FLOOR)
+            and (
+                n in supported
+                and not tried[n]
+                or n in ranked[:SCREEN_KEEP]
+                and pred.get(n, 0.0) >= SCREEN_FLOOR
+            )
         ]
         before = current.rms_held_out_counts
         # nothing added yet: the round's candidates may be fitted afresh (below); not
