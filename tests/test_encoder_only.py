@@ -75,6 +75,7 @@ def run_with_truth() -> tuple[BenchCase, object]:
         ("encoder_heldout9", 20261228),
         ("encoder_heldout10", 20261229),
         ("encoder_heldout11", 20261230),
+        ("encoder_heldout12", 20261231),
     ],
 )
 def test_the_encoder_heldout_families_are_the_frozen_draws(name: str, seed: int) -> None:
