@@ -608,7 +608,7 @@ def test_a_candidate_fitted_afresh_from_the_start_plant_finds_a_stiffness_the_no
         set(),
     )
     assert from_nominal.rms_held_out_counts > 0.5
-    fresh = _fresh_fits(prob, start, ds, proposals, ["torsional_stiffness"], DELTA, set())
+    fresh = _fresh_fits(prob, start, ds, proposals, ["torsional_stiffness"], DELTA, set(), nominal.states)
     fit = fresh["torsional_stiffness"]
     assert fit.rms_held_out_counts < 0.01
     assert fit.model.overrides["inertia_kg_m2"] == pytest.approx(case.inertia_kg_m2, rel=0.01)
@@ -654,9 +654,70 @@ def test_a_line_the_idim_located_but_did_not_add_is_fitted_at_the_edges_where_th
     defaults = _screen_defaults(ds, nominal.model, lines)
     predicted = screen(prob, nominal.model, {"periodic_disturbance": defaults["periodic_disturbance"]}, DELTA)
     assert predicted["periodic_disturbance"].drop < SCREEN_FLOOR
-    fit = _fresh_fits(prob, start, ds, lines, ["periodic_disturbance"], DELTA, set())["periodic_disturbance"]
+    fit = _fresh_fits(prob, start, ds, lines, ["periodic_disturbance"], DELTA, set(), nominal.states)[
+        "periodic_disturbance"
+    ]
     assert fit.rms_held_out_counts < 0.1
     assert fit.model.effects["periodic_disturbance"]["disturbance"] == pytest.approx(
         truth["disturbance"], rel=0.01
     )
     assert fit.model.overrides["inertia_kg_m2"] == pytest.approx(case.inertia_kg_m2, rel=0.01)
+
+
+def test_the_screen_scans_a_clips_level_where_the_default_level_is_far_off(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """A clip at 45 % of the peak command the loop asks for, screened at the true plant
+    from the default level (80 % of the peak command): a clip's effect is not linear in
+    its level, and the level scan (`CLIP_LEVELS`) screens it at the level nearest the
+    truth, with a larger predicted drop than the default alone gives (the scan left out:
+    0.43 against 0.15 when written)."""
+    from rosdrill.identify import encoder_calibration as ec
+
+    case = replace(_case(0.6), hidden={"command_saturation": {}}, saturation_share=0.45)
+    path = _blind_run(case, tmp_path, "clip")
+    prob, ds = _problem(path)
+    peak = float(np.max(np.abs(ds.command_V)))  # type: ignore[attr-defined]
+    level = run_case(case).metadata["hidden"]["command_saturation"]["saturation"]
+    default = {"command_saturation": {"saturation": 0.8 * peak}}
+    got = ec.screen(prob, _truth_model(case), default, DELTA)["command_saturation"]
+    assert got.block is not None
+    nearest = min(ec.CLIP_LEVELS, key=lambda s: abs(s * peak - level))
+    assert got.block["saturation"] == pytest.approx(nearest * peak, rel=1e-12)
+    monkeypatch.setattr(ec, "CLIP_LEVELS", ())
+    alone = ec.screen(prob, _truth_model(case), default, DELTA)["command_saturation"]
+    assert alone.block is None
+    assert got.drop > alone.drop + 0.2, (got.drop, alone.drop)
+
+
+def test_a_nominal_fit_that_ends_counts_off_is_fitted_again_from_the_friction_it_found(
+    tmp_path: Path,
+) -> None:
+    """A clean step-and-hold run of the eleventh encoder family (seen), from the start the
+    IDIM on its reconstruction gave there (inertia 0.61 times the truth, viscous friction
+    30 times, no Coulomb friction): the first fit ends counts off; fitted again from the
+    start's inertia with the friction it found, the plant is the truth. The first fit's
+    end is sensitive to its start: from 0.608 and 29.8 times the truth it ends at 0.005
+    counts, which is why the start is given to 16 digits."""
+    from rosdrill.identify.encoder_calibration import _nominal_fit
+
+    case = {c.name: c for c in load_family("encoder_heldout11")}["clean-2"]
+    prob, _ = _problem(_blind_run(case, tmp_path, "sh"))
+    start = EdgeModel(
+        {
+            "inertia_kg_m2": 0.6079293361176544 * case.inertia_kg_m2,
+            "viscous_Nm_s_per_rad": 29.768424709578756 * case.viscous_Nm_s_per_rad,
+            "coulomb_Nm": 0.0,
+            "torque_per_volt_Nm_per_V": case.torque_per_volt_Nm_per_V,
+        },
+        {},
+        0.5 * DELTA,
+    )
+    fit, restarted = _nominal_fit(prob, start, set())
+    assert restarted  # the first fit ended above RESTART_COUNTS (0.43 counts when written)
+    o = fit.model.overrides
+    assert o["inertia_kg_m2"] == pytest.approx(case.inertia_kg_m2, rel=0.01)
+    assert o["viscous_Nm_s_per_rad"] == pytest.approx(case.viscous_Nm_s_per_rad, rel=0.2)
+    assert o["coulomb_Nm"] == pytest.approx(case.coulomb_Nm, rel=0.05)
+    assert abs(fit.model.offset_angle_rad - case.offset_over_resolution * DELTA) < 0.02 * DELTA
+    assert fit.rms_held_out_counts < 0.005

@@ -560,6 +560,9 @@ class EdgeFit:
     evaluations: int
     wall_s: float
     notes: list[str] = field(default_factory=list)
+    #: the windows' fitted initial states the fit ended with (`EdgeProblem.states`): a
+    #: later fit from this model starts from them, not from whatever fit ran last
+    states: dict[int, tuple[float, float]] = field(default_factory=dict)
 
     def public(self) -> dict[str, Any]:
         return {
@@ -653,6 +656,7 @@ def fit_edges(
         {n: float(h) for n, h in zip(names, half, strict=True)},
         evals["n"],
         time.perf_counter() - t0,
+        states=dict(prob.states),
     )
 
 

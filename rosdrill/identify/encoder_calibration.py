@@ -132,6 +132,40 @@ def _start_model(result: CalibrationResult, ds: Dataset, delta: float) -> tuple[
     return model, notes
 
 
+def _nominal_fit(prob: EdgeProblem, start: EdgeModel, held: set[str]) -> tuple[EdgeFit, bool]:
+    """The nominal model fitted from ``start`` (the coarse grid, then staged), and where
+    it ends above `RESTART_COUNTS`, fitted again from the start's inertia with the
+    viscous and Coulomb friction the first fit found; the better of the two by the
+    estimation rms, and whether it is the second."""
+    coarse = not held & {"inertia_kg_m2"}
+    first = fit_edges(prob, start, fit_hysteresis=False, fixed=held, coarse=coarse)
+    if first.rms_held_out_counts <= RESTART_COUNTS:
+        return first, False
+    again = EdgeModel(
+        {
+            **start.overrides,
+            "viscous_Nm_s_per_rad": first.model.overrides["viscous_Nm_s_per_rad"],
+            "coulomb_Nm": first.model.overrides["coulomb_Nm"],
+        },
+        {k: dict(v) for k, v in start.effects.items()},
+        start.offset_angle_rad,
+        start.hysteresis_rad,
+    )
+    second = fit_edges(prob, again, fit_hysteresis=False, fixed=held, coarse=coarse)
+    if second.rms_estimation_counts < first.rms_estimation_counts:
+        return second, True
+    _restore(prob, first.states)
+    return first, False
+
+
+def _restore(prob: EdgeProblem, states: dict[int, tuple[float, float]]) -> None:
+    """The problem's window states (each fit's warm start: `EdgeProblem.states`) set to
+    ``states``: a fit's result depends on them, so each of a round's fits starts from the
+    same ones, not from those of whichever fit ran before it."""
+    prob.states.clear()
+    prob.states.update(states)
+
+
 def _with_effect(model: EdgeModel, name: str, params: dict[str, float], delta: float) -> EdgeModel:
     out = EdgeModel(
         dict(model.overrides),
@@ -144,6 +178,16 @@ def _with_effect(model: EdgeModel, name: str, params: dict[str, float], delta: f
     else:
         out.effects[name] = dict(params)
     return out
+
+
+#: a nominal fit whose held-out rms ends above this (counts) is fitted again from the
+#: start's inertia with the viscous and Coulomb friction it found. On step-and-hold runs
+#: the IDIM on the reconstruction gives the viscous friction 15 to 180 times the truth
+#: and no Coulomb friction; on two clean ones of the tenth and eleventh encoder families
+#: (seen), the first fit ended 0.02 and 0.43 counts off and the second reached the truth
+#: (0.0003 and 0.0006 counts), where the calibration had added effects and taken them out
+#: again for 100 to 160 s
+RESTART_COUNTS = 0.01
 
 
 #: the screen: candidates fitted per round, the most that are, and the least predicted
@@ -226,6 +270,19 @@ class Screened:
     #: the least-squares step along the change from the neutral block to the screened
     #: one (1: the screened block itself), over the span where there is one
     step: float = 1.0
+    #: the block screened, where the screen chose it among several (`CLIP_LEVELS`);
+    #: None: the candidate's default
+    block: dict[str, float] | None = None
+
+
+#: a clip is screened at these shares of the peak command besides its default, and the
+#: best of them is its screen and its start: its effect is not linear in its level, and
+#: one level says little of the others. It is fitted in each round where that screen
+#: passes the floor. On the step-and-hold clip runs of the tenth and eleventh encoder
+#: families (seen), the default (80 %) screened at 14 % and 3 %, below the round's first
+#: two, and a spurious cogging (51 %) or nothing was added; with the scan, the clip was
+#: added (75 % off the held-out rms; 99.9 %, fitted afresh)
+CLIP_LEVELS = (0.35, 0.45, 0.55, 0.65, 0.75, 0.85, 0.95)
 
 
 #: effects physical on one side of their neutral block only: a delay, a lag, a Stribeck
@@ -318,13 +375,22 @@ def screen(
         h = 1e-3 * v if v > 0 else 1e-3 * base.overrides["inertia_kg_m2"] * 1e3
         models.append(variant(**{key: v + h}))
         sens.append(key)
+    # each candidate's columns of the batch: its default block, and a clip's levels
+    columns: dict[str, list[tuple[int, dict[str, float] | None]]] = {}
+    peak_V = float(np.max(np.abs(prob.command_V)))
     for n in names:
+        columns[n] = [(len(models), None)]
         if n == "encoder_hysteresis":
             models.append(variant(hysteresis_rad=base.hysteresis_rad + 0.05 * delta))
         elif n in base.effects:
             models.append(variant())  # already in the model: nothing to add
         else:
             models.append(variant(**{f"{n}.block": candidates[n]}))
+            if n == "command_saturation" and peak_V > 0:
+                for share in CLIP_LEVELS:
+                    level = {**candidates[n], "saturation": share * peak_V}
+                    columns[n].append((len(models), level))
+                    models.append(variant(**{f"{n}.block": level}))
     windows = [prob.anchor, *prob.estimation]
     r = residuals(prob, models, windows)
     # each window's rows of r (windows without targets have none)
@@ -345,13 +411,11 @@ def screen(
     def drop(gain: float) -> float:
         return 1.0 - math.sqrt(max(sse - min(gain, sse), 0.0) / sse)
 
-    for i, n in enumerate(names):
-        d = r[:, 1 + len(sens) + i] - r0
+    def scored(n: str, d: F64) -> Screened:
         dp = d - q @ (q.T @ d)
         dd = float(dp @ dp)
         if dd <= 0 or sse <= 0:
-            out[n] = Screened(0.0, 0.0)
-            continue
+            return Screened(0.0, 0.0)
         one_sided = n in ONE_SIDED
         whole = drop(_gain(dp, r0, one_sided))
         best, span = whole, None
@@ -375,9 +439,16 @@ def screen(
             lo, hi = span
             t0 = 0.0 if lo == 0 else 0.5 * (ends_s[lo - 1] + starts_s[lo])
             t1 = float(prob.time_s[-1]) + prob.dt if hi == nw - 1 else 0.5 * (ends_s[hi] + starts_s[hi + 1])
-            out[n] = Screened(best, whole, (t0, t1), _step(_restricted(d, q, seg, lo, hi), r0))
-        else:
-            out[n] = Screened(whole, whole, None, _step(dp, r0))
+            return Screened(best, whole, (t0, t1), _step(_restricted(d, q, seg, lo, hi), r0))
+        return Screened(whole, whole, None, _step(dp, r0))
+
+    for n in names:
+        found = []
+        for col, block in columns[n]:
+            sc = scored(n, r[:, col] - r0)
+            sc.block = block
+            found.append(sc)
+        out[n] = max(found, key=lambda sc: sc.drop)  # the first (the default) on a tie
     return out
 
 
@@ -467,6 +538,7 @@ def _round_best(
     """The round's best candidate by held-out rms, its look-alike (`PAIRS`) fitted from
     the equivalent start first (``trials`` and ``tried`` gain that fit)."""
     best = min(trials, key=lambda n: trials[n].rms_held_out_counts)
+    _restore(prob, trials[best].states)
     twin = _pair_fit(prob, trials[best].model, best, pool, held)
     if twin is not None:
         other, fit = twin
@@ -485,6 +557,7 @@ def _fresh_fits(
     names: list[str],
     delta: float,
     held: set[str],
+    states: dict[int, tuple[float, float]],
 ) -> dict[str, EdgeFit]:
     """Each candidate fitted as the nominal model was (the coarse grid over inertia and
     friction, then staged, `MAX_NFEV`), from the start plant (the IDIM's, not fitted) with
@@ -499,6 +572,7 @@ def _fresh_fits(
     out: dict[str, EdgeFit] = {}
     for name in names:
         block = {k: v for k, v in defaults.get(name, proposals.get(name, {})).items() if k not in SPAN_KEYS}
+        _restore(prob, states)
         out[name] = fit_edges(
             prob,
             _with_effect(start, name, block, delta),
@@ -724,13 +798,14 @@ def calibrate_encoder_only(result: CalibrationResult, fixed: dict[str, float] | 
                 "--fix", f"every parameter of {name} it has no default for ({', '.join(missing)})"
             )
         start.effects[name] = fill
-    nominal = fit_edges(prob, start, fit_hysteresis=False, fixed=held, coarse=not held & {"inertia_kg_m2"})
+    nominal, restarted = _nominal_fit(prob, start, held)
     steps: list[dict[str, Any]] = [
         {
             "effect": "nominal",
             "action": "fitted",
             "held_out_rms_counts": nominal.rms_held_out_counts,
             "estimation_rms_counts": nominal.rms_estimation_counts,
+            "restarted": restarted,
         }
     ]
     current, current_model = nominal, nominal.model
@@ -747,7 +822,12 @@ def calibrate_encoder_only(result: CalibrationResult, fixed: dict[str, float] | 
         )
         screens.append(
             {
-                n: {"drop": v.drop, "drop_whole_run": v.drop_whole, "span_s": v.span_s}
+                n: {
+                    "drop": v.drop,
+                    "drop_whole_run": v.drop_whole,
+                    "span_s": v.span_s,
+                    **({"block": v.block} if v.block is not None else {}),
+                }
                 for n, v in predicted.items()
             }
         )
@@ -756,8 +836,13 @@ def calibrate_encoder_only(result: CalibrationResult, fixed: dict[str, float] | 
         # the lines are fitted beside the round's others, which are chosen as without them
         others = [n for n in ranked if n not in lines]
         chosen_names = [n for n in others[:SCREEN_KEEP] if pred.get(n, 0.0) >= SCREEN_FLOOR]
+        # the IDIM's proposals, and a clip (screened at its best level of a scan, which the
+        # others' first-order drops do not compare with: `CLIP_LEVELS`), wherever they
+        # pass the floor
         chosen_names += [
-            n for n in proposals if n in pool and n not in chosen_names and pred.get(n, 0.0) >= SCREEN_FLOOR
+            n
+            for n in [*proposals, "command_saturation"]
+            if n in pool and n not in chosen_names and pred.get(n, 0.0) >= SCREEN_FLOOR
         ]
         # a line is fitted where it is among the screen's first and passes its floor, or,
         # in the first round it is in, whatever the screen says where the IDIM's own
@@ -777,6 +862,7 @@ def calibrate_encoder_only(result: CalibrationResult, fixed: dict[str, float] | 
             )
         ]
         before = current.rms_held_out_counts
+        round_states = dict(current.states)  # each of the round's fits starts from these
         # nothing added yet: the round's candidates may be fitted afresh (below); not
         # where the nominal rms is within `MIN_EDGE_DROP_COUNTS`, as no fit can pass the
         # add rule there
@@ -795,11 +881,15 @@ def calibrate_encoder_only(result: CalibrationResult, fixed: dict[str, float] | 
             break
         for name in [*chosen_names[:SCREEN_MAX_FITS], *lines_fitted]:
             block = dict(defaults.get(name, {}))
+            chosen_block = predicted[name].block if name in predicted else None
+            if chosen_block is not None:
+                block.update(chosen_block)  # the level a clip screened best at
             span = predicted[name].span_s if name in predicted else None
             if span is not None and name != "encoder_hysteresis":
                 # the screen places it in part of the run: a window the fit holds
                 block.update(start_s=span[0], end_s=span[1])
             step = predicted[name].step if name in predicted else 1.0
+            _restore(prob, round_states)
             cand = _candidate_start(prob, current_model, name, block, idim_plant, delta, held, step)
             fit = _candidate_fit(prob, cand, held)
             trials[name] = fit
@@ -817,7 +907,9 @@ def calibrate_encoder_only(result: CalibrationResult, fixed: dict[str, float] | 
             # degenerate inertia), out of which a few evaluations do not climb. The
             # round's candidates (else the screen's first) fitted afresh (`_fresh_fits`)
             fresh_names = [*(chosen_names or others[:SCREEN_KEEP])[:SCREEN_MAX_FITS], *lines_fitted]
-            for name, fit in _fresh_fits(prob, start, ds, seeds, fresh_names, delta, held).items():
+            for name, fit in _fresh_fits(
+                prob, start, ds, seeds, fresh_names, delta, held, round_states
+            ).items():
                 tried[name].append(fit.rms_held_out_counts)
                 if name not in trials or fit.rms_estimation_counts < trials[name].rms_estimation_counts:
                     trials[name] = fit
@@ -854,8 +946,13 @@ def calibrate_encoder_only(result: CalibrationResult, fixed: dict[str, float] | 
             )
         added.append(best)
         # polished before the next round: a next candidate is judged against a
-        # converged model, not against the few steps a candidate's fit takes
+        # converged model, not against the few steps a candidate's fit takes. From the
+        # window states the chosen fit ended with: the polish's end depends on them, and
+        # a candidate fitted after it would otherwise set them (on the eleventh encoder
+        # family's clean-1, the polish of the same bias ended at 0.0004 or 0.0052 counts
+        # as a clip was fitted after it or not)
         chosen = trials[best]
+        _restore(prob, chosen.states)
         polished = fit_edges(
             prob,
             chosen.model,
