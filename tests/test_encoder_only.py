@@ -76,6 +76,7 @@ def run_with_truth() -> tuple[BenchCase, object]:
         ("encoder_heldout10", 20261229),
         ("encoder_heldout11", 20261230),
         ("encoder_heldout12", 20261231),
+        ("encoder_heldout13", 20270101),
     ],
 )
 def test_the_encoder_heldout_families_are_the_frozen_draws(name: str, seed: int) -> None:
@@ -161,6 +162,17 @@ def _truth_model(case: BenchCase, a: float | None = None) -> EdgeModel:
     )
 
 
+def _assert_the_plant(fit: EdgeFit, case: BenchCase, offset_counts: float, rms_counts: float) -> None:
+    """The fitted plant is the truth: inertia within 1 %, Coulomb friction within 5 %,
+    viscous friction within 20 %, the offset angle and the held-out rms as given."""
+    o = fit.model.overrides
+    assert o["inertia_kg_m2"] == pytest.approx(case.inertia_kg_m2, rel=0.01)
+    assert o["coulomb_Nm"] == pytest.approx(case.coulomb_Nm, rel=0.05)
+    assert o["viscous_Nm_s_per_rad"] == pytest.approx(case.viscous_Nm_s_per_rad, rel=0.2)
+    assert abs(fit.model.offset_angle_rad - case.offset_over_resolution * DELTA) < offset_counts * DELTA
+    assert fit.rms_held_out_counts < rms_counts
+
+
 @pytest.fixture(scope="module")
 def saved(run_with_truth, tmp_path_factory: pytest.TempPathFactory) -> Path:  # type: ignore[no-untyped-def]
     case, rec = run_with_truth
@@ -200,13 +212,7 @@ def test_the_edge_fit_recovers_the_plant_and_the_offset_angle(run_with_truth, sa
         {},
         0.5 * DELTA,
     )
-    fit = fit_edges(prob, start)
-    o = fit.model.overrides
-    assert o["inertia_kg_m2"] == pytest.approx(case.inertia_kg_m2, rel=0.01)
-    assert o["coulomb_Nm"] == pytest.approx(case.coulomb_Nm, rel=0.05)
-    assert o["viscous_Nm_s_per_rad"] == pytest.approx(case.viscous_Nm_s_per_rad, rel=0.2)
-    assert abs(fit.model.offset_angle_rad - case.offset_over_resolution * DELTA) < 0.01 * DELTA
-    assert fit.rms_held_out_counts < 0.02
+    _assert_the_plant(fit_edges(prob, start), case, offset_counts=0.01, rms_counts=0.02)
 
 
 def test_the_screen_places_an_effect_acting_in_part_of_the_run(tmp_path: Path) -> None:
@@ -715,9 +721,4 @@ def test_a_nominal_fit_that_ends_counts_off_is_fitted_again_from_the_friction_it
     )
     fit, restarted = _nominal_fit(prob, start, set())
     assert restarted  # the first fit ended above RESTART_COUNTS (0.43 counts when written)
-    o = fit.model.overrides
-    assert o["inertia_kg_m2"] == pytest.approx(case.inertia_kg_m2, rel=0.01)
-    assert o["viscous_Nm_s_per_rad"] == pytest.approx(case.viscous_Nm_s_per_rad, rel=0.2)
-    assert o["coulomb_Nm"] == pytest.approx(case.coulomb_Nm, rel=0.05)
-    assert abs(fit.model.offset_angle_rad - case.offset_over_resolution * DELTA) < 0.02 * DELTA
-    assert fit.rms_held_out_counts < 0.005
+    _assert_the_plant(fit, case, offset_counts=0.02, rms_counts=0.005)
