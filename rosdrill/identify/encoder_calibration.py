@@ -855,10 +855,8 @@ def calibrate_encoder_only(result: CalibrationResult, fixed: dict[str, float] | 
             for n in lines
             if n in pool
             and (
-                n in supported
-                and not tried[n]
-                or n in ranked[:SCREEN_KEEP]
-                and pred.get(n, 0.0) >= SCREEN_FLOOR
+                (n in supported and not tried[n])
+                or (n in ranked[:SCREEN_KEEP] and pred.get(n, 0.0) >= SCREEN_FLOOR)
             )
         ]
         before = current.rms_held_out_counts
