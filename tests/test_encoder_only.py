@@ -236,6 +236,46 @@ def test_the_screen_places_an_effect_acting_in_part_of_the_run(tmp_path: Path) -
     assert abs(s.span_s[0] - 0.45) < spacing and abs(s.span_s[1] - 0.8) < spacing
 
 
+def test_the_screen_places_no_effect_in_one_window_alone(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """A torque bias of half the friction, on for the last three quarters of one screened
+    window only (10 ms of a 1 s run): to the screen, a misfit confined to one window looks
+    like any effect confined to it, and that window's initial state is fitted on its own.
+    Every windowed span covers at least `SPAN_MIN_IN` (2) screened windows, and a
+    candidate that also acts in the neighbouring window is charged for it there: the
+    bias screens well below its one-window drop (0.23 against 0.48 when written), and a
+    Stribeck excess falls back to its whole-run drop."""
+    from rosdrill.identify import encoder_calibration as ec
+
+    case = _case(1.0)
+    clean, _ = _problem(_blind_run(case, tmp_path, "c"))
+    a, b = clean.estimation[len(clean.estimation) // 2]
+    t0 = float(clean.time_s[a] + 0.25 * (clean.time_s[b - 1] - clean.time_s[a]))
+    t1 = float(clean.time_s[b - 1])
+    pulse = replace(
+        case,
+        hidden={"torque_bias": {"torque_bias": 0.5 * case.coulomb_Nm}},
+        windows_s={"torque_bias": (t0, t1)},
+    )
+    prob, ds = _problem(_blind_run(pulse, tmp_path, "p"))
+    assert prob.estimation == clean.estimation  # the pulse lies in that one window
+    model = _truth_model(case)
+    candidates = ec._screen_defaults(ds, model, {})  # type: ignore[arg-type]
+    got = ec.screen(prob, model, candidates, DELTA)
+    starts = [float(prob.time_s[w[0]]) for w in prob.estimation]
+    for name, s in got.items():
+        if s.span_s is not None:
+            inside = sum(s.span_s[0] <= t < s.span_s[1] for t in starts)
+            assert inside >= ec.SPAN_MIN_IN == 2, (name, s.span_s)
+    monkeypatch.setattr(ec, "SPAN_MIN_IN", 1)
+    alone = ec.screen(prob, model, candidates, DELTA)
+    one = alone["torque_bias"]
+    assert one.span_s is not None and sum(one.span_s[0] <= t < one.span_s[1] for t in starts) == 1
+    assert got["torque_bias"].drop < one.drop - 0.15, (got["torque_bias"].drop, one.drop)
+    assert got["stribeck_friction"].span_s is None and alone["stribeck_friction"].span_s is not None
+
+
 def test_the_screen_scores_a_one_sided_effect_only_in_its_physical_direction() -> None:
     """The score gain is the drop of the sum of squares at the least-squares step along
     the residual change m, (m r0)^2 / (m m), with the step c = -(m r0)/(m m); for a
@@ -579,6 +619,49 @@ def test_windows_side_by_side_are_the_windows_shot_one_at_a_time(
             np.testing.assert_allclose(w, w1, rtol=0, atol=1e-15 * np.max(np.abs(w1)))
     finally:
         sh.close()
+
+
+def test_the_screens_stiffness_is_sized_by_torque_not_by_the_loops_chatter(tmp_path: Path) -> None:
+    """A 13-533 Hz chirp under a PID that chatters on the encoder, with a torsional
+    stiffness (the tenth encoder family's `torsional_stiffness-0`, seen): the command's
+    spectrum peaks at the chatter (4 kHz), and the old default (5 % of the inertia's
+    stiffness there) was 145 times the truth, where the screen's linearisation says
+    nothing: it predicted a 5 % drop, and the residual at its least-squares step came out
+    worse than without. The default sized by torque (0.3 of the friction at the rms angle)
+    is 1.27 times the truth here; at the screen's step it is within 10 % of the truth and
+    takes over 90 % off the rms residual, as the screen's drop of over 20 % says it
+    should be kept."""
+    from rosdrill.identify import encoder_calibration as ec
+
+    case = next(c for c in load_family("encoder_heldout10") if c.name == "torsional_stiffness-0")
+    prob, ds = _problem(_blind_run(case, tmp_path, "k"))
+    model = _truth_model(case)
+    k_true = case.hidden["torsional_stiffness"]["stiffness"]
+    windows = [prob.anchor, *prob.estimation]
+    before = float(np.sqrt(np.mean(residuals(prob, [model], windows) ** 2)))
+
+    def screened(k: float) -> tuple[float, float, float]:
+        block = {"stiffness": k, "neutral": 0.0}
+        s = ec.screen(prob, model, {"torsional_stiffness": block}, DELTA)["torsional_stiffness"]
+        at = ec._with_effect(model, "torsional_stiffness", {**block, "stiffness": s.step * k}, DELTA)
+        after = float(np.sqrt(np.mean(residuals(prob, [at], windows) ** 2)))
+        return s.drop, s.step * k, 1.0 - after / before
+
+    k_new = ec._screen_defaults(ds, model, {})["torsional_stiffness"]["stiffness"]  # type: ignore[arg-type]
+    o = model.overrides
+    assert k_new == pytest.approx(0.3 * o["coulomb_Nm"] / np.sqrt(np.mean(ds.position**2)), rel=1e-12)  # type: ignore[attr-defined]
+    drop, k_step, actual = screened(k_new)
+    assert drop > 0.2 and actual > 0.9, (drop, actual)
+    assert k_step == pytest.approx(k_true, rel=0.1)
+    # the old default, for comparison: sized at the command's main frequency, the chatter
+    u = ds.command_V - np.mean(ds.command_V)  # type: ignore[attr-defined]
+    freqs = np.fft.rfftfreq(len(u), ds.dt)  # type: ignore[attr-defined]
+    f_main = float(freqs[1 + int(np.argmax(np.abs(np.fft.rfft(u))[1:]))])
+    assert f_main > 2000.0
+    k_old = 0.05 * o["inertia_kg_m2"] * (2 * math.pi * f_main) ** 2
+    assert k_old > 50 * k_true
+    drop_old, _, actual_old = screened(k_old)
+    assert drop_old < 0.1 and actual_old < 0.0, (drop_old, actual_old)
 
 
 def test_a_candidate_fitted_afresh_from_the_start_plant_finds_a_stiffness_the_nominal_fit_lost(

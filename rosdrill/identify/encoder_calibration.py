@@ -201,21 +201,25 @@ def _screen_defaults(
     ds: Dataset, model: EdgeModel, proposals: dict[str, dict[str, float]]
 ) -> dict[str, dict[str, float]]:
     """Each screened effect at a modest size: where the IDIM proposed it, its values;
-    else a tenth of the friction, a stiffness at 5 % of the inertia's at the run's main
-    frequency, half a sample of delay or lag, a clip at 80 % of the peak command."""
+    else a tenth of the friction, a stiffness whose torque at the run's rms angle is 0.3
+    of the friction, half a sample of delay or lag, a clip at 80 % of the peak command.
+
+    The stiffness was 5 % of the inertia's at the command's main frequency before. On a
+    chirp under a loop closed on the encoder, that frequency is the loop's chatter (3-4
+    kHz on the four chirp stiffness runs of the eighth to twelfth encoder families, all
+    four missed), and the default came out 74-145 times the true stiffness: a change far
+    outside the screen's linear range. On the ten stiffness runs of those families (seen),
+    the true stiffness torque at the rms angle is 0.24-37 times the true friction, so the
+    torque rule gives 0.008-1.3 times the true stiffness: at most near it, and within
+    the screen's linear range."""
     o = model.overrides
     fc = o["coulomb_Nm"] if o["coulomb_Nm"] > 0 else 1e3 * o["inertia_kg_m2"]
-    u = ds.command_V - np.mean(ds.command_V)
-    spec = np.abs(np.fft.rfft(u))
-    freqs = np.fft.rfftfreq(len(u), ds.dt)
-    f_main = float(freqs[1 + int(np.argmax(spec[1:]))]) if len(spec) > 1 else 100.0
     speed = float(np.sqrt(np.mean(np.gradient(ds.position, ds.dt) ** 2))) or 1.0
+    angle = float(np.sqrt(np.mean(ds.position**2)))
+    stiffness = 0.3 * fc / angle if angle > 0 else o["inertia_kg_m2"] * (2 * math.pi * 100.0) ** 2
     out: dict[str, dict[str, float]] = {
         "torque_bias": {"torque_bias": 0.1 * fc},
-        "torsional_stiffness": {
-            "stiffness": 0.05 * o["inertia_kg_m2"] * (2 * math.pi * f_main) ** 2,
-            "neutral": 0.0,
-        },
+        "torsional_stiffness": {"stiffness": stiffness, "neutral": 0.0},
         "stribeck_friction": {"stribeck": 0.2 * fc, "stribeck_velocity": 0.1 * speed},
         "asymmetric_friction": {
             "coulomb_extra_pos": 0.1 * fc,
@@ -250,6 +254,9 @@ _NEUTRAL = {
 SPAN_MARGIN = 0.1
 #: and where its span leaves out at least this many of the screened windows
 SPAN_MIN_OUT = 2
+#: and covers at least this many: each window's initial state is fitted on its own, so
+#: one window's misfit (a state fit that ended off) looks like any effect confined to it
+SPAN_MIN_IN = 2
 #: of the spans within this of the best predicted drop, the widest is screened. At 0
 #: it still decides exact ties: windows where a candidate changes nothing (a clip never
 #: reached there) add exactly nothing to a span's gain, and the span then covers them.
@@ -425,7 +432,7 @@ def screen(
                 (lo, hi): drop(_span_gain(d, r0, q, seg, lo, hi, one_sided))
                 for lo in range(nw)
                 for hi in range(lo, nw)
-                if nw - (hi - lo + 1) >= SPAN_MIN_OUT
+                if nw - (hi - lo + 1) >= SPAN_MIN_OUT and hi - lo + 1 >= SPAN_MIN_IN
             }
             top = max(gains.values())
             if top > whole:
