@@ -806,3 +806,32 @@ def test_a_nominal_fit_that_ends_counts_off_is_fitted_again_from_the_friction_it
     fit, restarted = _nominal_fit(prob, start, set())
     assert restarted  # the first fit ended above RESTART_COUNTS (0.43 counts when written)
     _assert_the_plant(fit, case, offset_counts=0.02, rms_counts=0.005)
+
+
+def test_a_nominal_fit_off_from_both_starts_is_fitted_from_a_tenth_of_the_viscous_friction(
+    tmp_path: Path,
+) -> None:
+    """A clean step-and-hold run of the twelfth encoder family (seen), from the start the
+    IDIM on its reconstruction gave there (inertia 0.43 times the truth, viscous friction
+    28 times, no Coulomb friction): the first fit ends counts off, and so does the fit
+    from the friction it found (1.7-1.9 counts when written); from a tenth of the start's
+    viscous friction (`RESTART_VISCOUS_SHARE`), the plant is the truth."""
+    from rosdrill.identify.encoder_calibration import _nominal_fit
+
+    case = {c.name: c for c in load_family("encoder_heldout12")}["clean-5"]
+    prob, _ = _problem(_blind_run(case, tmp_path, "sh"))
+    start = EdgeModel(
+        {
+            "inertia_kg_m2": 0.4339077323323348 * case.inertia_kg_m2,
+            "viscous_Nm_s_per_rad": 28.29613737676994 * case.viscous_Nm_s_per_rad,
+            "coulomb_Nm": 0.0,
+            "torque_per_volt_Nm_per_V": case.torque_per_volt_Nm_per_V,
+        },
+        {},
+        0.5 * DELTA,
+    )
+    first = fit_edges(prob, start)
+    assert first.rms_held_out_counts > 0.5
+    fit, restarted = _nominal_fit(prob, start, set())
+    assert restarted
+    _assert_the_plant(fit, case, offset_counts=0.02, rms_counts=0.005)

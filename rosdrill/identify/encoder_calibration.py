@@ -135,27 +135,50 @@ def _start_model(result: CalibrationResult, ds: Dataset, delta: float) -> tuple[
 def _nominal_fit(prob: EdgeProblem, start: EdgeModel, held: set[str]) -> tuple[EdgeFit, bool]:
     """The nominal model fitted from ``start`` (the coarse grid, then staged), and where
     it ends above `RESTART_COUNTS`, fitted again from the start's inertia with the
-    viscous and Coulomb friction the first fit found; the better of the two by the
-    estimation rms, and whether it is the second."""
+    viscous and Coulomb friction the first fit found, and where that too ends above it,
+    from the start with a tenth of its viscous friction (`RESTART_VISCOUS_SHARE`); the
+    best by the estimation rms, and whether it is not the first. The last is kept only
+    where it fits the estimation windows within `RESTART_COUNTS`: it is there for a clean
+    plant whose friction the IDIM put in the viscous term, and on a run with an effect
+    the nominal model lacks, a lower estimation rms from it can be a degenerate plant (on
+    the twelfth encoder family's `asymmetric_friction-0`, a multisine, it fitted the
+    estimation windows better and ended 21 counts off on the held-out ones, against 6)."""
     coarse = not held & {"inertia_kg_m2"}
     first = fit_edges(prob, start, fit_hysteresis=False, fixed=held, coarse=coarse)
     if first.rms_held_out_counts <= RESTART_COUNTS:
         return first, False
-    again = EdgeModel(
-        {
-            **start.overrides,
-            "viscous_Nm_s_per_rad": first.model.overrides["viscous_Nm_s_per_rad"],
-            "coulomb_Nm": first.model.overrides["coulomb_Nm"],
-        },
-        {k: dict(v) for k, v in start.effects.items()},
-        start.offset_angle_rad,
-        start.hysteresis_rad,
-    )
-    second = fit_edges(prob, again, fit_hysteresis=False, fixed=held, coarse=coarse)
-    if second.rms_estimation_counts < first.rms_estimation_counts:
-        return second, True
-    _restore(prob, first.states)
-    return first, False
+    b = start.overrides["viscous_Nm_s_per_rad"]
+    # each start's changes to the start's plant, and whether its fit is kept only where it
+    # fits the estimation windows within `RESTART_COUNTS` (a clean plant found)
+    starts: list[tuple[dict[str, float], bool]] = [
+        (
+            {
+                "viscous_Nm_s_per_rad": first.model.overrides["viscous_Nm_s_per_rad"],
+                "coulomb_Nm": first.model.overrides["coulomb_Nm"],
+            },
+            False,
+        ),
+    ]
+    if b > 0 and "viscous_Nm_s_per_rad" not in held:
+        starts.append(({"viscous_Nm_s_per_rad": RESTART_VISCOUS_SHARE * b}, True))
+    best, restarted = first, False
+    for changes, clean_only in starts:
+        again = EdgeModel(
+            {**start.overrides, **changes},
+            {k: dict(v) for k, v in start.effects.items()},
+            start.offset_angle_rad,
+            start.hysteresis_rad,
+        )
+        _restore(prob, first.states)
+        fit = fit_edges(prob, again, fit_hysteresis=False, fixed=held, coarse=coarse)
+        if fit.rms_estimation_counts < best.rms_estimation_counts and (
+            not clean_only or fit.rms_estimation_counts <= RESTART_COUNTS
+        ):
+            best, restarted = fit, True
+        if best.rms_held_out_counts <= RESTART_COUNTS:
+            break
+    _restore(prob, best.states)
+    return best, restarted
 
 
 def _restore(prob: EdgeProblem, states: dict[int, tuple[float, float]]) -> None:
@@ -188,6 +211,12 @@ def _with_effect(model: EdgeModel, name: str, params: dict[str, float], delta: f
 #: (0.0003 and 0.0006 counts), where the calibration had added effects and taken them out
 #: again for 100 to 160 s
 RESTART_COUNTS = 0.01
+#: the last restart's viscous friction, as a share of the start's: on step-and-hold runs
+#: the IDIM on the reconstruction gives the viscous friction 15-180 times the truth and
+#: no Coulomb friction (the eleventh and twelfth encoder families, seen). On the twelfth's
+#: `clean-5`, both fits above ended 1.7-1.9 counts off; from a tenth of the IDIM's viscous
+#: friction the fit reaches the truth (0.001 counts, every plant figure within 0.5 %)
+RESTART_VISCOUS_SHARE = 0.1
 
 
 #: the screen: candidates fitted per round, the most that are, and the least predicted
