@@ -780,6 +780,21 @@ def test_the_screen_scans_a_clips_level_where_the_default_level_is_far_off(
     assert got.drop > alone.drop + 0.2, (got.drop, alone.drop)
 
 
+def _step_hold_start(case: BenchCase, inertia_share: float, viscous_share: float) -> EdgeModel:
+    """The start the IDIM on a step-and-hold run's reconstruction gives: the inertia and
+    viscous friction as the given shares of the truth, no Coulomb friction, a = Delta / 2."""
+    return EdgeModel(
+        {
+            "inertia_kg_m2": inertia_share * case.inertia_kg_m2,
+            "viscous_Nm_s_per_rad": viscous_share * case.viscous_Nm_s_per_rad,
+            "coulomb_Nm": 0.0,
+            "torque_per_volt_Nm_per_V": case.torque_per_volt_Nm_per_V,
+        },
+        {},
+        0.5 * DELTA,
+    )
+
+
 def test_a_nominal_fit_that_ends_counts_off_is_fitted_again_from_the_friction_it_found(
     tmp_path: Path,
 ) -> None:
@@ -793,16 +808,7 @@ def test_a_nominal_fit_that_ends_counts_off_is_fitted_again_from_the_friction_it
 
     case = {c.name: c for c in load_family("encoder_heldout11")}["clean-2"]
     prob, _ = _problem(_blind_run(case, tmp_path, "sh"))
-    start = EdgeModel(
-        {
-            "inertia_kg_m2": 0.6079293361176544 * case.inertia_kg_m2,
-            "viscous_Nm_s_per_rad": 29.768424709578756 * case.viscous_Nm_s_per_rad,
-            "coulomb_Nm": 0.0,
-            "torque_per_volt_Nm_per_V": case.torque_per_volt_Nm_per_V,
-        },
-        {},
-        0.5 * DELTA,
-    )
+    start = _step_hold_start(case, 0.6079293361176544, 29.768424709578756)
     fit, restarted = _nominal_fit(prob, start, set())
     assert restarted  # the first fit ended above RESTART_COUNTS (0.43 counts when written)
     _assert_the_plant(fit, case, offset_counts=0.02, rms_counts=0.005)
@@ -820,16 +826,7 @@ def test_a_nominal_fit_off_from_both_starts_is_fitted_from_a_tenth_of_the_viscou
 
     case = {c.name: c for c in load_family("encoder_heldout12")}["clean-5"]
     prob, _ = _problem(_blind_run(case, tmp_path, "sh"))
-    start = EdgeModel(
-        {
-            "inertia_kg_m2": 0.4339077323323348 * case.inertia_kg_m2,
-            "viscous_Nm_s_per_rad": 28.29613737676994 * case.viscous_Nm_s_per_rad,
-            "coulomb_Nm": 0.0,
-            "torque_per_volt_Nm_per_V": case.torque_per_volt_Nm_per_V,
-        },
-        {},
-        0.5 * DELTA,
-    )
+    start = _step_hold_start(case, 0.4339077323323348, 28.29613737676994)
     first = fit_edges(prob, start)
     assert first.rms_held_out_counts > 0.5
     fit, restarted = _nominal_fit(prob, start, set())
