@@ -832,3 +832,43 @@ def test_a_nominal_fit_off_from_both_starts_is_fitted_from_a_tenth_of_the_viscou
     fit, restarted = _nominal_fit(prob, start, set())
     assert restarted
     _assert_the_plant(fit, case, offset_counts=0.02, rms_counts=0.005)
+
+
+def test_an_effect_fitted_afresh_starts_from_the_reconstructions_window_states(tmp_path: Path) -> None:
+    """A step-and-hold run with a torsional stiffness (the thirteenth encoder family's
+    `torsional_stiffness-0`, seen), from the start the IDIM on its reconstruction gave
+    there: a nominal plant that made up for the stiffness (inertia 5 % of the truth,
+    viscous friction 48 times, Coulomb friction 2.5 %), with the stiffness it proposed.
+    The nominal fit ends counts off. The stiffness fitted afresh (`_fresh_fits`: the
+    windows' initial states the reconstruction gives) reaches the truth, the stiffness
+    within 1 % and the plant within `_assert_the_plant`'s tolerances; the same fit from
+    the window states the nominal fit ended with ends over 0.2 counts off (0.40 from
+    the calibration's three-start nominal fit when written)."""
+    from rosdrill.identify import encoder_calibration as ec
+
+    case = {c.name: c for c in load_family("encoder_heldout13")}["torsional_stiffness-0"]
+    prob, ds = _problem(_blind_run(case, tmp_path, "k"))
+    start = EdgeModel(
+        {
+            "inertia_kg_m2": 0.051659973481359554 * case.inertia_kg_m2,
+            "viscous_Nm_s_per_rad": 47.74960409824637 * case.viscous_Nm_s_per_rad,
+            "coulomb_Nm": 0.024721647464059214 * case.coulomb_Nm,
+            "torque_per_volt_Nm_per_V": case.torque_per_volt_Nm_per_V,
+        },
+        {},
+        0.5 * DELTA,
+    )
+    proposal = {"torsional_stiffness": {"stiffness": 0.04969764256283829, "neutral": 0.0009148579597246448}}
+    nominal = fit_edges(prob, start)
+    assert nominal.rms_held_out_counts > 0.5
+    fit = ec._fresh_fits(prob, start, ds, proposal, ["torsional_stiffness"], DELTA, set())[
+        "torsional_stiffness"
+    ]  # type: ignore[arg-type]
+    k_true = case.hidden["torsional_stiffness"]["stiffness"]
+    assert fit.model.effects["torsional_stiffness"]["stiffness"] == pytest.approx(k_true, rel=0.01)
+    _assert_the_plant(fit, case, offset_counts=0.02, rms_counts=0.005)
+    ec._restore(prob, nominal.states)
+    warm = fit_edges(
+        prob, ec._with_effect(start, "torsional_stiffness", proposal["torsional_stiffness"], DELTA)
+    )
+    assert warm.rms_held_out_counts > 0.2

@@ -593,22 +593,27 @@ def _fresh_fits(
     names: list[str],
     delta: float,
     held: set[str],
-    states: dict[int, tuple[float, float]],
 ) -> dict[str, EdgeFit]:
     """Each candidate fitted as the nominal model was (the coarse grid over inertia and
     friction, then staged, `MAX_NFEV`), from the start plant (the IDIM's, not fitted) with
     the candidate's block at its default size for that plant (`_screen_defaults` of the
-    start: a stiffness at 5 % of the start inertia's, not of a degenerate fitted one's),
+    start: a stiffness sized by the start's friction, not by a degenerate fitted one's),
     over the whole run (the screen's span is a linearisation at the fit that is off).
 
     On the eighth encoder family (seen), a stiffness run's nominal fit ended at 1600 times
     the inertia; the stiffness fitted so from the start plant reached the truth within
-    0.3 %; from the nominal fit it did not, nor within the screen's span."""
+    0.3 %; from the nominal fit it did not, nor within the screen's span.
+
+    From the windows' initial states the reconstruction gives, as the nominal fit's first
+    start, not from those the nominal fit ended with: these were fitted to the plant that
+    made up for the effect. On the thirteenth encoder family's step-and-hold stiffness
+    run (seen), the stiffness so fitted from the nominal fit's states ended 0.40 counts
+    off on the held-out windows (0.95 before), from the reconstruction's 0.0004."""
     defaults = _screen_defaults(ds, start, proposals)
     out: dict[str, EdgeFit] = {}
     for name in names:
         block = {k: v for k, v in defaults.get(name, proposals.get(name, {})).items() if k not in SPAN_KEYS}
-        _restore(prob, states)
+        _restore(prob, {})
         out[name] = fit_edges(
             prob,
             _with_effect(start, name, block, delta),
@@ -939,18 +944,27 @@ def calibrate_encoder_only(result: CalibrationResult, fixed: dict[str, float] | 
             # none passed the screen's floor): the nominal fit may have ended far off (an
             # effect that moves the run by counts drives a plant without it to a
             # degenerate inertia), out of which a few evaluations do not climb. The
-            # round's candidates (else the screen's first) fitted afresh (`_fresh_fits`)
-            fresh_names = [*(chosen_names or others[:SCREEN_KEEP])[:SCREEN_MAX_FITS], *lines_fitted]
-            for name, fit in _fresh_fits(
-                prob, start, ds, seeds, fresh_names, delta, held, round_states
-            ).items():
-                tried[name].append(fit.rms_held_out_counts)
-                if name not in trials or fit.rms_estimation_counts < trials[name].rms_estimation_counts:
-                    trials[name] = fit
-                    fresh.add(name)
-            best = _round_best(prob, trials, pool, held, tried)
-            after = trials[best].rms_held_out_counts
-            accepted = _enters(before, after)
+            # round's candidates (else the screen's first) fitted afresh (`_fresh_fits`):
+            # the IDIM's proposals first, whatever the screen at the nominal fit says of
+            # them (on the thirteenth encoder family's chirp `torque_bias-0`, seen, the
+            # nominal fit ended 2.97 counts off, the bias the IDIM proposed was not among
+            # the screen's first, and fitted afresh it took the rms to 0.0017), then,
+            # where none of them passes the add rule, the screen's
+            screened = [*(chosen_names or others[:SCREEN_KEEP])[:SCREEN_MAX_FITS], *lines_fitted]
+            first = [n for n in proposals if n in pool]
+            for group in (first, [n for n in screened if n not in first]):
+                if not group:
+                    continue
+                for name, fit in _fresh_fits(prob, start, ds, seeds, group, delta, held).items():
+                    tried[name].append(fit.rms_held_out_counts)
+                    if name not in trials or fit.rms_estimation_counts < trials[name].rms_estimation_counts:
+                        trials[name] = fit
+                        fresh.add(name)
+                best = _round_best(prob, trials, pool, held, tried)
+                after = trials[best].rms_held_out_counts
+                accepted = _enters(before, after)
+                if accepted:
+                    break
         drop = before - after
         steps.append(
             {
@@ -1006,8 +1020,12 @@ def calibrate_encoder_only(result: CalibrationResult, fixed: dict[str, float] | 
     look_alike = [m for m in look_alike if m.split(" and ", 1)[0] not in removed]
     # both from the same window states (each term's passes move them): the nominal
     # model's terms as the final model's where nothing was added (on the tenth encoder
-    # family's clean-7, 0.0026 and 0.0032 counts from the states each found)
-    states = dict(prob.states)
+    # family's clean-7, 0.0026 and 0.0032 counts from the states each found). Those of
+    # the final fit, not whatever the backward pass's last trial left: on the thirteenth
+    # encoder family's step-and-hold stiffness run (seen), the final model's terms from
+    # the trial without the stiffness gave 0.33 counts, from its own fit's 0.0004
+    states = dict(current.states)
+    _restore(prob, states)
     enc_before = _encoder_terms(prob, nominal.model)
     _restore(prob, states)
     enc_after = _encoder_terms(prob, current_model)
