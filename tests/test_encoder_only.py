@@ -79,6 +79,7 @@ def run_with_truth() -> tuple[BenchCase, object]:
         ("encoder_heldout13", 20270101),
         ("encoder_heldout14", 20270102),
         ("encoder_heldout15", 20270103),
+        ("encoder_heldout16", 20270104),
     ],
 )
 def test_the_encoder_heldout_families_are_the_frozen_draws(name: str, seed: int) -> None:
