@@ -700,7 +700,7 @@ def test_a_candidate_fitted_afresh_from_the_start_plant_finds_a_stiffness_the_no
         set(),
     )
     assert from_nominal.rms_held_out_counts > 0.5
-    fresh = _fresh_fits(prob, start, ds, proposals, ["torsional_stiffness"], DELTA, set(), nominal.states)
+    fresh = _fresh_fits(prob, start, ds, proposals, ["torsional_stiffness"], DELTA, set())
     fit = fresh["torsional_stiffness"]
     assert fit.rms_held_out_counts < 0.01
     assert fit.model.overrides["inertia_kg_m2"] == pytest.approx(case.inertia_kg_m2, rel=0.01)
@@ -746,9 +746,7 @@ def test_a_line_the_idim_located_but_did_not_add_is_fitted_at_the_edges_where_th
     defaults = _screen_defaults(ds, nominal.model, lines)
     predicted = screen(prob, nominal.model, {"periodic_disturbance": defaults["periodic_disturbance"]}, DELTA)
     assert predicted["periodic_disturbance"].drop < SCREEN_FLOOR
-    fit = _fresh_fits(prob, start, ds, lines, ["periodic_disturbance"], DELTA, set(), nominal.states)[
-        "periodic_disturbance"
-    ]
+    fit = _fresh_fits(prob, start, ds, lines, ["periodic_disturbance"], DELTA, set())["periodic_disturbance"]
     assert fit.rms_held_out_counts < 0.1
     assert fit.model.effects["periodic_disturbance"]["disturbance"] == pytest.approx(
         truth["disturbance"], rel=0.01
