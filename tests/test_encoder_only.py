@@ -165,6 +165,22 @@ def _truth_model(case: BenchCase, a: float | None = None) -> EdgeModel:
     )
 
 
+def _shares_start(
+    case: BenchCase, inertia_share: float, viscous_share: float, coulomb_share: float
+) -> EdgeModel:
+    """A start with the inertia and friction as the given shares of the truth, a = Delta / 2."""
+    return EdgeModel(
+        {
+            "inertia_kg_m2": inertia_share * case.inertia_kg_m2,
+            "viscous_Nm_s_per_rad": viscous_share * case.viscous_Nm_s_per_rad,
+            "coulomb_Nm": coulomb_share * case.coulomb_Nm,
+            "torque_per_volt_Nm_per_V": case.torque_per_volt_Nm_per_V,
+        },
+        {},
+        0.5 * DELTA,
+    )
+
+
 def _assert_the_plant(fit: EdgeFit, case: BenchCase, offset_counts: float, rms_counts: float) -> None:
     """The fitted plant is the truth: inertia within 1 %, Coulomb friction within 5 %,
     viscous friction within 20 %, the offset angle and the held-out rms as given."""
@@ -205,16 +221,7 @@ def test_the_edge_fit_recovers_the_plant_and_the_offset_angle(run_with_truth, sa
     """From a start 40 % off in inertia, 50 % in damping and friction, and a at Delta / 2."""
     case, _ = run_with_truth
     prob, ds = _problem(saved)
-    start = EdgeModel(
-        {
-            "inertia_kg_m2": 1.4 * case.inertia_kg_m2,
-            "viscous_Nm_s_per_rad": 0.5 * case.viscous_Nm_s_per_rad,
-            "coulomb_Nm": 0.5 * case.coulomb_Nm,
-            "torque_per_volt_Nm_per_V": case.torque_per_volt_Nm_per_V,
-        },
-        {},
-        0.5 * DELTA,
-    )
+    start = _shares_start(case, 1.4, 0.5, 0.5)
     _assert_the_plant(fit_edges(prob, start), case, offset_counts=0.01, rms_counts=0.02)
 
 
@@ -783,16 +790,7 @@ def test_the_screen_scans_a_clips_level_where_the_default_level_is_far_off(
 def _step_hold_start(case: BenchCase, inertia_share: float, viscous_share: float) -> EdgeModel:
     """The start the IDIM on a step-and-hold run's reconstruction gives: the inertia and
     viscous friction as the given shares of the truth, no Coulomb friction, a = Delta / 2."""
-    return EdgeModel(
-        {
-            "inertia_kg_m2": inertia_share * case.inertia_kg_m2,
-            "viscous_Nm_s_per_rad": viscous_share * case.viscous_Nm_s_per_rad,
-            "coulomb_Nm": 0.0,
-            "torque_per_volt_Nm_per_V": case.torque_per_volt_Nm_per_V,
-        },
-        {},
-        0.5 * DELTA,
-    )
+    return _shares_start(case, inertia_share, viscous_share, 0.0)
 
 
 def test_a_nominal_fit_that_ends_counts_off_is_fitted_again_from_the_friction_it_found(
@@ -848,16 +846,7 @@ def test_an_effect_fitted_afresh_starts_from_the_reconstructions_window_states(t
 
     case = {c.name: c for c in load_family("encoder_heldout13")}["torsional_stiffness-0"]
     prob, ds = _problem(_blind_run(case, tmp_path, "k"))
-    start = EdgeModel(
-        {
-            "inertia_kg_m2": 0.051659973481359554 * case.inertia_kg_m2,
-            "viscous_Nm_s_per_rad": 47.74960409824637 * case.viscous_Nm_s_per_rad,
-            "coulomb_Nm": 0.024721647464059214 * case.coulomb_Nm,
-            "torque_per_volt_Nm_per_V": case.torque_per_volt_Nm_per_V,
-        },
-        {},
-        0.5 * DELTA,
-    )
+    start = _shares_start(case, 0.051659973481359554, 47.74960409824637, 0.024721647464059214)
     proposal = {"torsional_stiffness": {"stiffness": 0.04969764256283829, "neutral": 0.0009148579597246448}}
     nominal = fit_edges(prob, start)
     assert nominal.rms_held_out_counts > 0.5
