@@ -80,6 +80,7 @@ def run_with_truth() -> tuple[BenchCase, object]:
         ("encoder_heldout14", 20270102),
         ("encoder_heldout15", 20270103),
         ("encoder_heldout16", 20270104),
+        ("encoder_heldout17", 20270105),
     ],
 )
 def test_the_encoder_heldout_families_are_the_frozen_draws(name: str, seed: int) -> None:
@@ -255,9 +256,12 @@ def test_the_screen_places_no_effect_in_one_window_alone(
     Every windowed span covers at least `SPAN_MIN_IN` (2) screened windows, and a
     candidate that also acts in the neighbouring window is charged for it there: the
     bias screens well below its one-window drop (0.23 against 0.48 when written), and a
-    Stribeck excess falls back to its whole-run drop."""
+    Stribeck excess at its default velocity scale (the scan of others left out: at ten
+    times that scale it acts as the bias does over two windows) falls back to its
+    whole-run drop."""
     from rosdrill.identify import encoder_calibration as ec
 
+    monkeypatch.setattr(ec, "STRIBECK_SPEED_FACTORS", ())
     case = _case(1.0)
     clean, _ = _problem(_blind_run(case, tmp_path, "c"))
     a, b = clean.estimation[len(clean.estimation) // 2]
@@ -861,3 +865,75 @@ def test_an_effect_fitted_afresh_starts_from_the_reconstructions_window_states(t
         prob, ec._with_effect(start, "torsional_stiffness", proposal["torsional_stiffness"], DELTA)
     )
     assert warm.rms_held_out_counts > 0.2
+
+
+def test_the_screen_scans_a_stribeck_velocity_where_the_default_scale_is_off(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """A ramped 500 Hz sine with a Stribeck excess (the fifteenth encoder family's
+    `stribeck_friction-0`, seen), fitted without it from the plant its nominal fit ended
+    at there: the Coulomb friction 1.65 times the truth and the viscous friction 2.5 % of
+    it, which span most of the excess. At its default velocity scale (a tenth of the
+    run's rms speed) the Stribeck screens below the floor (0.012 when written); the
+    velocity scan (`STRIBECK_SPEED_FACTORS`) screens it above (0.35 at three times the
+    default), and a candidate fit from the scanned block passes the add rule (0.126 to
+    0.079 counts when written, before the round's polish)."""
+    from rosdrill.identify import encoder_calibration as ec
+
+    case = {c.name: c for c in load_family("encoder_heldout15")}["stribeck_friction-0"]
+    prob, ds = _problem(_blind_run(case, tmp_path, "s"))
+    nominal = fit_edges(
+        prob, _shares_start(case, 1.012528009090393, 0.025460714024219303, 1.6506474450700952)
+    )
+    assert nominal.rms_held_out_counts > 0.1
+    default = {"stribeck_friction": ec._screen_defaults(ds, nominal.model, {})["stribeck_friction"]}  # type: ignore[arg-type]
+    got = ec.screen(prob, nominal.model, default, DELTA)["stribeck_friction"]
+    assert got.block is not None and got.drop > ec.SCREEN_FLOOR + 0.1, got
+    v0 = default["stribeck_friction"]["stribeck_velocity"]
+    assert any(got.block["stribeck_velocity"] == pytest.approx(f * v0) for f in ec.STRIBECK_SPEED_FACTORS)
+    with monkeypatch.context() as m:
+        m.setattr(ec, "STRIBECK_SPEED_FACTORS", ())
+        alone = ec.screen(prob, nominal.model, default, DELTA)["stribeck_friction"]
+    assert alone.block is None and alone.drop < ec.SCREEN_FLOOR, alone
+    # the screen is what changed: fitted from the scanned block, the candidate passes the
+    # add rule (as it does from the default block, which the screen alone left unfitted)
+    ec._restore(prob, nominal.states)
+    fit = ec._candidate_fit(
+        prob, ec._with_effect(nominal.model, "stribeck_friction", got.block, DELTA), set()
+    )
+    assert ec._enters(nominal.rms_held_out_counts, fit.rms_held_out_counts), fit.rms_held_out_counts
+
+
+def test_the_screen_at_the_start_places_an_asymmetric_friction_the_nominal_fit_made_up_for(
+    tmp_path: Path,
+) -> None:
+    """A multisine run with an asymmetric friction between 0.78 and 1.41 s (the fifteenth
+    encoder family's `asymmetric_friction-1`, seen; its viscous excess 15 times the
+    viscous friction). From the start the IDIM gave there (viscous friction 6.6 times the
+    truth) the nominal fit ends counts off (4.76 when written, the inertia 47 % high).
+    The screen at the start (`_start_screen_picks`) ranks the asymmetry first, over a
+    span within 0.1 s of the truth's ends; fitted afresh over that span from its default
+    block it reaches the truth (both excesses within 5 %, the held-out rms under 0.05
+    counts). The edge fit moves no effect parameter that starts at 0: from a viscous
+    excess of 0 (the default before) the fit keeps it at 0 and ends over 0.5 counts off."""
+    from rosdrill.identify import encoder_calibration as ec
+
+    case = {c.name: c for c in load_family("encoder_heldout15")}["asymmetric_friction-1"]
+    prob, ds = _problem(_blind_run(case, tmp_path, "asym"))
+    start = _shares_start(case, 1.014043542605583, 6.64237861993746, 1.0467629424599953)
+    picks, _, spans = ec._start_screen_picks(prob, start, ds, {}, list(ec._NEUTRAL), DELTA, [])  # type: ignore[arg-type]
+    assert picks[0] == "asymmetric_friction", picks
+    span = spans["asymmetric_friction"]
+    assert np.allclose(span, case.windows_s["asymmetric_friction"], atol=0.1), span
+    fits = ec._fresh_fits(prob, start, ds, {}, ["asymmetric_friction"], DELTA, set(), spans=spans)  # type: ignore[arg-type]
+    got = fits["asymmetric_friction"].model.effects["asymmetric_friction"]
+    truth = case.hidden["asymmetric_friction"]
+    assert got["viscous_extra_pos"] == pytest.approx(truth["viscous_extra_pos"], rel=0.05)
+    assert got["coulomb_extra_pos"] == pytest.approx(truth["coulomb_extra_pos"], rel=0.05)
+    assert fits["asymmetric_friction"].rms_held_out_counts < 0.05
+    block = {**ec._screen_defaults(ds, start, {})["asymmetric_friction"], "viscous_extra_pos": 0.0}  # type: ignore[arg-type]
+    block.update(zip(ec.SPAN_KEYS, span, strict=True))
+    ec._restore(prob, {})
+    zero = fit_edges(prob, ec._with_effect(start, "asymmetric_friction", block, DELTA))
+    assert zero.model.effects["asymmetric_friction"]["viscous_extra_pos"] == 0.0
+    assert zero.rms_held_out_counts > 0.5

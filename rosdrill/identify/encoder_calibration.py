@@ -243,6 +243,7 @@ def _screen_defaults(
     the screen's linear range."""
     o = model.overrides
     fc = o["coulomb_Nm"] if o["coulomb_Nm"] > 0 else 1e3 * o["inertia_kg_m2"]
+    fv = o["viscous_Nm_s_per_rad"] if o["viscous_Nm_s_per_rad"] > 0 else 1e3 * o["inertia_kg_m2"]
     speed = float(np.sqrt(np.mean(np.gradient(ds.position, ds.dt) ** 2))) or 1.0
     angle = float(np.sqrt(np.mean(ds.position**2)))
     stiffness = 0.3 * fc / angle if angle > 0 else o["inertia_kg_m2"] * (2 * math.pi * 100.0) ** 2
@@ -253,7 +254,8 @@ def _screen_defaults(
         "asymmetric_friction": {
             "coulomb_extra_pos": 0.1 * fc,
             "coulomb_extra_neg": 0.0,
-            "viscous_extra_pos": 0.0,
+            # not 0: the edge fit moves no effect parameter that starts at 0
+            "viscous_extra_pos": 0.1 * fv,
         },
         "input_delay": {"delay": 0.5 * ds.dt},
         "motor_inductance": {"electrical_time_constant": 0.5 * ds.dt},
@@ -306,7 +308,7 @@ class Screened:
     #: the least-squares step along the change from the neutral block to the screened
     #: one (1: the screened block itself), over the span where there is one
     step: float = 1.0
-    #: the block screened, where the screen chose it among several (`CLIP_LEVELS`);
+    #: the block screened, where the screen chose it among several (`SCANNED`);
     #: None: the candidate's default
     block: dict[str, float] | None = None
 
@@ -319,6 +321,19 @@ class Screened:
 #: two, and a spurious cogging (51 %) or nothing was added; with the scan, the clip was
 #: added (75 % off the held-out rms; 99.9 %, fitted afresh)
 CLIP_LEVELS = (0.35, 0.45, 0.55, 0.65, 0.75, 0.85, 0.95)
+#: a Stribeck excess is screened at these multiples of its default velocity scale (a
+#: tenth of the run's rms speed: 0.03, 0.3 and 1 of it) besides the default, for the
+#: same reason: its effect is not linear in its velocity scale, and where the scale is
+#: off, the excess is mostly what the fitted Coulomb and viscous friction already span.
+#: On the fifteenth encoder family's two ramped-sine Stribeck runs (seen), the default
+#: screened at 1 % and 0.3 %, below the floor, and nothing was added; at 3 times the
+#: default scale it screened at 35 % and 28 %, and fitted afresh the first took the
+#: held-out rms from 0.13 to 0.003 counts
+STRIBECK_SPEED_FACTORS = (0.3, 3.0, 10.0)
+#: the effects screened at several blocks (`CLIP_LEVELS`, `STRIBECK_SPEED_FACTORS`), each
+#: with the parameter its scan moves: each is fitted in every round where its best screen
+#: passes the floor, and fitted afresh from that parameter's best screen too
+SCANNED = {"command_saturation": "saturation", "stribeck_friction": "stribeck_velocity"}
 
 
 #: effects physical on one side of their neutral block only: a delay, a lag, a Stribeck
@@ -422,11 +437,15 @@ def screen(
             models.append(variant())  # already in the model: nothing to add
         else:
             models.append(variant(**{f"{n}.block": candidates[n]}))
+            scan: list[dict[str, float]] = []
             if n == "command_saturation" and peak_V > 0:
-                for share in CLIP_LEVELS:
-                    level = {**candidates[n], "saturation": share * peak_V}
-                    columns[n].append((len(models), level))
-                    models.append(variant(**{f"{n}.block": level}))
+                scan = [{**candidates[n], "saturation": share * peak_V} for share in CLIP_LEVELS]
+            if n == "stribeck_friction" and candidates[n].get("stribeck_velocity", 0.0) > 0:
+                v0 = candidates[n]["stribeck_velocity"]
+                scan = [{**candidates[n], "stribeck_velocity": f * v0} for f in STRIBECK_SPEED_FACTORS]
+            for level in scan:
+                columns[n].append((len(models), level))
+                models.append(variant(**{f"{n}.block": level}))
     windows = [prob.anchor, *prob.estimation]
     r = residuals(prob, models, windows)
     # each window's rows of r (windows without targets have none)
@@ -593,6 +612,8 @@ def _fresh_fits(
     names: list[str],
     delta: float,
     held: set[str],
+    scanned: dict[str, dict[str, float]] | None = None,
+    spans: dict[str, tuple[float, float]] | None = None,
 ) -> dict[str, EdgeFit]:
     """Each candidate fitted as the nominal model was (the coarse grid over inertia and
     friction, then staged, `MAX_NFEV`), from the start plant (the IDIM's, not fitted) with
@@ -608,20 +629,77 @@ def _fresh_fits(
     start, not from those the nominal fit ended with: these were fitted to the plant that
     made up for the effect. On the thirteenth encoder family's step-and-hold stiffness
     run (seen), the stiffness so fitted from the nominal fit's states ended 0.40 counts
-    off on the held-out windows (0.95 before), from the reconstruction's 0.0004."""
+    off on the held-out windows (0.95 before), from the reconstruction's 0.0004.
+
+    ``scanned``: the block a scanned effect (`SCANNED`) screened best at; its scanned
+    parameter is a second start, and the one of the two starts that fits the estimation
+    windows better is fitted. ``spans``: a window the fit holds a candidate to (else the
+    whole run)."""
     defaults = _screen_defaults(ds, start, proposals)
     out: dict[str, EdgeFit] = {}
     for name in names:
         block = {k: v for k, v in defaults.get(name, proposals.get(name, {})).items() if k not in SPAN_KEYS}
+        span = (spans or {}).get(name)
+        if span is not None:
+            block.update(zip(SPAN_KEYS, span, strict=True))
+        first = _with_effect(start, name, block, delta)
         _restore(prob, {})
+        other = (scanned or {}).get(name)
+        if name in SCANNED and other is not None and other.get(SCANNED[name]) != block.get(SCANNED[name]):
+            second = _with_effect(start, name, {**block, SCANNED[name]: other[SCANNED[name]]}, delta)
+            r = residuals(prob, [first, second], prob.estimation)
+            cost = np.sum(r * r, axis=0)
+            first = second if cost[1] < cost[0] else first
         out[name] = fit_edges(
             prob,
-            _with_effect(start, name, block, delta),
+            first,
             fit_hysteresis=name == "encoder_hysteresis",
             fixed=held,
             coarse=not held & {"inertia_kg_m2"},
         )
     return out
+
+
+#: the candidates the screen at the start picks for a fit afresh, where none fitted
+#: afresh from the screen at the nominal fit passes the add rule. The screen is a
+#: linearisation: at a nominal fit that made up for an effect (the plant far off), the
+#: effect's residual is mostly what the fitted plant already spans, and its span is
+#: where the misfit the plant left shows, not the effect's window. At the start (the
+#: IDIM's plant from the reconstruction, not fitted) the plant is nearer the truth. On
+#: the fifteenth encoder family (seen), the screen at the start put the true effect
+#: first on a windowed asymmetric friction and a windowed step-and-hold clip, with spans
+#: within 0.16 s of the truth's ends, and first to 0.001 on a step-and-hold asymmetric
+#: friction, where the screen at the nominal fit ranked them 1st (a span 0.4 s short),
+#: 2nd and 6th
+START_SCREEN = 2
+#: and only where the nominal fit's held-out rms is above this (counts): a fit that made
+#: up for an effect. The clean runs' nominal fits of the eleventh to fifteenth encoder
+#: families (seen) end at 0.048 counts at most; the four runs above end 0.23-4.8 counts off
+START_SCREEN_COUNTS = 0.1
+
+
+def _start_screen_picks(
+    prob: EdgeProblem,
+    start: EdgeModel,
+    ds: Dataset,
+    seeds: dict[str, dict[str, float]],
+    pool: list[str],
+    delta: float,
+    fitted: list[str],
+) -> tuple[list[str], dict[str, dict[str, float]], dict[str, tuple[float, float]]]:
+    """The screen at the start plant from the reconstruction's window states: its first
+    `START_SCREEN` candidates (whatever their predicted drop, as this is the last of the
+    fits afresh), each with the block it screened best at and its span where it has one;
+    a candidate fitted afresh over the whole run before is fitted again only over a span."""
+    defaults = _screen_defaults(ds, start, seeds)
+    _restore(prob, {})
+    names = [n for n in pool if n in defaults or n in seeds or n == "encoder_hysteresis"]
+    pred = screen(prob, start, {n: defaults.get(n, seeds.get(n, {})) for n in names}, delta)
+    ranked = sorted(pred, key=lambda n: -pred[n].drop)[:START_SCREEN]
+    picks = [n for n in ranked if n not in fitted or pred[n].span_s is not None]
+    blocks = {n: pred[n].block for n in picks if pred[n].block is not None}
+    spans = {n: pred[n].span_s for n in picks if pred[n].span_s is not None and n != "encoder_hysteresis"}
+    return picks, blocks, spans  # type: ignore[return-value]
 
 
 def _candidate_fit(prob: EdgeProblem, start: EdgeModel, held: set[str]) -> EdgeFit:
@@ -877,12 +955,12 @@ def calibrate_encoder_only(result: CalibrationResult, fixed: dict[str, float] | 
         # the lines are fitted beside the round's others, which are chosen as without them
         others = [n for n in ranked if n not in lines]
         chosen_names = [n for n in others[:SCREEN_KEEP] if pred.get(n, 0.0) >= SCREEN_FLOOR]
-        # the IDIM's proposals, and a clip (screened at its best level of a scan, which the
-        # others' first-order drops do not compare with: `CLIP_LEVELS`), wherever they
-        # pass the floor
+        # the IDIM's proposals, and a clip and a Stribeck excess (screened at the best
+        # block of a scan, which the others' first-order drops do not compare with:
+        # `SCANNED`), wherever they pass the floor
         chosen_names += [
             n
-            for n in [*proposals, "command_saturation"]
+            for n in [*proposals, *SCANNED]
             if n in pool and n not in chosen_names and pred.get(n, 0.0) >= SCREEN_FLOOR
         ]
         # a line is fitted where it is among the screen's first and passes its floor, or,
@@ -949,13 +1027,27 @@ def calibrate_encoder_only(result: CalibrationResult, fixed: dict[str, float] | 
             # them (on the thirteenth encoder family's chirp `torque_bias-0`, seen, the
             # nominal fit ended 2.97 counts off, the bias the IDIM proposed was not among
             # the screen's first, and fitted afresh it took the rms to 0.0017), then,
-            # where none of them passes the add rule, the screen's
+            # where none of them passes the add rule, the screen's, then the first of the
+            # screen at the start, over its spans (`_start_screen_picks`)
             screened = [*(chosen_names or others[:SCREEN_KEEP])[:SCREEN_MAX_FITS], *lines_fitted]
             first = [n for n in proposals if n in pool]
-            for group in (first, [n for n in screened if n not in first]):
+            scans = {n: v.block for n, v in predicted.items() if v.block is not None}
+            rest = [n for n in screened if n not in first]
+            for k in range(3):
+                blocks: dict[str, dict[str, float]] = scans
+                spans: dict[str, tuple[float, float]] = {}
+                if k < 2:
+                    group = [first, rest][k]
+                elif before > START_SCREEN_COUNTS:  # none passes: the screen at the start
+                    group, blocks, spans = _start_screen_picks(
+                        prob, start, ds, seeds, pool, delta, screened + first
+                    )
+                else:
+                    break
                 if not group:
                     continue
-                for name, fit in _fresh_fits(prob, start, ds, seeds, group, delta, held).items():
+                fits = _fresh_fits(prob, start, ds, seeds, group, delta, held, blocks, spans)
+                for name, fit in fits.items():
                     tried[name].append(fit.rms_held_out_counts)
                     if name not in trials or fit.rms_estimation_counts < trials[name].rms_estimation_counts:
                         trials[name] = fit
