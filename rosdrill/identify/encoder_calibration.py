@@ -327,8 +327,8 @@ CLIP_LEVELS = (0.35, 0.45, 0.55, 0.65, 0.75, 0.85, 0.95)
 #: off, the excess is mostly what the fitted Coulomb and viscous friction already span.
 #: On the fifteenth encoder family's two ramped-sine Stribeck runs (seen), the default
 #: screened at 1 % and 0.3 %, below the floor, and nothing was added; at 3 times the
-#: default scale it screened at 35 % and 28 %, and fitted afresh the first took the
-#: held-out rms from 0.13 to 0.003 counts
+#: default scale it screened at 35 % and 28 %, and both were added (the first took the
+#: held-out rms from 0.13 to 0.003 counts)
 STRIBECK_SPEED_FACTORS = (0.3, 3.0, 10.0)
 #: the effects screened at several blocks (`CLIP_LEVELS`, `STRIBECK_SPEED_FACTORS`), each
 #: with the parameter its scan moves: each is fitted in every round where its best screen
@@ -668,9 +668,9 @@ def _fresh_fits(
 #: IDIM's plant from the reconstruction, not fitted) the plant is nearer the truth. On
 #: the fifteenth encoder family (seen), the screen at the start put the true effect
 #: first on a windowed asymmetric friction and a windowed step-and-hold clip, with spans
-#: within 0.16 s of the truth's ends, and first to 0.001 on a step-and-hold asymmetric
-#: friction, where the screen at the nominal fit ranked them 1st (a span 0.4 s short),
-#: 2nd and 6th
+#: within 0.16 s of the truth's ends, and second by 0.001 on a step-and-hold asymmetric
+#: friction, which the screen at the nominal fit ranked 6th (the windowed one 1st, over
+#: a span that ends 0.4 s short)
 START_SCREEN = 2
 #: and only where the nominal fit's held-out rms is above this (counts): a fit that made
 #: up for an effect. The clean runs' nominal fits of the eleventh to fifteenth encoder
