@@ -81,6 +81,7 @@ def run_with_truth() -> tuple[BenchCase, object]:
         ("encoder_heldout15", 20270103),
         ("encoder_heldout16", 20270104),
         ("encoder_heldout17", 20270105),
+        ("encoder_heldout18", 20270106),
     ],
 )
 def test_the_encoder_heldout_families_are_the_frozen_draws(name: str, seed: int) -> None:
@@ -937,3 +938,41 @@ def test_the_screen_at_the_start_places_an_asymmetric_friction_the_nominal_fit_m
     zero = fit_edges(prob, ec._with_effect(start, "asymmetric_friction", block, DELTA))
     assert zero.model.effects["asymmetric_friction"]["viscous_extra_pos"] == 0.0
     assert zero.rms_held_out_counts > 0.5
+
+
+def test_a_line_fitted_afresh_starts_from_a_grid_of_amplitudes_and_phases(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """A chirp run under the PID with a torque line between 0.70 and 1.33 s (the sixteenth
+    encoder family's `periodic_disturbance-1`, seen). The IDIM locates the line within
+    0.2 Hz, at an eighth of its amplitude and a phase 1 rad off. Fitted afresh over the
+    line's window from the IDIM's block alone (no grid: `LINE_SHARES` empty), the fit
+    does not climb out and ends over 0.5 counts off (0.62 when written); from the grid's
+    best as well (`_line_grid`), it ends under 0.3 counts off (0.19), the amplitude
+    within 15 % of the truth (4 %), at the IDIM's frequency."""
+    from rosdrill.identify import encoder_calibration as ec
+    from rosdrill.identify.calibration import Calibrator
+
+    case = {c.name: c for c in load_family("encoder_heldout16")}["periodic_disturbance-1"]
+    truth = case.hidden["periodic_disturbance"]
+    path = _blind_run(case, tmp_path, "line")
+    prob, ds = _problem(path)
+    idim = Calibrator().fit(load_dataset(path)).result_
+    lines = ec._line_blocks(idim)
+    assert lines["periodic_disturbance"]["disturbance"] < 0.2 * truth["disturbance"]
+    start, _ = ec._start_model(idim, ds, DELTA)
+    spans = {"periodic_disturbance": case.windows_s["periodic_disturbance"]}
+
+    def fitted() -> EdgeFit:
+        return ec._fresh_fits(prob, start, ds, lines, ["periodic_disturbance"], DELTA, set(), spans=spans)[
+            "periodic_disturbance"
+        ]
+
+    grid = fitted()
+    monkeypatch.setattr(ec, "LINE_SHARES", ())
+    alone = fitted()
+    assert alone.rms_held_out_counts > 0.5
+    assert grid.rms_held_out_counts < 0.3
+    got = grid.model.effects["periodic_disturbance"]
+    assert got["disturbance"] == pytest.approx(truth["disturbance"], rel=0.15)
+    assert got["disturbance_frequency"] == lines["periodic_disturbance"]["disturbance_frequency"]

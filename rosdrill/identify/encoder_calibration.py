@@ -604,6 +604,40 @@ def _round_best(
     return best
 
 
+#: a line (a cogging, a disturbance) is fitted afresh from its IDIM block and from the
+#: best (by its cost on the estimation windows) of a grid of amplitudes, these shares of
+#: the start's Coulomb friction (no grid where it has none), by `LINE_PHASES` phases,
+#: all at the IDIM's period or frequency; the fit that ends better there is kept. The
+#: IDIM's amplitude and phase come from a reconstruction whose torque is least right
+#: where a line moves the run by counts, and the fit does not climb out of a wrong
+#: phase. On the sixteenth encoder family (seen): a chirp's disturbance in 0.70-1.33 s,
+#: fitted there from the IDIM's block (an eighth of the true amplitude), ended 0.62
+#: counts off (0.86 nominal), from the grid's best 0.19; a step-and-hold cogging fitted
+#: from the IDIM's block ended 2.86 counts off (0.53 nominal), from the grid's best 0.38.
+#: A start's cost says little of where its fit ends: the IDIM's cogging started at 3.5
+#: counts, the grid's best at 6.9
+LINE_SHARES = (0.1, 0.3, 1.0, 3.0)
+LINE_PHASES = 8
+#: each line's amplitude and phase (`LINE_SHARES`, `LINE_PHASES`)
+LINE_GRID = {
+    "cogging_torque": ("cogging", "cogging_phase"),
+    "periodic_disturbance": ("disturbance", "disturbance_phase"),
+}
+
+
+def _line_grid(name: str, block: dict[str, float], start: EdgeModel) -> list[dict[str, float]]:
+    """The grid of a line's starts (`LINE_GRID`), its period or frequency and window kept."""
+    size = start.overrides["coulomb_Nm"]
+    if name not in LINE_GRID or not size > 0:
+        return []
+    amp, phase = LINE_GRID[name]
+    return [
+        {**block, amp: share * size, phase: 2 * math.pi * k / LINE_PHASES - math.pi}
+        for share in LINE_SHARES
+        for k in range(LINE_PHASES)
+    ]
+
+
 def _fresh_fits(
     prob: EdgeProblem,
     start: EdgeModel,
@@ -642,21 +676,35 @@ def _fresh_fits(
         span = (spans or {}).get(name)
         if span is not None:
             block.update(zip(SPAN_KEYS, span, strict=True))
-        first = _with_effect(start, name, block, delta)
+        starts = [_with_effect(start, name, block, delta)]
         _restore(prob, {})
         other = (scanned or {}).get(name)
         if name in SCANNED and other is not None and other.get(SCANNED[name]) != block.get(SCANNED[name]):
-            second = _with_effect(start, name, {**block, SCANNED[name]: other[SCANNED[name]]}, delta)
-            r = residuals(prob, [first, second], prob.estimation)
+            starts.append(_with_effect(start, name, {**block, SCANNED[name]: other[SCANNED[name]]}, delta))
+        grid = [_with_effect(start, name, b, delta) for b in _line_grid(name, block, start)]
+        cost = np.zeros(1)
+        if len(starts) + len(grid) > 1:
+            r = residuals(prob, [*starts, *grid], prob.estimation)
             cost = np.sum(r * r, axis=0)
-            first = second if cost[1] < cost[0] else first
-        out[name] = fit_edges(
-            prob,
-            first,
-            fit_hysteresis=name == "encoder_hysteresis",
-            fixed=held,
-            coarse=not held & {"inertia_kg_m2"},
-        )
+        # the better of the IDIM's (or scanned) starts, the first on a tie; a line's
+        # grid's best is fitted too (`LINE_SHARES`): a start's cost says little of where
+        # its fit ends
+        picks = [starts[int(np.argmin(cost[: len(starts)]))]]
+        if grid:
+            picks.append(grid[int(np.argmin(cost[len(starts) :]))])
+        fits = []
+        for first in picks:
+            _restore(prob, {})
+            fits.append(
+                fit_edges(
+                    prob,
+                    first,
+                    fit_hysteresis=name == "encoder_hysteresis",
+                    fixed=held,
+                    coarse=not held & {"inertia_kg_m2"},
+                )
+            )
+        out[name] = min(fits, key=lambda f: f.rms_estimation_counts)
     return out
 
 
