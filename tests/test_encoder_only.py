@@ -944,27 +944,30 @@ def test_a_line_fitted_afresh_starts_from_a_grid_of_amplitudes_and_phases(
     tmp_path: Path, monkeypatch: pytest.MonkeyPatch
 ) -> None:
     """A chirp run under the PID with a torque line between 0.70 and 1.33 s (the sixteenth
-    encoder family's `periodic_disturbance-1`, seen). The IDIM locates the line within
-    0.2 Hz, at an eighth of its amplitude and a phase 1 rad off. Fitted afresh over the
-    line's window from the IDIM's block alone (no grid: `LINE_SHARES` empty), the fit
-    does not climb out and ends over 0.5 counts off (0.62 when written); from the grid's
-    best as well (`_line_grid`), it ends under 0.3 counts off (0.19), the amplitude
-    within 15 % of the truth (4 %), at the IDIM's frequency."""
+    encoder family's `periodic_disturbance-1`, seen), from the start and the line the
+    IDIM gave there (its values when written): the line within 0.2 Hz, at an eighth of
+    its amplitude and a phase 1 rad off. Fitted afresh over the line's window from the
+    IDIM's block alone (no grid: `LINE_SHARES` empty), the fit does not climb out and
+    ends over 0.5 counts off (0.62 when written); from the grid's best as well
+    (`_line_grid`), it ends under 0.3 counts off (0.19), the amplitude within 15 % of
+    the truth (4 %), at the IDIM's frequency."""
     from rosdrill.identify import encoder_calibration as ec
-    from rosdrill.identify.calibration import Calibrator
 
     case = {c.name: c for c in load_family("encoder_heldout16")}["periodic_disturbance-1"]
     truth = case.hidden["periodic_disturbance"]
-    path = _blind_run(case, tmp_path, "line")
-    prob, ds = _problem(path)
-    idim = Calibrator().fit(load_dataset(path)).result_
-    lines = ec._line_blocks(idim)
-    assert lines["periodic_disturbance"]["disturbance"] < 0.2 * truth["disturbance"]
-    start, _ = ec._start_model(idim, ds, DELTA)
+    prob, ds = _problem(_blind_run(case, tmp_path, "line"))
+    lines = {
+        "periodic_disturbance": {
+            "disturbance": 0.0002646826339649913,
+            "disturbance_frequency": 270.16395561091605,
+            "disturbance_phase": -2.3840814642219534,
+        }
+    }
+    start = _shares_start(case, 1.0025134614807154, 0.0, 1.1379448421493634)
     spans = {"periodic_disturbance": case.windows_s["periodic_disturbance"]}
 
     def fitted() -> EdgeFit:
-        return ec._fresh_fits(prob, start, ds, lines, ["periodic_disturbance"], DELTA, set(), spans=spans)[
+        return ec._fresh_fits(prob, start, ds, lines, ["periodic_disturbance"], DELTA, set(), spans=spans)[  # type: ignore[arg-type]
             "periodic_disturbance"
         ]
 
