@@ -667,8 +667,9 @@ def _fresh_fits(
 
     ``scanned``: the block a scanned effect (`SCANNED`) screened best at; its scanned
     parameter is a second start, and the one of the two starts that fits the estimation
-    windows better is fitted. ``spans``: a window the fit holds a candidate to (else the
-    whole run)."""
+    windows better is fitted. A line (`LINE_GRID`) is fitted from the best of its grid
+    too (`_line_grid`), and the fit that ends better on the estimation windows is kept.
+    ``spans``: a window the fit holds a candidate to (else the whole run)."""
     defaults = _screen_defaults(ds, start, proposals)
     out: dict[str, EdgeFit] = {}
     for name in names:
