@@ -8,7 +8,7 @@ import numpy as np
 from scipy.integrate import quad
 
 from rosdrill.identify.bench import effect_hook
-from rosdrill.sim.blocks import ClipStage, DelayStage, LagStage
+from rosdrill.sim.blocks import ClipStage, DelayStage, LagStage, WindowedStage, WindowedTerm
 from rosdrill.sim.control import make_controller
 from rosdrill.sim.encoder import Encoder
 from rosdrill.sim.loop import run_closed_loop
@@ -53,6 +53,47 @@ def test_clip_stage_clips_symmetrically() -> None:
     stage.reset(2, 1e-5)
     np.testing.assert_array_equal(stage.apply(np.array([5.0, -4.0]), slice(0, 2)), [3.2, -3.2])
     np.testing.assert_array_equal(stage.apply(np.array([1.0, -0.5]), slice(0, 2)), [1.0, -0.5])
+
+
+class _Constant:
+    """A joint term of 1 N m on every drill (what a window lets through is what is seen)."""
+
+    def torque(self, q: object, qd: object, t: object, sl: slice) -> np.ndarray:
+        return np.ones(sl.stop - sl.start)
+
+    def friction_level(self, qd: object, sl: slice) -> np.ndarray:
+        return np.ones(sl.stop - sl.start)
+
+
+def test_a_windowed_term_takes_one_window_for_all_drills_or_each_drills_own() -> None:
+    """One window for all (scalars), or each drill its own (arrays over the batch's
+    drills, as models side by side have), in each chunk of drills a thread steps."""
+    one = WindowedTerm(_Constant(), 0.1, 0.2)
+    assert one.torque(None, None, 0.15, slice(0, 3)).tolist() == [1.0, 1.0, 1.0]
+    assert one.torque(None, None, 0.25, slice(0, 3)) == 0.0
+    each = WindowedTerm(_Constant(), np.array([0.1, 0.3, 0.0]), np.array([0.2, 0.5, 1.0]))
+    assert each.torque(None, None, 0.15, slice(0, 3)).tolist() == [1.0, 0.0, 1.0]
+    assert each.friction_level(None, slice(0, 3)).tolist() == [1.0, 0.0, 1.0]
+    assert each.torque(None, None, 0.35, slice(1, 3)).tolist() == [1.0, 1.0]  # drills 1 and 2
+    assert each.torque(None, None, 0.6, slice(0, 2)) == 0.0
+    # one time per drill
+    got = each.torque(None, None, np.array([0.15, 0.15, 1.5]), slice(0, 3))
+    assert got.tolist() == [1.0, 0.0, 0.0]
+
+
+def test_a_windowed_stage_takes_each_drills_own_window() -> None:
+    """A clip at 1 V on in 0-2 steps for drill 0 and 2-4 steps for drill 1 (h = 1 s)."""
+    stage = WindowedStage(ClipStage(1.0), np.array([0.0, 2.0]), np.array([2.0, 4.0]))
+    stage.reset(2, 1.0)
+    got = [stage.apply(np.array([3.0, 3.0]), slice(0, 2)).tolist() for _ in range(5)]
+    assert got == [[1.0, 3.0], [1.0, 3.0], [3.0, 1.0], [3.0, 1.0], [3.0, 3.0]]
+    single = WindowedStage(ClipStage(1.0), 1.0, 2.0)
+    single.reset(1, 1.0)
+    assert [float(np.squeeze(single.apply(np.array([3.0]), slice(0, 1)))) for _ in range(3)] == [
+        3.0,
+        1.0,
+        3.0,
+    ]
 
 
 def test_lag_stage_gives_the_exact_mean_of_the_lag_over_each_step() -> None:

@@ -951,7 +951,7 @@ def test_a_line_fitted_afresh_starts_from_a_grid_of_amplitudes_and_phases(
     its amplitude and a phase 1 rad off. Fitted afresh over the line's window from the
     IDIM's block alone (no grid: `LINE_SHARES` empty), the fit does not climb out and
     ends over 0.5 counts off (0.62 when written); from the grid's best as well
-    (`_line_grid`), it ends under 0.3 counts off (0.19), the amplitude within 15 % of
+    (`_amplitude_grid`), it ends under 0.3 counts off (0.19), the amplitude within 15 % of
     the truth (4 %), at the IDIM's frequency."""
     from rosdrill.identify import encoder_calibration as ec
 
@@ -981,3 +981,92 @@ def test_a_line_fitted_afresh_starts_from_a_grid_of_amplitudes_and_phases(
     got = grid.model.effects["periodic_disturbance"]
     assert got["disturbance"] == pytest.approx(truth["disturbance"], rel=0.15)
     assert got["disturbance_frequency"] == lines["periodic_disturbance"]["disturbance_frequency"]
+
+
+def _idim_start(inertia_kg_m2: float, viscous: float, coulomb_Nm: float, case: BenchCase) -> EdgeModel:
+    """The start plant the IDIM gave (its values when written), a = Delta / 2."""
+    return EdgeModel(
+        {
+            "inertia_kg_m2": inertia_kg_m2,
+            "viscous_Nm_s_per_rad": viscous,
+            "coulomb_Nm": coulomb_Nm,
+            "torque_per_volt_Nm_per_V": case.torque_per_volt_Nm_per_V,
+        },
+        {},
+        0.5 * DELTA,
+    )
+
+
+def test_a_bias_is_fitted_afresh_over_its_look_alikes_window_from_a_grid_of_both_signs(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """A ramped sine under the chattering PID with a torque bias of -0.95 times the
+    friction in 0.36-1.20 s (the eighteenth encoder family's `torque_bias-1`, seen), from
+    the start and the proposal the IDIM gave there (its values when written): an
+    asymmetric friction in 0.37-1.19 s. The bias, the asymmetry's look-alike in level
+    (`LEVEL_LOOKALIKES`), is started over that window too (`_window_starts`). Fitted
+    afresh from its default start (a tenth of the friction, positive) it ends over a
+    count off (1.74 when written; 1.47 nominal); from the best of its grid of both signs
+    as well (`AMPLITUDE_GRID`), within 0.01 counts (0.0028), the bias and the inertia
+    within 1 % of the truth."""
+    from rosdrill.identify import encoder_calibration as ec
+
+    case = {c.name: c for c in load_family("encoder_heldout18")}["torque_bias-1"]
+    truth = case.hidden["torque_bias"]["torque_bias"]
+    prob, ds = _problem(_blind_run(case, tmp_path, "bias"))
+    start = _idim_start(2.0967954415687386e-07, 6.868338446512138e-06, 0.00022907253298788354, case)
+    window = (0.3687866682086679, 1.1919964069613684)
+    proposals = {
+        "asymmetric_friction": {
+            "coulomb_extra_pos": 0.0,
+            "coulomb_extra_neg": 0.001350584148716887,
+            "viscous_extra_pos": 0.00013059915213660978,
+            "start_s": window[0],
+            "end_s": window[1],
+        }
+    }
+    windows = ec._window_starts(proposals, {}, ["torque_bias", "asymmetric_friction"])
+    assert windows == {"torque_bias": [window], "asymmetric_friction": [window]}
+
+    def fitted() -> EdgeFit:
+        return ec._fresh_fits(prob, start, ds, proposals, ["torque_bias"], DELTA, set(), windows=windows)[  # type: ignore[arg-type]
+            "torque_bias"
+        ]
+
+    grid = fitted()
+    monkeypatch.delitem(ec.AMPLITUDE_GRID, "torque_bias")
+    alone = fitted()
+    assert alone.rms_held_out_counts > 1.0
+    assert grid.rms_held_out_counts < 0.01
+    got = grid.model.effects["torque_bias"]
+    assert got["torque_bias"] == pytest.approx(truth, rel=0.01)
+    assert (got["start_s"], got["end_s"]) == window
+    assert grid.model.overrides["inertia_kg_m2"] == pytest.approx(case.inertia_kg_m2, rel=0.01)
+
+
+def test_a_windowed_candidate_fitted_afresh_has_its_window_placed_again(tmp_path: Path) -> None:
+    """A step-and-hold run under the chattering PID with a stiffness in 0.50-1.33 s (the
+    eighteenth encoder family's `torsional_stiffness-1`, seen), from the start the IDIM
+    gave there (its values when written). Fitted afresh over the span the screen at the
+    nominal fit gave it (0.35-1.69 s), the stiffness ends over half a count off on the
+    held-out windows (0.78 when written). With its window placed again on the
+    estimation windows and refitted (`_span_refined`), it ends within 0.02 counts
+    (0.0068), the stiffness within 1 % of the truth (0.08 %), the window's ends within a
+    quarter of a second of the truth's (0.65-1.35 s)."""
+    from rosdrill.identify import encoder_calibration as ec
+
+    case = {c.name: c for c in load_family("encoder_heldout18")}["torsional_stiffness-1"]
+    truth = case.hidden["torsional_stiffness"]["stiffness"]
+    prob, ds = _problem(_blind_run(case, tmp_path, "stiff"))
+    start = _idim_start(5.900509622653477e-08, 0.00014370468711769912, 0.0001863315327677551, case)
+    spans = {"torsional_stiffness": (0.348625, 1.688625)}
+    fit = ec._fresh_fits(prob, start, ds, {}, ["torsional_stiffness"], DELTA, set(), spans=spans)[  # type: ignore[arg-type]
+        "torsional_stiffness"
+    ]
+    assert fit.rms_held_out_counts > 0.5
+    placed = ec._span_refined(prob, fit, "torsional_stiffness", set())
+    assert placed.rms_held_out_counts < 0.02
+    got = placed.model.effects["torsional_stiffness"]
+    assert got["stiffness"] == pytest.approx(truth, rel=0.01)
+    lo, hi = case.windows_s["torsional_stiffness"]
+    assert abs(got["start_s"] - lo) < 0.25 and abs(got["end_s"] - hi) < 0.25

@@ -35,7 +35,7 @@ from numpy.typing import NDArray
 from scipy import signal
 
 from rosdrill.identify.edge_fit import EdgeFit, EdgeModel, EdgeProblem, fit_edges, residuals
-from rosdrill.identify.library import EFFECTS, TIME_LOOKALIKES
+from rosdrill.identify.library import EFFECTS, LEVEL_LOOKALIKES, TIME_LOOKALIKES
 from rosdrill.identify.simmodel import EFFECT_PARAMETERS, block_parameters
 from rosdrill.io.errors import InputError
 from rosdrill.sim.encoder import Encoder
@@ -615,27 +615,57 @@ def _round_best(
 #: counts off (0.86 nominal), from the grid's best 0.19; a step-and-hold cogging fitted
 #: from the IDIM's block ended 2.86 counts off (0.53 nominal), from the grid's best 0.38.
 #: A start's cost says little of where its fit ends: the IDIM's cogging started at 3.5
-#: counts, the grid's best at 6.9
+#: counts, the grid's best at 6.9.
+#:
+#: A torque bias is fitted from such a grid too, of both signs (its default start is a
+#: tenth of the friction, positive): on the eighteenth encoder family (seen), a ramped
+#: sine's bias of -0.95 times the friction in 0.36-1.20 s, fitted afresh over the IDIM's
+#: window from the default, ended 1.74 counts off (1.47 nominal); the grid's best start
+#: there (-1 times the friction, 0.28 counts against 3.5 and more for the others) ended
+#: 0.0028 counts off, the bias within 0.02 % of the truth
 LINE_SHARES = (0.1, 0.3, 1.0, 3.0)
 LINE_PHASES = 8
-#: each line's amplitude and phase (`LINE_SHARES`, `LINE_PHASES`)
-LINE_GRID = {
+#: each gridded effect's amplitude and phase (`LINE_SHARES`, `LINE_PHASES`); None: no
+#: phase, the amplitude of either sign
+AMPLITUDE_GRID: dict[str, tuple[str, str | None]] = {
     "cogging_torque": ("cogging", "cogging_phase"),
     "periodic_disturbance": ("disturbance", "disturbance_phase"),
+    "torque_bias": ("torque_bias", None),
 }
 
 
-def _line_grid(name: str, block: dict[str, float], start: EdgeModel) -> list[dict[str, float]]:
-    """The grid of a line's starts (`LINE_GRID`), its period or frequency and window kept."""
+def _amplitude_grid(name: str, block: dict[str, float], start: EdgeModel) -> list[dict[str, float]]:
+    """The grid of an effect's starts (`AMPLITUDE_GRID`), its period or frequency and
+    window kept; none where the start has no Coulomb friction to size it by."""
     size = start.overrides["coulomb_Nm"]
-    if name not in LINE_GRID or not size > 0:
+    if name not in AMPLITUDE_GRID or not size > 0:
         return []
-    amp, phase = LINE_GRID[name]
+    amp, phase = AMPLITUDE_GRID[name]
+    if phase is None:
+        return [{**block, amp: sign * share * size} for share in LINE_SHARES for sign in (1.0, -1.0)]
     return [
         {**block, amp: share * size, phase: 2 * math.pi * k / LINE_PHASES - math.pi}
         for share in LINE_SHARES
         for k in range(LINE_PHASES)
     ]
+
+
+def _least_cost(prob: EdgeProblem, models: list[EdgeModel]) -> F64:
+    """Each model's mean squared residual (counts^2) on the estimation windows, from the
+    window states the problem holds (one batch per effect structure: a batch's models
+    share it)."""
+    cost = np.zeros(len(models))
+    groups: dict[tuple[tuple[str, tuple[str, ...]], ...], list[int]] = {}
+    for i, m in enumerate(models):
+        key = tuple(sorted((n, tuple(sorted(b))) for n, b in m.effects.items()))
+        groups.setdefault(key, []).append(i)
+    states = dict(prob.states)
+    for idx in groups.values():
+        _restore(prob, states)
+        r = residuals(prob, [models[i] for i in idx], prob.estimation)
+        cost[idx] = np.mean(r * r, axis=0)
+    _restore(prob, states)
+    return cost
 
 
 def _fresh_fits(
@@ -648,12 +678,14 @@ def _fresh_fits(
     held: set[str],
     scanned: dict[str, dict[str, float]] | None = None,
     spans: dict[str, tuple[float, float]] | None = None,
+    windows: dict[str, list[tuple[float, float]]] | None = None,
 ) -> dict[str, EdgeFit]:
     """Each candidate fitted as the nominal model was (the coarse grid over inertia and
     friction, then staged, `MAX_NFEV`), from the start plant (the IDIM's, not fitted) with
     the candidate's block at its default size for that plant (`_screen_defaults` of the
     start: a stiffness sized by the start's friction, not by a degenerate fitted one's),
-    over the whole run (the screen's span is a linearisation at the fit that is off).
+    over the whole run (the screen's span is a linearisation at the fit that is off),
+    and over ``windows``.
 
     On the eighth encoder family (seen), a stiffness run's nominal fit ended at 1600 times
     the inertia; the stiffness fitted so from the start plant reached the truth within
@@ -666,30 +698,38 @@ def _fresh_fits(
     off on the held-out windows (0.95 before), from the reconstruction's 0.0004.
 
     ``scanned``: the block a scanned effect (`SCANNED`) screened best at; its scanned
-    parameter is a second start, and the one of the two starts that fits the estimation
-    windows better is fitted. A line (`LINE_GRID`) is fitted from the best of its grid
-    too (`_line_grid`), and the fit that ends better on the estimation windows is kept.
-    ``spans``: a window the fit holds a candidate to (else the whole run)."""
+    parameter is a second start. A gridded effect (`AMPLITUDE_GRID`) has its grid's
+    starts too (`_amplitude_grid`). ``spans``: a window the fit holds a candidate to
+    (else the whole run). ``windows``: windows each candidate's starts are also tried
+    over, beside the whole run (`_window_starts`). Of the starts (the IDIM's block or the
+    default, the scanned one, over each window), the one with the least cost on the
+    estimation windows is fitted, and so is the best of the grid's; the fit that ends
+    better there is kept."""
     defaults = _screen_defaults(ds, start, proposals)
     out: dict[str, EdgeFit] = {}
     for name in names:
-        block = {k: v for k, v in defaults.get(name, proposals.get(name, {})).items() if k not in SPAN_KEYS}
+        base = {k: v for k, v in defaults.get(name, proposals.get(name, {})).items() if k not in SPAN_KEYS}
         span = (spans or {}).get(name)
-        if span is not None:
-            block.update(zip(SPAN_KEYS, span, strict=True))
-        starts = [_with_effect(start, name, block, delta)]
-        _restore(prob, {})
+        over: list[tuple[float, float] | None] = (
+            [span] if span is not None else [None, *(windows or {}).get(name, [])]
+        )
+        starts: list[EdgeModel] = []
+        grid: list[EdgeModel] = []
         other = (scanned or {}).get(name)
-        if name in SCANNED and other is not None and other.get(SCANNED[name]) != block.get(SCANNED[name]):
-            starts.append(_with_effect(start, name, {**block, SCANNED[name]: other[SCANNED[name]]}, delta))
-        grid = [_with_effect(start, name, b, delta) for b in _line_grid(name, block, start)]
+        for w in dict.fromkeys(over):
+            block = dict(base) if w is None else {**base, **dict(zip(SPAN_KEYS, w, strict=True))}
+            starts.append(_with_effect(start, name, block, delta))
+            if name in SCANNED and other is not None and other.get(SCANNED[name]) != block.get(SCANNED[name]):
+                starts.append(
+                    _with_effect(start, name, {**block, SCANNED[name]: other[SCANNED[name]]}, delta)
+                )
+            grid += [_with_effect(start, name, b, delta) for b in _amplitude_grid(name, block, start)]
+        _restore(prob, {})
         cost = np.zeros(1)
         if len(starts) + len(grid) > 1:
-            r = residuals(prob, [*starts, *grid], prob.estimation)
-            cost = np.sum(r * r, axis=0)
-        # the better of the IDIM's (or scanned) starts, the first on a tie; a line's
-        # grid's best is fitted too (`LINE_SHARES`): a start's cost says little of where
-        # its fit ends
+            cost = _least_cost(prob, [*starts, *grid])
+        # the better of the starts, the first on a tie; the grid's best is fitted too
+        # (`LINE_SHARES`): a start's cost says little of where its fit ends
         picks = [starts[int(np.argmin(cost[: len(starts)]))]]
         if grid:
             picks.append(grid[int(np.argmin(cost[len(starts) :]))])
@@ -707,6 +747,75 @@ def _fresh_fits(
             )
         out[name] = min(fits, key=lambda f: f.rms_estimation_counts)
     return out
+
+
+#: the span refinement's grid (`_span_refined`): window ends every tenth of the run,
+#: then the start, and then the end, moved by up to `SPAN_LOCAL_STEPS` steps of a
+#: quarter of that
+SPAN_GRID = 10
+SPAN_LOCAL_STEPS = 4
+#: and the share of the fit's estimation cost the best span must take off to be refitted
+SPAN_REFINE_GAIN = 0.02
+
+
+def _span_refined(prob: EdgeProblem, fit: EdgeFit, name: str, held: set[str]) -> EdgeFit:
+    """A windowed candidate's fit with its window placed again: the fitted model costed
+    over a grid of windows on the estimation windows (from the window states the fit
+    ended with; the fit holds a window where it is, `edge_fit.FIXED`), its start and then
+    its end moved on a finer grid, and the model refitted over the best window where that takes
+    `SPAN_REFINE_GAIN` off the fit's cost; the refit where it fits the estimation windows
+    better, else ``fit``. The screen places a window by a linearisation at the fit so
+    far, and a window's ends set where the fit can reach: on the eighteenth encoder
+    family's step-and-hold stiffness in 0.50-1.33 s (seen), fitted afresh over the
+    screen's span (0.35-1.69 s), the fit ended 0.78 counts off (0.68 nominal) with the
+    inertia within 3 %; placed again (0.65-1.35 s) and refitted, 0.0068, the stiffness
+    within 0.1 %."""
+    block = fit.model.effects.get(name, {})
+    if "start_s" not in block or fit.rms_estimation_counts <= MIN_EDGE_DROP_COUNTS:
+        return fit  # not windowed, or nothing a window placed again could take off
+    plain = {k: v for k, v in block.items() if k not in SPAN_KEYS}
+    t_end = float(prob.time_s[-1] + prob.dt)
+    step = t_end / SPAN_GRID
+    min_len = 0.75 * step
+
+    def cost(spans: list[tuple[float, float]]) -> F64:
+        _restore(prob, fit.states)
+        ms = [
+            _with_effect(fit.model, name, {**plain, "start_s": a, "end_s": b}, prob.delta_rad)
+            for a, b in spans
+        ]
+        return np.sqrt(_least_cost(prob, ms))
+
+    edges = np.linspace(0.0, t_end, SPAN_GRID + 1)
+    coarse = [(float(a), float(b)) for a in edges for b in edges if b - a >= min_len]
+    c = cost(coarse)
+    a0, b0 = coarse[int(np.argmin(c))]
+    moves = np.arange(-SPAN_LOCAL_STEPS, SPAN_LOCAL_STEPS + 1) * step / 4
+    # the start moved with the end held, then the end with the best start held; the
+    # fit's own window last in the first batch: its cost as the others' are costed
+    starts = [(max(0.0, float(a0 + d)), b0) for d in moves if b0 - max(0.0, float(a0 + d)) >= min_len]
+    c2 = cost([*starts, (float(block["start_s"]), float(block["end_s"]))])
+    own = float(c2[-1])
+    a = starts[int(np.argmin(c2[:-1]))][0]
+    ends = [(a, min(t_end, float(b0 + d))) for d in moves if min(t_end, float(b0 + d)) - a >= min_len]
+    c3 = cost(ends)
+    best = int(np.argmin(c3))
+    if not c3[best] <= (1.0 - SPAN_REFINE_GAIN) * own:
+        _restore(prob, fit.states)
+        return fit
+    a, b = ends[best]
+    _restore(prob, fit.states)
+    again = fit_edges(
+        prob,
+        _with_effect(fit.model, name, {**plain, "start_s": a, "end_s": b}, prob.delta_rad),
+        fit_hysteresis=name == "encoder_hysteresis",
+        fixed=held,
+        coarse=False,
+    )
+    if again.rms_estimation_counts < fit.rms_estimation_counts:
+        return again
+    _restore(prob, fit.states)
+    return fit
 
 
 #: the candidates the screen at the start picks for a fit afresh, where none fitted
@@ -749,6 +858,34 @@ def _start_screen_picks(
     blocks = {n: pred[n].block for n in picks if pred[n].block is not None}
     spans = {n: pred[n].span_s for n in picks if pred[n].span_s is not None and n != "encoder_hysteresis"}
     return picks, blocks, spans  # type: ignore[return-value]
+
+
+def _window_starts(
+    proposals: dict[str, dict[str, float]], predicted: dict[str, Screened], names: list[str]
+) -> dict[str, list[tuple[float, float]]]:
+    """The windows each candidate fitted afresh is also started over, beside the whole
+    run: the window the IDIM placed it in, or its look-alike in level
+    (`LEVEL_LOOKALIKES`), and the span the screen at the nominal fit gave it. On the
+    eighteenth encoder family (seen), a ramped sine's bias in 0.36-1.20 s: the IDIM
+    proposed an asymmetric friction in 0.37-1.19 s, and fitted afresh over the whole run
+    it ended 1.37 counts off (1.47 nominal), over that window 0.59; the bias there from
+    its grid (`AMPLITUDE_GRID`), 0.0028. A step-and-hold stiffness in 0.50-1.33 s: fitted
+    afresh over the whole run it ended 0.62 counts off (0.68 nominal), the inertia 13
+    times the truth; over the screen's span (0.35-1.69 s), 0.78 with the inertia within
+    3 %, from which `_span_refined` reached 0.0068."""
+    out: dict[str, list[tuple[float, float]]] = {}
+    for name in names:
+        spans = []
+        for source in (name, LEVEL_LOOKALIKES.get(name, "")):
+            b = proposals.get(source, {})
+            if "start_s" in b:
+                spans.append((float(b["start_s"]), float(b["end_s"])))
+        v = predicted.get(name)
+        if v is not None and v.span_s is not None and name != "encoder_hysteresis":
+            spans.append((float(v.span_s[0]), float(v.span_s[1])))
+        if spans:
+            out[name] = list(dict.fromkeys(spans))
+    return out
 
 
 def _candidate_fit(prob: EdgeProblem, start: EdgeModel, held: set[str]) -> EdgeFit:
@@ -1080,8 +1217,15 @@ def calibrate_encoder_only(result: CalibrationResult, fixed: dict[str, float] | 
             # screen at the start, over its spans (`_start_screen_picks`)
             screened = [*(chosen_names or others[:SCREEN_KEEP])[:SCREEN_MAX_FITS], *lines_fitted]
             first = [n for n in proposals if n in pool]
+            # and each proposal's look-alike in level (`LEVEL_LOOKALIKES`)
+            first += [
+                n
+                for n in dict.fromkeys(LEVEL_LOOKALIKES.get(p, "") for p in first)
+                if n in pool and n not in first
+            ]
             scans = {n: v.block for n, v in predicted.items() if v.block is not None}
             rest = [n for n in screened if n not in first]
+            also = _window_starts(proposals, predicted, [*first, *rest])
             for k in range(3):
                 blocks: dict[str, dict[str, float]] = scans
                 spans: dict[str, tuple[float, float]] = {}
@@ -1095,7 +1239,20 @@ def calibrate_encoder_only(result: CalibrationResult, fixed: dict[str, float] | 
                     break
                 if not group:
                     continue
-                fits = _fresh_fits(prob, start, ds, seeds, group, delta, held, blocks, spans)
+                fits = _fresh_fits(prob, start, ds, seeds, group, delta, held, blocks, spans, also)
+                # the group's best windowed fit with its window placed again
+                # (`_span_refined`), where it does not pass the add rule yet and takes
+                # `MIN_EDGE_DROP` off the estimation rms: a window there to place
+                windowed = [
+                    n
+                    for n in fits
+                    if "start_s" in fits[n].model.effects.get(n, {})
+                    and not _enters(before, fits[n].rms_held_out_counts)
+                    and fits[n].rms_estimation_counts <= (1.0 - MIN_EDGE_DROP) * current.rms_estimation_counts
+                ]
+                if windowed:
+                    lead = min(windowed, key=lambda n: fits[n].rms_held_out_counts)
+                    fits[lead] = _span_refined(prob, fits[lead], lead, held)
                 for name, fit in fits.items():
                     tried[name].append(fit.rms_held_out_counts)
                     if name not in trials or fit.rms_estimation_counts < trials[name].rms_estimation_counts:

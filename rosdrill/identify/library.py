@@ -495,6 +495,12 @@ class EncoderHysteresis(Effect):
 #: chosen, each calibrator fits the other where it was chosen, so that the choice and
 #: the look-alike rule see both
 TIME_LOOKALIKES = {"input_delay": "motor_inductance", "motor_inductance": "input_delay"}
+#: look-alikes in level: a constant torque and a friction that is larger in one
+#: direction of motion than in the other move a run the same way wherever it does not
+#: reverse (a bias of -b is an extra friction b in the positive direction while the
+#: speed is positive); the edge calibration fits the other beside an effect the IDIM
+#: proposed afresh
+LEVEL_LOOKALIKES = {"torque_bias": "asymmetric_friction", "asymmetric_friction": "torque_bias"}
 
 EFFECTS: dict[str, type[Effect]] = {
     cls.name: cls

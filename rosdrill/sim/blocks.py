@@ -205,6 +205,12 @@ class LagStage:
         return out
 
 
+def _window(edge: Any, sl: slice) -> Any:
+    """A window's start or end for the drills ``sl``: a scalar (one window for all) or
+    each drill's own (an array over the batch's drills, as models side by side have)."""
+    return edge[sl] if np.ndim(edge) else edge
+
+
 class WindowedTerm:
     """A joint term that acts only for start <= t < end (a load put on part way through)."""
 
@@ -214,11 +220,12 @@ class WindowedTerm:
         self._on: dict[int, Any] = {}
 
     def torque(self, q: Any, qd: Any, t: Any, sl: slice) -> Any:
-        if np.ndim(t) == 0:
-            on = self._on[sl.start] = self.start_s <= t < self.end_s
+        start, end = _window(self.start_s, sl), _window(self.end_s, sl)
+        if np.ndim(t) == 0 and np.ndim(start) == 0 and np.ndim(end) == 0:
+            on = self._on[sl.start] = start <= t < end
             return self.term.torque(q, qd, t, sl) if on else 0.0
-        # one time per drill: on where each drill's time is inside the window
-        on = self._on[sl.start] = (self.start_s <= t) & (t < self.end_s)
+        # one time or one window per drill: on where each drill's time is inside its window
+        on = self._on[sl.start] = (start <= t) & (t < end)
         return np.where(on, self.term.torque(q, qd, t, sl), 0.0) if on.any() else 0.0
 
     def friction_level(self, qd: Any, sl: slice) -> Any:
@@ -249,7 +256,10 @@ class WindowedStage:
         t = self.k * self.h
         self.k += 1
         out = self.stage.apply(command_V, sl)
-        return out if self.start_s <= t < self.end_s else command_V
+        start, end = _window(self.start_s, sl), _window(self.end_s, sl)
+        if np.ndim(start) == 0 and np.ndim(end) == 0:
+            return out if start <= t < end else command_V
+        return np.where((start <= t) & (t < end), out, command_V)
 
 
 def command_sequence(stages: list[Any], timestep_s: float, command_V: F64, first_step: Any) -> F64:
