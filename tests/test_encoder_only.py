@@ -84,6 +84,7 @@ def run_with_truth() -> tuple[BenchCase, object]:
         ("encoder_heldout18", 20270106),
         ("encoder_heldout19", 20270107),
         ("encoder_heldout20", 20270108),
+        ("encoder_heldout21", 20270109),
     ],
 )
 def test_the_encoder_heldout_families_are_the_frozen_draws(name: str, seed: int) -> None:
