@@ -42,3 +42,62 @@ def test_a_worker_exits_when_its_parent_is_killed() -> None:
     while _alive(worker) and time.monotonic() < deadline:
         time.sleep(0.05)
     assert not _alive(worker), f"worker {worker} outlived its killed parent"
+
+
+# -- fan_out: independent tasks side by side in forked workers ----------------------------
+def _pid_and_threads() -> tuple[int, str | None]:
+    return os.getpid(), os.environ.get("ROSDRILL_THREADS")
+
+
+def _nested() -> list[int]:
+    from rosdrill.scale.workers import fan_out
+
+    return [pid for pid, _ in fan_out([_pid_and_threads, _pid_and_threads])]
+
+
+@pytest.mark.skipif(not sys.platform.startswith("linux"), reason="forked workers")
+def test_fan_out_returns_each_result_in_order_from_forked_workers(monkeypatch: pytest.MonkeyPatch) -> None:
+    from functools import partial
+
+    from rosdrill.scale.workers import fan_out
+
+    monkeypatch.setenv("ROSDRILL_THREADS", "4")
+    state = {"offset": 10, "runs": 0}  # a closure over this process's state: the fork copies it
+
+    def task(i: int) -> int:
+        state["runs"] += 1  # a worker's own copy: this process never sees it
+        return i * i + state["offset"]
+
+    assert fan_out([partial(task, i) for i in range(7)], workers=2) == [i * i + 10 for i in range(7)]
+    assert state["runs"] == 0
+    got = fan_out([_pid_and_threads] * 4, workers=2)
+    assert all(pid != os.getpid() for pid, _ in got)
+    assert len({pid for pid, _ in got}) <= 2
+    assert {threads for _, threads in got} == {"4"}  # each steps MuJoCo as this process would
+
+
+def test_fan_out_runs_here_for_one_worker_one_task_or_inside_a_worker(
+    monkeypatch: pytest.MonkeyPatch,
+) -> None:
+    from rosdrill.scale.workers import fan_out
+
+    monkeypatch.setenv("ROSDRILL_THREADS", "1")
+    assert [pid for pid, _ in fan_out([_pid_and_threads] * 3)] == [os.getpid()] * 3
+    monkeypatch.setenv("ROSDRILL_THREADS", "2")
+    assert fan_out([_pid_and_threads]) == [(os.getpid(), "2")]
+    if sys.platform.startswith("linux"):
+        inner = fan_out([_nested, _nested])
+        for pids in inner:  # each worker ran its own tasks itself, not in workers of its own
+            assert len(set(pids)) == 1 and pids[0] != os.getpid()
+
+
+def _fails() -> None:
+    raise ValueError("task 1 failed")
+
+
+@pytest.mark.skipif(not sys.platform.startswith("linux"), reason="forked workers")
+def test_fan_out_raises_a_tasks_error() -> None:
+    from rosdrill.scale.workers import fan_out
+
+    with pytest.raises(ValueError, match="task 1 failed"):
+        fan_out([_pid_and_threads, _fails], workers=2)

@@ -28,6 +28,7 @@ from __future__ import annotations
 import math
 import time
 from dataclasses import dataclass
+from functools import partial
 from typing import TYPE_CHECKING, Any
 
 import numpy as np
@@ -38,6 +39,7 @@ from rosdrill.identify.edge_fit import EdgeFit, EdgeModel, EdgeProblem, fit_edge
 from rosdrill.identify.library import EFFECTS, LEVEL_LOOKALIKES, TIME_LOOKALIKES
 from rosdrill.identify.simmodel import EFFECT_PARAMETERS, block_parameters
 from rosdrill.io.errors import InputError
+from rosdrill.scale.workers import fan_out, fan_out_workers
 from rosdrill.sim.encoder import Encoder
 
 if TYPE_CHECKING:
@@ -132,6 +134,14 @@ def _start_model(result: CalibrationResult, ds: Dataset, delta: float) -> tuple[
     return model, notes
 
 
+def _fit_from(
+    prob: EdgeProblem, states: dict[int, tuple[float, float]], start: EdgeModel, held: set[str], coarse: bool
+) -> EdgeFit:
+    """The nominal model fitted from ``start`` and the window states ``states``."""
+    _restore(prob, states)
+    return fit_edges(prob, start, fit_hysteresis=False, fixed=held, coarse=coarse)
+
+
 def _nominal_fit(prob: EdgeProblem, start: EdgeModel, held: set[str]) -> tuple[EdgeFit, bool]:
     """The nominal model fitted from ``start`` (the coarse grid, then staged), and where
     it ends above `RESTART_COUNTS`, fitted again from the start's inertia with the
@@ -162,15 +172,21 @@ def _nominal_fit(prob: EdgeProblem, start: EdgeModel, held: set[str]) -> tuple[E
     if b > 0 and "viscous_Nm_s_per_rad" not in held:
         starts.append(({"viscous_Nm_s_per_rad": RESTART_VISCOUS_SHARE * b}, True))
     best, restarted = first, False
-    for changes, clean_only in starts:
-        again = EdgeModel(
+    agains = [
+        EdgeModel(
             {**start.overrides, **changes},
             {k: dict(v) for k, v in start.effects.items()},
             start.offset_angle_rad,
             start.hysteresis_rad,
         )
-        _restore(prob, first.states)
-        fit = fit_edges(prob, again, fit_hysteresis=False, fixed=held, coarse=coarse)
+        for changes, _ in starts
+    ]
+    # each from the first fit's window states: side by side where there are workers
+    # (`fan_out`; the later one unused where the first passes), else one after another
+    # and only as far as needed
+    tasks = [partial(_fit_from, prob, first.states, m, held, coarse) for m in agains]
+    fits = fan_out(tasks) if fan_out_workers(len(tasks)) > 1 else (task() for task in tasks)
+    for (_, clean_only), fit in zip(starts, fits, strict=True):
         if fit.rms_estimation_counts < best.rms_estimation_counts and (
             not clean_only or fit.rms_estimation_counts <= RESTART_COUNTS
         ):
@@ -707,6 +723,7 @@ def _fresh_fits(
     better there is kept."""
     defaults = _screen_defaults(ds, start, proposals)
     out: dict[str, EdgeFit] = {}
+    picks: list[tuple[str, EdgeModel]] = []
     for name in names:
         base = {k: v for k, v in defaults.get(name, proposals.get(name, {})).items() if k not in SPAN_KEYS}
         span = (spans or {}).get(name)
@@ -730,23 +747,30 @@ def _fresh_fits(
             cost = _least_cost(prob, [*starts, *grid])
         # the better of the starts, the first on a tie; the grid's best is fitted too
         # (`LINE_SHARES`): a start's cost says little of where its fit ends
-        picks = [starts[int(np.argmin(cost[: len(starts)]))]]
+        picks.append((name, starts[int(np.argmin(cost[: len(starts)]))]))
         if grid:
-            picks.append(grid[int(np.argmin(cost[len(starts) :]))])
-        fits = []
-        for first in picks:
-            _restore(prob, {})
-            fits.append(
-                fit_edges(
-                    prob,
-                    first,
-                    fit_hysteresis=name == "encoder_hysteresis",
-                    fixed=held,
-                    coarse=not held & {"inertia_kg_m2"},
-                )
-            )
-        out[name] = min(fits, key=lambda f: f.rms_estimation_counts)
+            picks.append((name, grid[int(np.argmin(cost[len(starts) :]))]))
+    # each fit from the reconstruction's window states: side by side (`fan_out`)
+    fits = fan_out([partial(_fit_afresh, prob, first, name, held) for name, first in picks])
+    for (name, _), fit in zip(picks, fits, strict=True):
+        if name not in out or fit.rms_estimation_counts < out[name].rms_estimation_counts:
+            out[name] = fit
+    if fits:  # the window states as the last of the fits, one after another, left them
+        _restore(prob, fits[-1].states)
     return out
+
+
+def _fit_afresh(prob: EdgeProblem, first: EdgeModel, name: str, held: set[str]) -> EdgeFit:
+    """A candidate fitted afresh from ``first`` (`_fresh_fits`): from the reconstruction's
+    window states, as the nominal model was."""
+    _restore(prob, {})
+    return fit_edges(
+        prob,
+        first,
+        fit_hysteresis=name == "encoder_hysteresis",
+        fixed=held,
+        coarse=not held & {"inertia_kg_m2"},
+    )
 
 
 #: the span refinement's grid (`_span_refined`): window ends every tenth of the run,
@@ -886,6 +910,26 @@ def _window_starts(
         if spans:
             out[name] = list(dict.fromkeys(spans))
     return out
+
+
+def _round_candidate(
+    prob: EdgeProblem,
+    states: dict[int, tuple[float, float]],
+    current: EdgeModel,
+    name: str,
+    block: dict[str, float],
+    idim_plant: dict[str, float],
+    delta: float,
+    held: set[str],
+    step: float,
+) -> EdgeFit:
+    """A round's candidate fitted from the fit so far (`_candidate_start`,
+    `_candidate_fit`), from the round's window states ``states``: each of a round's
+    candidates from the same ones (so they can be fitted side by side, `fan_out`)."""
+    _restore(prob, states)
+    return _candidate_fit(
+        prob, _candidate_start(prob, current, name, block, idim_plant, delta, held, step), held
+    )
 
 
 def _candidate_fit(prob: EdgeProblem, start: EdgeModel, held: set[str]) -> EdgeFit:
@@ -1182,7 +1226,9 @@ def calibrate_encoder_only(result: CalibrationResult, fixed: dict[str, float] | 
                 }
             )
             break
-        for name in [*chosen_names[:SCREEN_MAX_FITS], *lines_fitted]:
+        fitted_now = [*chosen_names[:SCREEN_MAX_FITS], *lines_fitted]
+        tasks = []
+        for name in fitted_now:
             block = dict(defaults.get(name, {}))
             chosen_block = predicted[name].block if name in predicted else None
             if chosen_block is not None:
@@ -1192,11 +1238,25 @@ def calibrate_encoder_only(result: CalibrationResult, fixed: dict[str, float] | 
                 # the screen places it in part of the run: a window the fit holds
                 block.update(start_s=span[0], end_s=span[1])
             step = predicted[name].step if name in predicted else 1.0
-            _restore(prob, round_states)
-            cand = _candidate_start(prob, current_model, name, block, idim_plant, delta, held, step)
-            fit = _candidate_fit(prob, cand, held)
+            tasks.append(
+                partial(
+                    _round_candidate,
+                    prob,
+                    round_states,
+                    current_model,
+                    name,
+                    block,
+                    idim_plant,
+                    delta,
+                    held,
+                    step,
+                )
+            )
+        for name, fit in zip(fitted_now, fan_out(tasks), strict=True):
             trials[name] = fit
             tried[name].append(fit.rms_held_out_counts)
+        if fitted_now:  # the window states as the last of the fits, one after another, left them
+            _restore(prob, trials[fitted_now[-1]].states)
         accepted = False
         if trials:
             best = _round_best(prob, trials, pool, held, tried)
@@ -1485,6 +1545,11 @@ def _write_back(result: CalibrationResult, model: EdgeModel, added: list[str]) -
         result.parameters.pop("encoder_hysteresis_rad", None)
 
 
+def _closed_loop_errors(replay: Any, run: Any, model: Any) -> dict[str, Any]:
+    """The closed loop's errors of ``model`` on ``run`` (`rosdrill.identify.replay.replay`)."""
+    return dict(replay(run, model, "closed-loop").errors)
+
+
 def closed_loop_terms(result: CalibrationResult) -> None:
     """The simulation terms of an encoder-only calibration: the closed loop of the run's
     declared controller on the simulated encoder, for the nominal edge fit and the final
@@ -1509,9 +1574,10 @@ def closed_loop_terms(result: CalibrationResult) -> None:
     except InputError as exc:
         result.sim_notes = [f"not simulated: {exc.allowed} (got {exc.got})"]
         return
+    errors = fan_out([partial(_closed_loop_errors, replay, run, m) for m in (before, after)])
     result.sim_error_closed_loop = {
-        "before": replay(run, before, "closed-loop").errors,
-        "after": replay(run, after, "closed-loop").errors,
+        "before": errors[0],
+        "after": errors[1],
         "before_held_out": None,
         "after_held_out": None,
     }

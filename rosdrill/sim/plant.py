@@ -209,20 +209,36 @@ def available_threads() -> int:
 
 
 #: batched models compiled so far, by the single model's MJCF and the number of copies
-#: (the edge fit builds plants of the same few sizes hundreds of times); the oldest go first
-_BATCHED: dict[tuple[str, int], mujoco.MjModel] = {}
-_BATCHED_MAX = 32
+#: (the edge fit builds plants of some ninety sizes some two thousand times in one
+#: encoder-only calibration: the nineteenth encoder family's command_saturation-1), each
+#: with its drills' inertia at qpos0; the oldest go first past `_BATCHED_MAX_BYTES` of
+#: models. With 32 models at most, 308 of that run's 1883 plants were compiled again
+#: (6.3 s of its 100)
+_BATCHED: dict[tuple[str, int], tuple[mujoco.MjModel, F64]] = {}
+_BATCHED_MAX_BYTES = 64e6
 
 
-def _batched_model(spec: mujoco.MjSpec, n: int) -> mujoco.MjModel:
-    """`build_batched_model`, compiled once per (MJCF, n): the cached model, which the
-    caller copies before changing it (a copy is the same model, bit for bit)."""
+def _batched_model(spec: mujoco.MjSpec, n: int) -> tuple[mujoco.MjModel, F64]:
+    """`build_batched_model`, compiled once per (MJCF, n), and the diagonal of its mass
+    matrix at qpos0: the cached model, which the caller copies before changing it (a
+    copy is the same model, bit for bit)."""
     key = (spec.to_xml(), n)
     if key not in _BATCHED:
-        if len(_BATCHED) >= _BATCHED_MAX:
+        m = build_batched_model(spec, n)
+        while _BATCHED and sum(c.nbuffer for c, _ in _BATCHED.values()) + m.nbuffer > _BATCHED_MAX_BYTES:
             _BATCHED.pop(next(iter(_BATCHED)))
-        _BATCHED[key] = build_batched_model(spec, n)
+        _BATCHED[key] = (m, _mass_diagonal(m, mujoco.MjData(m)))
     return _BATCHED[key]
+
+
+def _mass_diagonal(m: mujoco.MjModel, d: mujoco.MjData) -> F64:
+    """The diagonal of the joint-space mass matrix at ``d``'s positions (a scratch data)."""
+    scratch = mujoco.MjData(m)
+    scratch.qpos[:] = d.qpos
+    mujoco.mj_forward(m, scratch)
+    full = np.zeros((m.nv, m.nv))
+    mujoco.mj_fullM(m, scratch, full)
+    return np.asarray(np.diag(full), dtype=np.float64)
 
 
 class StepHook(Protocol):
@@ -293,13 +309,17 @@ class Plant:
         threads = max(1, min(int(threads), self.n))
         bounds = np.linspace(0, self.n, threads + 1).round().astype(int)
         self.slices = [slice(int(a), int(b)) for a, b in zip(bounds[:-1], bounds[1:], strict=True)]
-        cache: dict[int, mujoco.MjModel] = {1: single}
+        cache: dict[int, tuple[mujoco.MjModel, F64 | None]] = {1: (single, None)}
         self.models: list[mujoco.MjModel] = []
+        # each model's mass diagonal while its inertia is as compiled (None: unknown)
+        self._compiled_mass: list[F64 | None] = []
         for sl in self.slices:
             size = sl.stop - sl.start
             if size not in cache:
                 cache[size] = _batched_model(self.spec, size)
-            self.models.append(copy.copy(cache[size]) if self.models or size > 1 else cache[size])
+            base, mass = cache[size]
+            self.models.append(copy.copy(base) if self.models or size > 1 else base)
+            self._compiled_mass.append(mass)
         self.datas = [mujoco.MjData(m) for m in self.models]
         self.drives = [
             self._drives_of(m, sl.stop - sl.start) for m, sl in zip(self.models, self.slices, strict=True)
@@ -348,8 +368,12 @@ class Plant:
     def set_parameters(self, **values: Any) -> None:
         """Set physical parameters (SI), one value or one per drill; checked first."""
         checked = check_plant_parameters(values, self.n)
-        for name, arr in checked.items():
-            for m, d, sl, drv in zip(self.models, self.datas, self.slices, self.drives, strict=True):
+        if not checked:
+            return
+        for i, (m, d, sl, drv) in enumerate(
+            zip(self.models, self.datas, self.slices, self.drives, strict=True)
+        ):
+            for name, arr in checked.items():
                 part = arr[sl]
                 if name == "viscous_Nm_s_per_rad":
                     m.dof_damping[drv.dof] = part
@@ -358,25 +382,21 @@ class Plant:
                 elif name == "torque_per_volt_Nm_per_V":
                     m.actuator_gear[drv.actuator, 0] = part
                 else:
-                    scale = part / self._inertia(m, d, drv)
-                    roots = np.atleast_1d(m.body_rootid[m.jnt_bodyid[m.dof_jntid[drv.dof]]])
-                    for j, r in enumerate(roots):
-                        bodies = np.nonzero(m.body_rootid == r)[0]
-                        m.body_inertia[bodies] *= scale[j]
-                        m.body_mass[bodies] *= scale[j]
-                        dofs = np.nonzero(m.body_rootid[m.dof_bodyid] == r)[0]
-                        m.dof_armature[dofs] *= scale[j]
-                # Derived constants (invweight0, used by the friction constraint's regulariser).
-                mujoco.mj_setConst(m, d)
+                    mass = self._compiled_mass[i]
+                    if mass is not None and np.array_equal(d.qpos, m.qpos0):
+                        now = mass[drv.dof]  # as compiled, at qpos0: no forward pass
+                    else:
+                        now = self._inertia(m, d, drv)
+                    _scale_drills(m, drv, part / now)
+                    self._compiled_mass[i] = None
+            # Derived constants (invweight0, used by the friction constraint's
+            # regulariser): once, after the drills' parameters (computed from the model's
+            # own fields and qpos0, whatever was set before)
+            mujoco.mj_setConst(m, d)
 
     @staticmethod
     def _inertia(m: mujoco.MjModel, d: mujoco.MjData, drv: _Drive) -> F64:
-        scratch = mujoco.MjData(m)
-        scratch.qpos[:] = d.qpos
-        mujoco.mj_forward(m, scratch)
-        full = np.zeros((m.nv, m.nv))
-        mujoco.mj_fullM(m, scratch, full)
-        return np.asarray(np.diag(full)[drv.dof], dtype=np.float64)
+        return _mass_diagonal(m, d)[drv.dof]
 
     def parameter_arrays(self) -> dict[str, F64]:
         """Each drill's physical parameters, (n,) arrays."""
@@ -507,6 +527,29 @@ class Plant:
                     key = mujoco.mjtWarning(i).name
                     out[key] = out.get(key, 0) + int(w.number)
         return out
+
+
+def _scale_drills(m: mujoco.MjModel, drv: _Drive, scale: F64) -> None:
+    """Scale each drill's bodies' inertia and mass and its dofs' armature by its factor
+    (``scale``, one per drill of ``drv``); a drill is the tree its joint's root holds."""
+    roots = np.atleast_1d(m.body_rootid[m.jnt_bodyid[m.dof_jntid[drv.dof]]])
+    if len(np.unique(roots)) < len(roots):  # drills sharing a tree: scaled one after another
+        for j, r in enumerate(roots):
+            bodies = np.nonzero(m.body_rootid == r)[0]
+            m.body_inertia[bodies] *= scale[j]
+            m.body_mass[bodies] *= scale[j]
+            dofs = np.nonzero(m.body_rootid[m.dof_bodyid] == r)[0]
+            m.dof_armature[dofs] *= scale[j]
+        return
+    drill = np.full(m.nbody, -1)
+    drill[roots] = np.arange(len(roots))
+    of_body = drill[m.body_rootid]
+    bodies = np.nonzero(of_body >= 0)[0]
+    m.body_inertia[bodies] *= scale[of_body[bodies], None]
+    m.body_mass[bodies] *= scale[of_body[bodies]]
+    of_dof = drill[m.body_rootid[m.dof_bodyid]]
+    dofs = np.nonzero(of_dof >= 0)[0]
+    m.dof_armature[dofs] *= scale[of_dof[dofs]]
 
 
 def MujocoPlant(  # noqa: N802 - the one-drill plant, by its historical name
