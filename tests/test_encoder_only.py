@@ -1071,3 +1071,72 @@ def test_a_windowed_candidate_fitted_afresh_has_its_window_placed_again(tmp_path
     assert got["stiffness"] == pytest.approx(truth, rel=0.01)
     lo, hi = case.windows_s["torsional_stiffness"]
     assert abs(got["start_s"] - lo) < 0.25 and abs(got["end_s"] - hi) < 0.25
+
+
+def test_fits_afresh_side_by_side_are_the_fits_one_after_another(
+    run_with_truth, saved: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:  # type: ignore[no-untyped-def]
+    """The candidates fitted afresh run side by side in forked workers (`fan_out`), each
+    from the reconstruction's window states: the fits, the window states each ended
+    with and the problem's states after are those of the same fits one after another,
+    bit for bit (a bias from its grid and its default, and a stiffness: three fits)."""
+    from rosdrill.identify import encoder_calibration as ec
+    from rosdrill.scale import workers
+
+    case, _ = run_with_truth
+    start = _shares_start(case, 0.8, 0.5, 1.2)
+    names = ["torque_bias", "torsional_stiffness"]
+    monkeypatch.setenv("ROSDRILL_THREADS", "2")
+    assert workers.fan_out_workers(3) == 2
+    runs = []
+    for way in ("side by side", "one after another"):
+        if way == "one after another":
+            monkeypatch.setattr(ec, "fan_out", lambda tasks: [task() for task in tasks])
+        prob, ds = _problem(saved)
+        fits = ec._fresh_fits(prob, start, ds, {}, names, DELTA, set())  # type: ignore[arg-type]
+        runs.append((fits, dict(prob.states)))
+    (a, states_a), (b, states_b) = runs
+    assert states_a == states_b and states_a
+    for name in names:
+        fa, fb = a[name], b[name]
+        assert (fa.rms_estimation_counts, fa.rms_held_out_counts) == (
+            fb.rms_estimation_counts,
+            fb.rms_held_out_counts,
+        )
+        assert fa.model == fb.model and fa.states == fb.states
+        assert np.array_equal(fa.values, fb.values)
+
+
+def test_an_encoder_only_run_that_rests_too_long_for_the_idims_hold_out_is_calibrated(tmp_path: Path) -> None:
+    """Step-and-hold that rests most of the time: the IDIM refuses it for its own
+    hold-out (`TooLittleMotion`, fewer than `MIN_MOVING_SAMPLES` moving samples a side).
+    On an encoder-only run the IDIM only starts the edge fit, which holds out windows of
+    its own, so the run is calibrated from an IDIM with `ENCODER_START_MIN_MOVING_SAMPLES`
+    and the report says so; the plant within the clean tolerances of issue 14. A run
+    with a reference angle gets no such leave: it is refused as before."""
+    from rosdrill.identify.calibration import (
+        ENCODER_START_MIN_MOVING_SAMPLES,
+        MIN_MOVING_SAMPLES,
+        Calibrator,
+        TooLittleMotion,
+        calibrate,
+    )
+
+    # the twentieth encoder family's clean-3 (8 steps, each held 0.25 s; 44 moving samples
+    # held out): refused outright before
+    case = next(c for c in load_family("encoder_heldout20") if c.name == "clean-3")
+    path = _blind_run(case, tmp_path, "rest")
+    with pytest.raises(TooLittleMotion, match="not at rest each side"):
+        Calibrator().fit(load_dataset(path))
+    r = calibrate(path, simulate=False)
+    assert ENCODER_START_MIN_MOVING_SAMPLES <= r.processing["held_samples"] < MIN_MOVING_SAMPLES
+    assert any("moves too little for the IDIM's hold-out" in n for n in r.encoder_only["notes"])
+    p = r.parameters
+    assert p["inertia_kg_m2"] == pytest.approx(case.inertia_kg_m2, rel=0.05)
+    assert p["coulomb_Nm"] == pytest.approx(case.coulomb_Nm, rel=0.10)
+    assert abs(p["offset_angle_rad"] - case.offset_over_resolution * DELTA) < 0.02 * DELTA
+    # the same run with a reference angle moves enough for the IDIM's 30 %; held out at
+    # 1 % it does not, and is refused whatever its edges
+    run_case(replace(case, sensor="bench")).save(tmp_path / "bench")
+    with pytest.raises(TooLittleMotion, match="hold out 1 %"):
+        calibrate(tmp_path / "bench.csv", holdout_fraction=0.01, simulate=False)

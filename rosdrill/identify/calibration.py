@@ -170,6 +170,19 @@ class CalibrationResult:
         return out
 
 
+#: decimated samples not at rest the IDIM needs on each side of its hold-out
+MIN_MOVING_SAMPLES = 50
+#: and where it only starts an encoder-only run's edge fit (which holds out windows of
+#: its own): a step-and-hold run that rests most of the time has too few for the first.
+#: On the twentieth encoder family's `clean-3` (8 steps, each held 0.25 s), the IDIM
+#: refused the run, so it was not calibrated at all
+ENCODER_START_MIN_MOVING_SAMPLES = 10
+
+
+class TooLittleMotion(InputError):
+    """A run that moves too little for the IDIM's estimation and held-out samples."""
+
+
 class Calibrator:
     """Fit, residual, trace, add, report: the calibration loop as an estimator.
 
@@ -189,10 +202,12 @@ class Calibrator:
         nominal: list[str] | None = None,
         candidates: list[str] | None = None,
         holdout_fraction: float = 0.3,
+        min_moving_samples: int = MIN_MOVING_SAMPLES,
     ) -> None:
         self.nominal = list(nominal or NOMINAL)
         self.candidates = list(candidates) if candidates else None
         self.holdout_fraction = holdout_fraction
+        self.min_moving_samples = min_moving_samples
         for name in self.nominal + list(self.candidates or []):
             if name not in EFFECTS or EFFECTS[name].kind == "encoder" and name in self.nominal:
                 raise InputError("--nominal", f"effect names from: {', '.join(EFFECTS)}", name)
@@ -220,10 +235,11 @@ class Calibrator:
             n_held = len(held.dec(held.sig.t))
             est_idx = np.flatnonzero(~rest)
             held_idx = np.flatnonzero(~held.rest_mask())
-            if len(est_idx) < 50 or len(held_idx) < 50:
-                raise InputError(
-                    ds.name if len(est_idx) < 50 else "--validate",
-                    "a run that moves (at least 50 decimated samples not at rest)",
+            least = self.min_moving_samples
+            if len(est_idx) < least or len(held_idx) < least:
+                raise TooLittleMotion(
+                    ds.name if len(est_idx) < least else "--validate",
+                    f"a run that moves (at least {least} decimated samples not at rest)",
                 )
             prob = Problem(est, held, est_idx, held_idx, rest)
             self.split_: dict[str, Any] = {
@@ -236,11 +252,12 @@ class Calibrator:
         held_mask, guard = holdout_blocks(n_est, self.holdout_fraction)
         est_idx = np.flatnonzero(~held_mask & ~guard & ~rest)
         held_idx = np.flatnonzero(held_mask & ~guard & ~rest)
-        if len(est_idx) < 50 or len(held_idx) < 50:
-            raise InputError(
+        least = self.min_moving_samples
+        if len(est_idx) < least or len(held_idx) < least:
+            raise TooLittleMotion(
                 f"{ds.name}",
-                "a run long enough, and moving enough, to hold out 30 % (at least 50 decimated samples "
-                "not at rest each side)",
+                f"a run long enough, and moving enough, to hold out {100 * self.holdout_fraction:.0f} % "
+                f"(at least {least} decimated samples not at rest each side)",
             )
         cut = int(round((1 - self.holdout_fraction) * n_est))
         raw_cut = (cut + est.trim) * est.decimation
@@ -595,6 +612,7 @@ class Calibrator:
                 "zoh_alignment": dataset.zoh,
                 "rest_excluded": dataset.exclude_rest,
                 "holdout_fraction": self.holdout_fraction,
+                "min_moving_samples": self.min_moving_samples,
                 **self.split_,
             },
             history=state.history,
@@ -965,7 +983,14 @@ def calibrate(
         vds.meta["path"] = str(validate)
     if fixed and ds.targets is None:
         raise InputError("--fix", "parameters to hold on an encoder-only run (this run has angle_ref_rad)")
-    result = calibrator.fit(ds, vds).result_
+    try:
+        result = calibrator.fit(ds, vds).result_
+    except TooLittleMotion:
+        if ds.targets is None or vds is not None:
+            raise
+        # an encoder-only run: the IDIM only starts the edge fit (`_start_model` notes it)
+        relaxed = Calibrator(nominal, candidates, holdout_fraction, ENCODER_START_MIN_MOVING_SAMPLES)
+        result = relaxed.fit(ds, vds).result_
     if ds.targets is not None:
         from rosdrill.identify.encoder_calibration import calibrate_encoder_only, closed_loop_terms
 

@@ -27,6 +27,7 @@ from __future__ import annotations
 
 import math
 import time
+from collections.abc import Callable
 from dataclasses import dataclass
 from functools import partial
 from typing import TYPE_CHECKING, Any
@@ -110,9 +111,17 @@ def _inertia_scale(ds: Dataset) -> float:
 
 
 def _start_model(result: CalibrationResult, ds: Dataset, delta: float) -> tuple[EdgeModel, list[str]]:
+    from rosdrill.identify.calibration import MIN_MOVING_SAMPLES
     from rosdrill.identify.refine import nominal_parameters
 
     notes = []
+    split = result.processing
+    if split.get("min_moving_samples", MIN_MOVING_SAMPLES) < MIN_MOVING_SAMPLES:
+        notes.append(
+            f"the run moves too little for the IDIM's hold-out (at least {MIN_MOVING_SAMPLES} decimated "
+            f"samples not at rest each side): the IDIM that starts the edge fit estimated on "
+            f"{split.get('est_samples')} and held out {split.get('held_samples')}"
+        )
     p = nominal_parameters(result)
     j = p.get("inertia_kg_m2", math.nan)
     if not (j > 0 and math.isfinite(j)):
@@ -913,23 +922,13 @@ def _window_starts(
 
 
 def _round_candidate(
-    prob: EdgeProblem,
-    states: dict[int, tuple[float, float]],
-    current: EdgeModel,
-    name: str,
-    block: dict[str, float],
-    idim_plant: dict[str, float],
-    delta: float,
-    held: set[str],
-    step: float,
+    prob: EdgeProblem, states: dict[int, tuple[float, float]], start: Callable[[], EdgeModel], held: set[str]
 ) -> EdgeFit:
-    """A round's candidate fitted from the fit so far (`_candidate_start`,
-    `_candidate_fit`), from the round's window states ``states``: each of a round's
+    """A round's candidate fitted (`_candidate_fit`) from ``start`` (a `_candidate_start`
+    from the fit so far) and the round's window states ``states``: each of a round's
     candidates from the same ones (so they can be fitted side by side, `fan_out`)."""
     _restore(prob, states)
-    return _candidate_fit(
-        prob, _candidate_start(prob, current, name, block, idim_plant, delta, held, step), held
-    )
+    return _candidate_fit(prob, start(), held)
 
 
 def _candidate_fit(prob: EdgeProblem, start: EdgeModel, held: set[str]) -> EdgeFit:
@@ -1238,20 +1237,8 @@ def calibrate_encoder_only(result: CalibrationResult, fixed: dict[str, float] | 
                 # the screen places it in part of the run: a window the fit holds
                 block.update(start_s=span[0], end_s=span[1])
             step = predicted[name].step if name in predicted else 1.0
-            tasks.append(
-                partial(
-                    _round_candidate,
-                    prob,
-                    round_states,
-                    current_model,
-                    name,
-                    block,
-                    idim_plant,
-                    delta,
-                    held,
-                    step,
-                )
-            )
+            begin = partial(_candidate_start, prob, current_model, name, block, idim_plant, delta, held, step)
+            tasks.append(partial(_round_candidate, prob, round_states, begin, held))
         for name, fit in zip(fitted_now, fan_out(tasks), strict=True):
             trials[name] = fit
             tried[name].append(fit.rms_held_out_counts)
