@@ -85,6 +85,7 @@ def run_with_truth() -> tuple[BenchCase, object]:
         ("encoder_heldout19", 20270107),
         ("encoder_heldout20", 20270108),
         ("encoder_heldout21", 20270109),
+        ("encoder_heldout22", 20270110),
     ],
 )
 def test_the_encoder_heldout_families_are_the_frozen_draws(name: str, seed: int) -> None:
