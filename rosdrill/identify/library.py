@@ -329,6 +329,22 @@ class CommandSaturation(InputEffect):
         return np.sign(sig.u) * np.maximum(np.abs(sig.u) - 0.8 * top, 0.0)
 
 
+#: the longest cogging period searched, in strokes (peak-to-peak of the motion). Two
+#: and three strokes were tried on 2026-12-21 on the seen bench families
+#: (`ROSDRILL_TUNE`, `scripts/calibration_cases.py --no-twins`) and not kept. At 2 (the
+#: tuning family and heldout to heldout7): on `heldout` a spurious stiffness beside a
+#: cogging and a spurious delay beside a bias went (named 28 -> 29, without a spurious
+#: effect 27 -> 29), and on `heldout2` a spurious stiffness beside a cogging and a lag;
+#: on `heldout5` a true windowed stiffness came back as a cogging and the stiffness was
+#: removed, and a step-and-hold cogging got a stiffness beside it (both scored as
+#: look-alikes, both worse models); the other five families unchanged. At 3 (tuning,
+#: heldout to heldout3): on `heldout` a missed cogging named, and a stiffness lost to a
+#: cogging; on `heldout2` a windowed cogging lost. Over so short a part of a period a
+#: sine is a spring and a bias to within the noise, and the choice between them is the
+#: noise's
+COGGING_MAX_PERIOD_STROKES = 1.0
+
+
 class CoggingTorque(Effect):
     """Position-periodic torque A sin(2 pi q / P + phi) (slot cogging, screw pitch)."""
 
@@ -348,7 +364,7 @@ class CoggingTorque(Effect):
         0.55-0.85 strokes of three ramped-sine and chirp runs: two were missed and one
         came back with a stiffness beside it.)"""
         low = 2.0 * sig.encoder_resolution if sig.encoder_resolution else sig.stroke / 400.0
-        return max(min(low, sig.stroke / 8.0), 1e-12), sig.stroke, True
+        return max(min(low, sig.stroke / 8.0), 1e-12), COGGING_MAX_PERIOD_STROKES * sig.stroke, True
 
     def applicable(self, sig: Signals) -> bool:
         lo, hi, _ = self.bounds(sig)
