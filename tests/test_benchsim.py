@@ -40,6 +40,7 @@ HELDOUT5_SEED = 20261222  # frozen 2026-12-17, after heldout4's final figures
 HELDOUT6_SEED = 20261223  # frozen 2026-12-17 (second session), after heldout5's final figures
 HELDOUT7_SEED = 20261225  # frozen 2026-12-17 (fourth session), before anything of it was tuned
 HELDOUT8_SEED = 20270112  # frozen 2026-12-21, after heldout7 was measured once and before any tuning on it
+HELDOUT9_SEED = 20270113  # frozen 2026-12-21, before heldout8 was run
 TUNING_SEED = 7
 
 
@@ -158,6 +159,8 @@ def test_heldout_family_is_frozen_and_has_the_composition_issue_12_asks() -> Non
     assert_same_draw([c.as_dict() for c in draw_family(HELDOUT7_SEED)], frozen7)
     frozen8 = json.loads((FAMILY_DIR / "heldout8.json").read_text())
     assert_same_draw([c.as_dict() for c in draw_family(HELDOUT8_SEED)], frozen8)
+    frozen9 = json.loads((FAMILY_DIR / "heldout9.json").read_text())
+    assert_same_draw([c.as_dict() for c in draw_family(HELDOUT9_SEED)], frozen9)
     # the tuning family is another draw: no case in common
     tuning = {json.dumps(c.as_dict()["trajectory"], sort_keys=True) for c in load_family("tuning")}
     assert not tuning & {json.dumps(c.as_dict()["trajectory"], sort_keys=True) for c in cases}
