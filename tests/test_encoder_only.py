@@ -849,9 +849,13 @@ def test_an_effect_fitted_afresh_starts_from_the_reconstructions_window_states(t
     viscous friction 48 times, Coulomb friction 2.5 %), with the stiffness it proposed.
     The nominal fit ends counts off. The stiffness fitted afresh (`_fresh_fits`: the
     windows' initial states the reconstruction gives) reaches the truth, the stiffness
-    within 1 % and the plant within `_assert_the_plant`'s tolerances; the same fit from
-    the window states the nominal fit ended with ends over 0.2 counts off (0.40 from
-    the calibration's three-start nominal fit when written)."""
+    within 1 % and the plant within `_assert_the_plant`'s tolerances.
+
+    Where the same fit starts from the window states the nominal fit ended with, where it
+    ends turns on rounding: 0.40 counts off from the calibration's three-start nominal
+    fit when written, over 0.2 from this nominal fit on the CPUs the suite ran on before
+    2026-12-21 (asserted until then), and 0.0004 on an AMD EPYC of CPU family 26. So that contrast is not
+    asserted: what the fresh fits do is."""
     from rosdrill.identify import encoder_calibration as ec
 
     case = {c.name: c for c in load_family("encoder_heldout13")}["torsional_stiffness-0"]
@@ -866,11 +870,6 @@ def test_an_effect_fitted_afresh_starts_from_the_reconstructions_window_states(t
     k_true = case.hidden["torsional_stiffness"]["stiffness"]
     assert fit.model.effects["torsional_stiffness"]["stiffness"] == pytest.approx(k_true, rel=0.01)
     _assert_the_plant(fit, case, offset_counts=0.02, rms_counts=0.005)
-    ec._restore(prob, nominal.states)
-    warm = fit_edges(
-        prob, ec._with_effect(start, "torsional_stiffness", proposal["torsional_stiffness"], DELTA)
-    )
-    assert warm.rms_held_out_counts > 0.2
 
 
 def test_the_screen_scans_a_stribeck_velocity_where_the_default_scale_is_off(
