@@ -41,6 +41,7 @@ HELDOUT6_SEED = 20261223  # frozen 2026-12-17 (second session), after heldout5's
 HELDOUT7_SEED = 20261225  # frozen 2026-12-17 (fourth session), before anything of it was tuned
 HELDOUT8_SEED = 20270112  # frozen 2026-12-21, after heldout7 was measured once and before any tuning on it
 HELDOUT9_SEED = 20270113  # frozen 2026-12-21, before heldout8 was run
+HELDOUT10_SEED = 20270115  # frozen 2026-12-21 (second session), before heldout9 was run or anything tuned
 TUNING_SEED = 7
 
 
@@ -161,6 +162,8 @@ def test_heldout_family_is_frozen_and_has_the_composition_issue_12_asks() -> Non
     assert_same_draw([c.as_dict() for c in draw_family(HELDOUT8_SEED)], frozen8)
     frozen9 = json.loads((FAMILY_DIR / "heldout9.json").read_text())
     assert_same_draw([c.as_dict() for c in draw_family(HELDOUT9_SEED)], frozen9)
+    frozen10 = json.loads((FAMILY_DIR / "heldout10.json").read_text())
+    assert_same_draw([c.as_dict() for c in draw_family(HELDOUT10_SEED)], frozen10)
     # the tuning family is another draw: no case in common
     tuning = {json.dumps(c.as_dict()["trajectory"], sort_keys=True) for c in load_family("tuning")}
     assert not tuning & {json.dumps(c.as_dict()["trajectory"], sort_keys=True) for c in cases}
