@@ -87,6 +87,7 @@ def run_with_truth() -> tuple[BenchCase, object]:
         ("encoder_heldout21", 20270109),
         ("encoder_heldout22", 20270110),
         ("encoder_heldout23", 20270111),
+        ("encoder_heldout24", 20270114),
     ],
 )
 def test_the_encoder_heldout_families_are_the_frozen_draws(name: str, seed: int) -> None:
