@@ -1207,6 +1207,19 @@ def calibrate_encoder_only(result: CalibrationResult, fixed: dict[str, float] | 
                 or (n in ranked[:SCREEN_KEEP] and pred.get(n, 0.0) >= SCREEN_FLOOR)
             )
         ]
+        # and so is a line the IDIM added, in the first round it is in, whatever the
+        # screen says: it passed the IDIM's line margin, above a supported line's. On the
+        # twenty-third encoder family's ramped-sine `cogging_torque-0` (seen), the IDIM
+        # added the cogging, the screen at the nominal fit predicted 4 % (under the
+        # floor), a lag was added instead and a stiffness took the cogging's place
+        lines_fitted += [
+            n
+            for n in proposals
+            if n in pool
+            and EFFECTS[n].refines_from_residual
+            and not tried[n]
+            and n not in chosen_names[:SCREEN_MAX_FITS]
+        ]
         before = current.rms_held_out_counts
         round_states = dict(current.states)  # each of the round's fits starts from these
         # nothing added yet: the round's candidates may be fitted afresh (below); not
