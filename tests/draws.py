@@ -37,6 +37,7 @@ def differences(a: Any, b: Any, path: str = "") -> list[str]:
     return [f"{path}: {type(a).__name__} != {type(b).__name__}"]
 
 
-def assert_same_draw(drawn: list[dict[str, Any]], frozen: list[dict[str, Any]]) -> None:
+def assert_same_draw(drawn: list[dict[str, Any]], frozen: list[dict[str, Any]], name: str = "") -> None:
     diffs = differences(drawn, frozen)
-    assert not diffs, "the generator no longer draws the frozen family:\n" + "\n".join(diffs[:10])
+    what = f"the frozen family {name}" if name else "the frozen family"
+    assert not diffs, f"the generator no longer draws {what}:\n" + "\n".join(diffs[:10])

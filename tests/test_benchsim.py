@@ -144,26 +144,22 @@ def test_heldout_family_is_frozen_and_has_the_composition_issue_12_asks() -> Non
     assert min(kt) >= 1e-3 and max(kt) <= 1.2e-2
     assert max(c.noise_rad for c in cases) <= 5e-6
     assert any(c.windows_s for c in cases)
-    # the second held-out family (frozen before the last change) is frozen too
-    frozen2 = json.loads((FAMILY_DIR / "heldout2.json").read_text())
-    assert_same_draw([c.as_dict() for c in draw_family(HELDOUT2_SEED)], frozen2)
-    # and so is the third (frozen before the changes after the second's figures)
-    frozen3 = json.loads((FAMILY_DIR / "heldout3.json").read_text())
-    assert_same_draw([c.as_dict() for c in draw_family(HELDOUT3_SEED)], frozen3)
-    frozen4 = json.loads((FAMILY_DIR / "heldout4.json").read_text())
-    assert_same_draw([c.as_dict() for c in draw_family(HELDOUT4_SEED)], frozen4)
-    frozen5 = json.loads((FAMILY_DIR / "heldout5.json").read_text())
-    assert_same_draw([c.as_dict() for c in draw_family(HELDOUT5_SEED)], frozen5)
-    frozen6 = json.loads((FAMILY_DIR / "heldout6.json").read_text())
-    assert_same_draw([c.as_dict() for c in draw_family(HELDOUT6_SEED)], frozen6)
-    frozen7 = json.loads((FAMILY_DIR / "heldout7.json").read_text())
-    assert_same_draw([c.as_dict() for c in draw_family(HELDOUT7_SEED)], frozen7)
-    frozen8 = json.loads((FAMILY_DIR / "heldout8.json").read_text())
-    assert_same_draw([c.as_dict() for c in draw_family(HELDOUT8_SEED)], frozen8)
-    frozen9 = json.loads((FAMILY_DIR / "heldout9.json").read_text())
-    assert_same_draw([c.as_dict() for c in draw_family(HELDOUT9_SEED)], frozen9)
-    frozen10 = json.loads((FAMILY_DIR / "heldout10.json").read_text())
-    assert_same_draw([c.as_dict() for c in draw_family(HELDOUT10_SEED)], frozen10)
+    # the later held-out families are frozen too: the second before the first one's
+    # changes, the third before the changes after the second's figures, and so on
+    later = {
+        "heldout2": HELDOUT2_SEED,
+        "heldout3": HELDOUT3_SEED,
+        "heldout4": HELDOUT4_SEED,
+        "heldout5": HELDOUT5_SEED,
+        "heldout6": HELDOUT6_SEED,
+        "heldout7": HELDOUT7_SEED,
+        "heldout8": HELDOUT8_SEED,
+        "heldout9": HELDOUT9_SEED,
+        "heldout10": HELDOUT10_SEED,
+    }
+    for name, seed in later.items():
+        later_frozen = json.loads((FAMILY_DIR / f"{name}.json").read_text())
+        assert_same_draw([c.as_dict() for c in draw_family(seed)], later_frozen, name)
     # the tuning family is another draw: no case in common
     tuning = {json.dumps(c.as_dict()["trajectory"], sort_keys=True) for c in load_family("tuning")}
     assert not tuning & {json.dumps(c.as_dict()["trajectory"], sort_keys=True) for c in cases}
