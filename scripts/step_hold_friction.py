@@ -2,7 +2,7 @@
 
 For every step-and-hold case of the given bench families, the case's clean twin (the
 same plant, loop and noise without its effects) is simulated and the IDIM's nominal fit
-(inertia, viscous, Coulomb) is compared with the plant's true values, three ways:
+(inertia, viscous, Coulomb) is compared with the plant's true values, four ways:
 
 - ``pipeline``: the IDIM as `rosdrill calibrate` runs it (`Calibrator._problem`: the
   bench angle filtered, rest and unsure-sign samples left out, interleaved hold-out);
