@@ -1144,3 +1144,75 @@ def test_an_encoder_only_run_that_rests_too_long_for_the_idims_hold_out_is_calib
     run_case(replace(case, sensor="bench")).save(tmp_path / "bench")
     with pytest.raises(TooLittleMotion, match="hold out 1 %"):
         calibrate(tmp_path / "bench.csv", holdout_fraction=0.01, simulate=False)
+
+
+def test_the_best_span_is_the_contiguous_run_of_at_least_two_windows_with_most_gain() -> None:
+    """`_best_span` against an exhaustive search: the most summed gain over contiguous
+    windows, at least `SPAN_MIN_IN` (2) of them; a lone window's gain does not count."""
+    from rosdrill.identify import encoder_calibration as ec
+
+    assert ec._best_span(np.array([-1.0, 2.0, 3.0, -10.0, 4.0])) == (5.0, 1, 2)
+    assert ec._best_span(np.array([1.0, 1.0, 1.0])) == (3.0, 0, 2)
+    rng = np.random.default_rng(20270117)
+    for _ in range(50):
+        g = rng.normal(size=int(rng.integers(2, 12)))
+        want = max((float(np.sum(g[i : j + 1])), i, j) for i in range(len(g)) for j in range(i + 1, len(g)))
+        got = ec._best_span(g)
+        assert got[0] == pytest.approx(want[0]) and got[1:] == want[1:], (g, got, want)
+
+
+def test_the_grid_screen_at_the_start_places_a_bias_neither_linear_screen_ranks_first(
+    tmp_path: Path,
+) -> None:
+    """A chirp under PD + feed-forward with a torque bias of -1.7 times the friction in
+    0.88-1.84 s (the twenty-fourth encoder family's `torque_bias-1`, seen), from the
+    start plant the IDIM gave there and the nominal fit it ended with (their values when
+    written: the inertia at 0.16 times the truth, the Coulomb friction at 47 times). At
+    the start, the linear screen does not rank the bias among its first `START_SCREEN`.
+    The grid screen (each candidate's blocks simulated and costed window by window,
+    `_grid_screen_picks`) ranks it first, with the sign of the truth and within a factor
+    of two of its size, over a span whose ends are within the estimation windows'
+    spacing of the truth's; fitted afresh from there, the bias ends within 0.01 counts
+    on the held-out windows (0.0027 when written), the bias and the inertia within 1 %
+    of the truth. The window costs sum to the mean cost `_least_cost` gives."""
+    from rosdrill.identify import encoder_calibration as ec
+
+    case = {c.name: c for c in load_family("encoder_heldout24")}["torque_bias-1"]
+    truth = case.hidden["torque_bias"]["torque_bias"]
+    lo, hi = case.windows_s["torque_bias"]
+    prob, ds = _problem(_blind_run(case, tmp_path, "bias"))
+    start = _idim_start(1.8663124514740302e-07, 0.0, 0.00019117731148763118, case)
+    fitted = _idim_start(3.0673012683671066e-08, 1.2448096192618148e-07, 0.004816203175355157, case)
+    pool = [
+        "torque_bias",
+        "torsional_stiffness",
+        "stribeck_friction",
+        "asymmetric_friction",
+        "input_delay",
+        "motor_inductance",
+        "command_saturation",
+    ]
+    defaults = ec._screen_defaults(ds, start, {})  # type: ignore[arg-type]
+    prob.states.clear()
+    linear = ec.screen(prob, start, {n: defaults[n] for n in pool}, DELTA)
+    assert "torque_bias" not in sorted(linear, key=lambda n: -linear[n].drop)[: ec.START_SCREEN]
+
+    wins = sorted(w for w in prob.estimation if len(prob.window_targets(*w)))
+    models = [start, ec._with_effect(start, "torque_bias", {"torque_bias": truth}, DELTA)]
+    prob.states.clear()
+    per_window = ec._window_costs(prob, models, wins)
+    n = sum(len(prob.window_targets(*w)) for w in wins)
+    assert np.sum(per_window, axis=0) / n == pytest.approx(ec._least_cost(prob, models), rel=1e-9)
+
+    picks, full, spans = ec._grid_screen_picks(prob, start, ds, {}, pool, DELTA, fitted)  # type: ignore[arg-type]
+    assert picks[0] == "torque_bias"
+    assert 0.5 < full["torque_bias"]["torque_bias"] / truth < 2.0
+    spacing = float(np.max(np.diff([prob.time_s[a] for a, _ in wins])))
+    span = spans["torque_bias"]
+    assert abs(span[0] - lo) < spacing and abs(span[1] - hi) < spacing, (span, (lo, hi), spacing)
+    fit = ec._fresh_fits(prob, start, ds, {}, ["torque_bias"], DELTA, set(), spans=spans, full=full)[  # type: ignore[arg-type]
+        "torque_bias"
+    ]
+    assert fit.rms_held_out_counts < 0.01
+    assert fit.model.effects["torque_bias"]["torque_bias"] == pytest.approx(truth, rel=0.01)
+    assert fit.model.overrides["inertia_kg_m2"] == pytest.approx(case.inertia_kg_m2, rel=0.01)

@@ -704,6 +704,7 @@ def _fresh_fits(
     scanned: dict[str, dict[str, float]] | None = None,
     spans: dict[str, tuple[float, float]] | None = None,
     windows: dict[str, list[tuple[float, float]]] | None = None,
+    full: dict[str, dict[str, float]] | None = None,
 ) -> dict[str, EdgeFit]:
     """Each candidate fitted as the nominal model was (the coarse grid over inertia and
     friction, then staged, `MAX_NFEV`), from the start plant (the IDIM's, not fitted) with
@@ -729,7 +730,8 @@ def _fresh_fits(
     over, beside the whole run (`_window_starts`). Of the starts (the IDIM's block or the
     default, the scanned one, over each window), the one with the least cost on the
     estimation windows is fitted, and so is the best of the grid's; the fit that ends
-    better there is kept."""
+    better there is kept. ``full``: a block a candidate is also started at (over its
+    span where it has one), among the starts (`_grid_screen_picks`' best)."""
     defaults = _screen_defaults(ds, start, proposals)
     out: dict[str, EdgeFit] = {}
     picks: list[tuple[str, EdgeModel]] = []
@@ -750,6 +752,9 @@ def _fresh_fits(
                     _with_effect(start, name, {**block, SCANNED[name]: other[SCANNED[name]]}, delta)
                 )
             grid += [_with_effect(start, name, b, delta) for b in _amplitude_grid(name, block, start)]
+            if full and name in full:
+                window = {} if w is None else dict(zip(SPAN_KEYS, w, strict=True))
+                starts.append(_with_effect(start, name, {**full[name], **window}, delta))
         _restore(prob, {})
         cost = np.zeros(1)
         if len(starts) + len(grid) > 1:
@@ -891,6 +896,158 @@ def _start_screen_picks(
     blocks = {n: pred[n].block for n in picks if pred[n].block is not None}
     spans = {n: pred[n].span_s for n in picks if pred[n].span_s is not None and n != "encoder_hysteresis"}
     return picks, blocks, spans  # type: ignore[return-value]
+
+
+#: the sizes the grid screen at the start (`_grid_screen_picks`) costs a candidate at,
+#: as multiples of its default (`_screen_defaults`), besides the grids it has already
+#: (`AMPLITUDE_GRID`, `CLIP_LEVELS`, `STRIBECK_SPEED_FACTORS`)
+GRID_SHARES = (0.3, 1.0, 3.0, 10.0)
+#: the candidates it picks: the first by the cost their best block takes off
+GRID_SCREEN = 2
+#: and where the fit so far's Coulomb friction differs from the start's by more than
+#: this factor, it sizes the grid too
+GRID_SIZE_RATIO = 3.0
+
+
+def _grid_blocks(name: str, block: dict[str, float], start: EdgeModel, ds: Dataset) -> list[dict[str, float]]:
+    """A candidate's blocks for the grid screen: its amplitude grid where it has one, a
+    clip at each of `CLIP_LEVELS`, a Stribeck excess at each velocity scale of
+    `STRIBECK_SPEED_FACTORS` and sizes of `GRID_SHARES`, an asymmetric friction's excess
+    on either side, and otherwise its first parameter at each of `GRID_SHARES`."""
+    plain = {k: v for k, v in block.items() if k not in SPAN_KEYS}
+    if name in AMPLITUDE_GRID:
+        return [plain, *_amplitude_grid(name, plain, start)]
+    if name == "command_saturation":
+        peak = float(np.max(np.abs(ds.command_V)))
+        return [{"saturation": level * peak} for level in CLIP_LEVELS]
+    if name == "stribeck_friction":
+        return [
+            {
+                **plain,
+                "stribeck": share * plain["stribeck"],
+                "stribeck_velocity": f * plain["stribeck_velocity"],
+            }
+            for share in GRID_SHARES
+            for f in (1.0, *STRIBECK_SPEED_FACTORS)
+        ]
+    if name == "asymmetric_friction":
+        size = plain["coulomb_extra_pos"] + plain.get("coulomb_extra_neg", 0.0)
+        fv = plain.get("viscous_extra_pos", 0.0)
+        return [
+            {"coulomb_extra_pos": share * size, "coulomb_extra_neg": 0.0, "viscous_extra_pos": fv}
+            for share in GRID_SHARES
+        ] + [
+            {"coulomb_extra_pos": 0.0, "coulomb_extra_neg": share * size, "viscous_extra_pos": -fv}
+            for share in GRID_SHARES
+        ]
+    first = next(iter(plain))
+    return [{**plain, first: share * plain[first]} for share in GRID_SHARES]
+
+
+def _window_costs(prob: EdgeProblem, models: list[EdgeModel], windows: list[tuple[int, int]]) -> F64:
+    """Each model's sum of squared residuals (counts^2) on each of ``windows`` (windows,
+    models), from the window states the problem holds: each window starts from its own
+    state, so an effect acting in part of the run changes only the costs of the windows
+    it acts in."""
+    sizes = [len(prob.window_targets(a, b)) for a, b in windows]
+    cuts = np.cumsum(sizes)[:-1]
+    cost = np.zeros((len(windows), len(models)))
+    groups: dict[tuple[tuple[str, tuple[str, ...]], ...], list[int]] = {}
+    for i, m in enumerate(models):
+        key = tuple(sorted((n, tuple(sorted(b))) for n, b in m.effects.items()))
+        groups.setdefault(key, []).append(i)
+    states = dict(prob.states)
+    for idx in groups.values():
+        _restore(prob, states)
+        r = residuals(prob, [models[i] for i in idx], windows)
+        cost[:, idx] = np.array([np.sum(part * part, axis=0) for part in np.split(r, cuts)])
+    _restore(prob, states)
+    return cost
+
+
+def _best_span(gain: F64) -> tuple[float, int, int]:
+    """The contiguous windows i..j with the largest summed gain, at least `SPAN_MIN_IN`
+    of them: (gain, i, j)."""
+    n = len(gain)
+    c = np.concatenate([[0.0], np.cumsum(gain)])
+    best = (-math.inf, 0, n - 1)
+    for i in range(n):
+        for j in range(i + SPAN_MIN_IN - 1, n):
+            g = float(c[j + 1] - c[i])
+            if g > best[0]:
+                best = (g, i, j)
+    return best
+
+
+def _grid_screen_picks(
+    prob: EdgeProblem,
+    start: EdgeModel,
+    ds: Dataset,
+    seeds: dict[str, dict[str, float]],
+    pool: list[str],
+    delta: float,
+    fitted: EdgeModel,
+) -> tuple[list[str], dict[str, dict[str, float]], dict[str, tuple[float, float]]]:
+    """The screen at the start plant by simulation, not linearisation: each candidate
+    at each block of its grid (`_grid_blocks`; sized by the start's Coulomb friction,
+    and by ``fitted``'s too where the two differ by more than `GRID_SIZE_RATIO`: on
+    step-and-hold runs the IDIM on the reconstruction gives almost none) over the whole run, costed window by
+    window on the estimation windows from the reconstruction's window states; each
+    block's best contiguous span of windows (`_best_span`), the whole run where that is
+    all of them. The first `GRID_SCREEN` candidates by the cost their best block and
+    span take off, each with that block and span (where it takes anything off).
+
+    The linear screens rank an effect that moves the run by counts by its change at a
+    default size, far outside their linear range. On the twenty-fourth encoder family's
+    chirp `torque_bias-1` (seen, a bias of 0.9 of the Coulomb friction in 0.88-1.84 s),
+    the nominal fit ended 2.7 counts off with the inertia at 0.16 times the truth, and
+    neither screen put the bias among its first; the bias fitted afresh from the start
+    plant with its true window and size reached 0.0027 counts, from a zero size in the
+    true window 3.1. The grid screen at the start ranks the bias first, at the start's
+    Coulomb friction (1.1 times the truth) over 0.87-1.80 s, and fitted afresh from
+    there it is added (0.0027 counts, the inertia within 0.01 %)."""
+    sizers = [start]
+    fc0, fc1 = start.overrides["coulomb_Nm"], fitted.overrides["coulomb_Nm"]
+    if fc1 > 0 and not (1.0 / GRID_SIZE_RATIO <= fc1 / max(fc0, 1e-300) <= GRID_SIZE_RATIO):
+        sizers.append(EdgeModel({**start.overrides, "coulomb_Nm": fc1}, {}, start.offset_angle_rad))
+    wins = sorted(w for w in prob.estimation if len(prob.window_targets(*w)))
+    models: list[EdgeModel] = [start]
+    owner: list[tuple[str, dict[str, float]]] = [("", {})]
+    for sizer in sizers:
+        defaults = _screen_defaults(ds, sizer, seeds)
+        for name in [n for n in pool if n in defaults and n != "encoder_hysteresis"]:
+            for block in _grid_blocks(name, defaults[name], sizer, ds):
+                if (name, block) not in owner:
+                    models.append(_with_effect(start, name, block, delta))
+                    owner.append((name, block))
+    _restore(prob, {})
+    cost = _window_costs(prob, models, wins)
+    _restore(prob, {})
+    base = cost[:, 0]
+    t_end = float(prob.time_s[-1] + prob.dt)
+    best: dict[str, tuple[float, dict[str, float], tuple[float, float] | None]] = {}
+    for k in range(1, len(models)):
+        name, block = owner[k]
+        gain = base - cost[:, k]
+        g, i, j = _best_span(gain)
+        whole = float(np.sum(gain))
+        span: tuple[float, float] | None = None
+        if g > whole and (i > 0 or j < len(wins) - 1):
+            lo = 0.0 if i == 0 else 0.5 * float(prob.time_s[wins[i - 1][1] - 1] + prob.time_s[wins[i][0]])
+            hi = (
+                t_end
+                if j == len(wins) - 1
+                else 0.5 * float(prob.time_s[wins[j][1] - 1] + prob.time_s[wins[j + 1][0]])
+            )
+            span = (lo, hi)
+        else:
+            g = whole
+        if g > 0 and (name not in best or g > best[name][0]):
+            best[name] = (g, block, span)
+    ranked = sorted(best, key=lambda n: -best[n][0])[:GRID_SCREEN]
+    blocks = {n: dict(best[n][1]) for n in ranked}
+    spans = {n: best[n][2] for n in ranked if best[n][2] is not None}
+    return ranked, blocks, spans  # type: ignore[return-value]
 
 
 def _window_starts(
@@ -1286,20 +1443,28 @@ def calibrate_encoder_only(result: CalibrationResult, fixed: dict[str, float] | 
             scans = {n: v.block for n, v in predicted.items() if v.block is not None}
             rest = [n for n in screened if n not in first]
             also = _window_starts(proposals, predicted, [*first, *rest])
-            for k in range(3):
+            for k in range(4):
                 blocks: dict[str, dict[str, float]] = scans
                 spans: dict[str, tuple[float, float]] = {}
+                full: dict[str, dict[str, float]] = {}
                 if k < 2:
                     group = [first, rest][k]
-                elif before > START_SCREEN_COUNTS:  # none passes: the screen at the start
+                elif before <= START_SCREEN_COUNTS:
+                    break
+                elif k == 2:  # none passes: the screen at the start
                     group, blocks, spans = _start_screen_picks(
                         prob, start, ds, seeds, pool, delta, screened + first
                     )
-                else:
-                    break
+                else:  # nor there: the grid screen at the start (`_grid_screen_picks`)
+                    group, full, spans = _grid_screen_picks(
+                        prob, start, ds, seeds, pool, delta, current_model
+                    )
+                    blocks = {}
                 if not group:
                     continue
-                fits = _fresh_fits(prob, start, ds, seeds, group, delta, held, blocks, spans, also)
+                fits = _fresh_fits(
+                    prob, start, ds, seeds, group, delta, held, blocks, spans, also if k < 3 else None, full
+                )
                 # the group's best windowed fit with its window placed again
                 # (`_span_refined`), where it does not pass the add rule yet and takes
                 # `MIN_EDGE_DROP` off the estimation rms: a window there to place
