@@ -1161,7 +1161,7 @@ def test_the_best_span_is_the_contiguous_run_of_at_least_two_windows_with_most_g
         assert got[0] == pytest.approx(want[0]) and got[1:] == want[1:], (g, got, want)
 
 
-def test_the_grid_screen_at_the_start_places_a_bias_neither_linear_screen_ranks_first(
+def test_the_grid_screen_at_the_start_places_a_bias_the_linear_screen_there_does_not_rank_first(
     tmp_path: Path,
 ) -> None:
     """A chirp under PD + feed-forward with a torque bias of -1.7 times the friction in

@@ -991,21 +991,23 @@ def _grid_screen_picks(
     """The screen at the start plant by simulation, not linearisation: each candidate
     at each block of its grid (`_grid_blocks`; sized by the start's Coulomb friction,
     and by ``fitted``'s too where the two differ by more than `GRID_SIZE_RATIO`: on
-    step-and-hold runs the IDIM on the reconstruction gives almost none) over the whole run, costed window by
-    window on the estimation windows from the reconstruction's window states; each
-    block's best contiguous span of windows (`_best_span`), the whole run where that is
-    all of them. The first `GRID_SCREEN` candidates by the cost their best block and
-    span take off, each with that block and span (where it takes anything off).
+    step-and-hold runs the IDIM on the reconstruction gives almost none) over the
+    whole run, costed window by window on the estimation windows from the
+    reconstruction's window states; each block's best contiguous span of windows
+    (`_best_span`), the whole run where that is all of them. The first `GRID_SCREEN`
+    candidates by the cost their best block and span take off, each with that block
+    and span (where it takes anything off).
 
     The linear screens rank an effect that moves the run by counts by its change at a
     default size, far outside their linear range. On the twenty-fourth encoder family's
-    chirp `torque_bias-1` (seen, a bias of 0.9 of the Coulomb friction in 0.88-1.84 s),
-    the nominal fit ended 2.7 counts off with the inertia at 0.16 times the truth, and
-    neither screen put the bias among its first; the bias fitted afresh from the start
-    plant with its true window and size reached 0.0027 counts, from a zero size in the
-    true window 3.1. The grid screen at the start ranks the bias first, at the start's
-    Coulomb friction (1.1 times the truth) over 0.87-1.80 s, and fitted afresh from
-    there it is added (0.0027 counts, the inertia within 0.01 %)."""
+    chirp `torque_bias-1` (seen, a bias of -1.7 times the Coulomb friction in
+    0.88-1.84 s), the nominal fit ended 2.7 counts off with the inertia at 0.16 times
+    the truth, and neither screen put the bias among its first; the bias fitted afresh
+    from the start plant with its true window and size reached 0.0027 counts, from a
+    zero size in the true window 3.1. The grid screen at the start ranks the bias first, at the start's
+    Coulomb friction (1.1 times the true bias) over a span within the estimation
+    windows' spacing of the truth's, and fitted afresh from there it is added (0.0027
+    counts, the inertia within 0.01 %)."""
     sizers = [start]
     fc0, fc1 = start.overrides["coulomb_Nm"], fitted.overrides["coulomb_Nm"]
     if fc1 > 0 and not (1.0 / GRID_SIZE_RATIO <= fc1 / max(fc0, 1e-300) <= GRID_SIZE_RATIO):
