@@ -485,7 +485,7 @@ def cmd_sweep(args: argparse.Namespace) -> int:
 def cmd_calibrate(args: argparse.Namespace) -> int:
     from rosdrill.identify.calibration import calibrate
     from rosdrill.identify.library import EFFECTS
-    from rosdrill.identify.report import write_report
+    from rosdrill.identify.report import held_note, write_report
 
     nominal = None
     if args.nominal:
@@ -541,6 +541,9 @@ def cmd_calibrate(args: argparse.Namespace) -> int:
     )
     for note in report["look_alike"]:
         print(f"  note: {note}")
+    held = held_note(report)
+    if held:
+        print(f"  note: {held}")
     if report.get("encoder_only") is not None:
         _print_encoder_only(report)
     else:

@@ -362,6 +362,41 @@ def test_hysteretic_encoder_closed_form() -> None:
     assert np.all(c[301:] == np.floor((down + a + h / 2) / delta))
 
 
+def test_a_friction_level_fitted_below_zero_is_held_at_zero_in_the_mjcf_and_named(tmp_path: Path) -> None:
+    """On step-and-hold runs the IDIM can fit a negative viscous damping (9 of the 12
+    step-and-hold runs of the tenth bench family). The MJCF holds it at 0, as the
+    simulated model does, its header and the report say so, and a physical fit is
+    written as fitted."""
+    import dataclasses
+
+    import mujoco
+
+    result = calibrate(_good_run(tmp_path), simulate=False)
+    fitted = result.parameters
+    assert fitted["viscous_Nm_s_per_rad"] > 0 and fitted["coulomb_Nm"] > 0
+
+    def drill(xml: str) -> tuple[float, float]:
+        m = mujoco.MjModel.from_xml_string(xml)
+        dof = m.jnt_dofadr[mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_JOINT, "drill")]
+        return float(m.dof_damping[dof]), float(m.dof_frictionloss[dof])
+
+    write_report(result, tmp_path / "as_fitted")
+    got = drill((tmp_path / "as_fitted" / "calibrated.xml").read_text())
+    assert got == pytest.approx((fitted["viscous_Nm_s_per_rad"], fitted["coulomb_Nm"]), rel=1e-5)
+    assert json.loads((tmp_path / "as_fitted" / "report.json").read_text())["held_at_zero"] == {}
+
+    negative = dataclasses.replace(result, parameters={**fitted, "viscous_Nm_s_per_rad": -3e-5})
+    write_report(negative, tmp_path / "held")
+    xml = (tmp_path / "held" / "calibrated.xml").read_text()
+    assert drill(xml) == pytest.approx((0.0, fitted["coulomb_Nm"]), rel=1e-5)
+    assert "Held at 0, fitted below zero (not a physical model): viscous_Nm_s_per_rad -3e-05" in xml
+    rep = json.loads((tmp_path / "held" / "report.json").read_text())
+    assert rep["held_at_zero"] == {"viscous_Nm_s_per_rad": -3e-5}
+    assert rep["parameters"]["viscous_Nm_s_per_rad"] == -3e-5  # the fit is reported as it came out
+    md = (tmp_path / "held" / "report.md").read_text()
+    assert "fitted below zero, not a physical model: viscous_Nm_s_per_rad = -3e-05" in md
+
+
 def test_write_report_is_complete(tmp_path: Path) -> None:
     csv = _good_run(tmp_path)
     report = calibrate(csv, simulate=False)

@@ -164,9 +164,13 @@ class CalibrationResult:
 
     def public(self) -> dict[str, Any]:
         """The JSON-able part (everything but the fits, the problem and the data)."""
+        from rosdrill.identify.simmodel import held_at_zero
+
         out = asdict(self)
         for key in ("history", "problem", "dataset"):
             out.pop(key)
+        #: friction levels fitted below zero, which the calibrated model holds at 0
+        out["held_at_zero"] = held_at_zero(self.parameters, self.joint)
         return out
 
 

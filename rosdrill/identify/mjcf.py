@@ -5,7 +5,9 @@ one onto the EMPS asset (``assets/emps``). Each effect of the final model writes
 fitted values where the MJCF expresses it (`Effect.apply_to_spec`: inertia, damping,
 friction loss, stiffness, a bias actuator); the drive gain is the run's. The file's
 header comment says where every value came from and lists the effects the MJCF cannot
-express (kept in the report, not simulated).
+express (kept in the report, not simulated). A friction level fitted below zero is held
+at 0, as the simulated model holds it (`rosdrill.identify.simmodel.held_at_zero`), and
+the comment says so.
 """
 
 from __future__ import annotations
@@ -42,11 +44,13 @@ IN_MJCF = ("inertia", "viscous_damping", "coulomb_friction", "torque_bias", "tor
 
 def calibrated_spec(result: CalibrationResult, parameters: dict[str, float] | None = None) -> mujoco.MjSpec:
     """The asset with the result's fitted values (or ``parameters``) applied (an `mujoco.MjSpec`)."""
-    from rosdrill.identify.simmodel import coulomb_base
+    from rosdrill.identify.simmodel import coulomb_base, held_at_zero
 
     ds = result.dataset
     assert ds is not None
     values = dict(result.parameters if parameters is None else parameters)
+    held = held_at_zero(values, result.joint)
+    values.update(dict.fromkeys(held, 0.0))
     spec = _asset(result.joint)
     amplifier = spec.actuator("amplifier")
     joint = spec.joint(amplifier.target)
@@ -80,6 +84,14 @@ def calibrated_spec(result: CalibrationResult, parameters: dict[str, float] | No
             f" Fitted and applied here: {', '.join(applied)}; drive gain {ds.torque_per_volt:.9g} from "
             "the run (not fitted).",
             " Values: " + json.dumps({k: round(v, 12) for k, v in values.items()}),
+            *(
+                [
+                    " Held at 0, fitted below zero (not a physical model): "
+                    + ", ".join(f"{k} {v:.4g}" for k, v in held.items())
+                ]
+                if held
+                else []
+            ),
             " Effects beyond this MJCF, simulated as loop blocks by calibrated.toml beside it: "
             + (", ".join(blocks) if blocks else "none"),
             " ",

@@ -30,7 +30,7 @@ from rosdrill.identify.effects import describe_units
 from rosdrill.identify.library import EFFECTS, library
 from rosdrill.identify.replay import WINDOW_S, ReplayRun, SimModel, load_replay_run, replay, simulation_errors
 from rosdrill.identify.shooting import batched_least_squares, shoot, window_bounds
-from rosdrill.identify.simmodel import EFFECT_PARAMETERS, block_parameters, coulomb_base
+from rosdrill.identify.simmodel import EFFECT_PARAMETERS, block_parameters, coulomb_base, held_at_zero
 from rosdrill.io.errors import InputError
 
 if TYPE_CHECKING:
@@ -98,12 +98,11 @@ def simulation_model(
         raise InputError(
             result.run, "a run that identifies a positive inertia (to simulate the model)", inertia
         )
+    p = {**p, **dict.fromkeys(held_at_zero(p, result.joint), 0.0)}
     overrides = {
         "inertia_kg_m2": inertia,
-        "viscous_Nm_s_per_rad": max(p.get(units["viscous"], 0.0), 0.0)
-        if "viscous_damping" in structure
-        else 0.0,
-        "coulomb_Nm": max(p.get(units["coulomb"], 0.0), 0.0) if "coulomb_friction" in structure else 0.0,
+        "viscous_Nm_s_per_rad": p.get(units["viscous"], 0.0) if "viscous_damping" in structure else 0.0,
+        "coulomb_Nm": p.get(units["coulomb"], 0.0) if "coulomb_friction" in structure else 0.0,
         "torque_per_volt_Nm_per_V": ds.torque_per_volt,
     }
     if "asymmetric_friction" in structure:

@@ -158,6 +158,19 @@ def _recording(result: CalibrationResult) -> bytes:
     return data
 
 
+def held_note(r: dict[str, Any]) -> str | None:
+    """One line on the friction levels fitted below zero (``held_at_zero``), else None."""
+    held = r.get("held_at_zero") or {}
+    if not held:
+        return None
+    fitted = ", ".join(f"{k} = {v:.4g}" for k, v in held.items())
+    return (
+        f"fitted below zero, not a physical model: {fitted}; calibrated.xml and the simulated model "
+        "hold it at 0 (on runs with many stops the drill sticks at each reversal, and the IDIM's "
+        "Coulomb column takes that up with a level above the plant's)"
+    )
+
+
 def public_report(result: CalibrationResult) -> dict[str, Any]:
     """The JSON report: every figure of the result (not the fits and data behind them)."""
     return result.public()
@@ -230,6 +243,9 @@ def _markdown(r: dict[str, Any]) -> str:
     for k, v in r["parameters"].items():
         sd = r["uncertainty"].get(k)
         lines.append(f"| {k} | {v:.6g} | {'' if sd is None else f'{sd:.3g}'} |")
+    note = held_note(r)
+    if note:
+        lines += ["", f"- {note}"]
     lines += [
         "",
         "## Candidates (held-out error at each step, %)",

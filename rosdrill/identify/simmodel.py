@@ -19,7 +19,7 @@ from rosdrill.identify.library import EFFECTS
 from rosdrill.io.errors import InputError
 from rosdrill.sim.blocks import EffectHook, WindowedStage, WindowedTerm
 
-__all__ = ["EFFECT_PARAMETERS", "block_parameters", "check_effects", "effect_hook"]
+__all__ = ["EFFECT_PARAMETERS", "block_parameters", "check_effects", "effect_hook", "held_at_zero"]
 
 #: effect -> parameter -> (required, allowed range: ">0", ">=0" or "any"), SI units
 EFFECT_PARAMETERS: dict[str, dict[str, tuple[bool, str]]] = {
@@ -168,3 +168,19 @@ def coulomb_base(reported: Mapping[str, float], joint: str = "hinge") -> float |
     if pos is None or neg is None:
         return None
     return max(min(pos, neg), 0.0)
+
+
+def held_at_zero(reported: Mapping[str, float], joint: str = "hinge") -> dict[str, float]:
+    """The nominal friction levels fitted below zero, by reported name, with their fitted
+    values: a negative viscous damping or Coulomb level is not a physical model (it adds
+    energy), and the simulated model and the calibrated MJCF both hold it at 0.
+
+    The IDIM gives them on step-and-hold runs, where the drill sticks briefly at each
+    reversal: the Coulomb column takes the sticks up with a level above the plant's and
+    the viscous column pays it back (README, "What falls short", issue 12)."""
+    u = describe_units(joint)
+    return {
+        k: float(reported[k])
+        for k in (u["viscous"], u["coulomb"])
+        if k in reported and math.isfinite(reported[k]) and reported[k] < 0.0
+    }
