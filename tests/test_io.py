@@ -14,7 +14,7 @@ import pytest
 from rosdrill.config import ExperimentConfig
 from rosdrill.experiment import Experiment
 from rosdrill.io.errors import InputError
-from rosdrill.io.record import load_run
+from rosdrill.io.record import check_edges_against_counts, load_run, quantise_edges
 from rosdrill.io.rerun_log import RerunSink
 from rosdrill.sim.control import available, make_controller
 from rosdrill.sim.encoder import check_record
@@ -237,3 +237,36 @@ def test_serve_mode_serves_over_grpc_on_a_loopback_port() -> None:
     assert "rerun --connect" in messages[0]
     Experiment(ExperimentConfig(duration_s=0.005), seed=0).run(sink=sink)
     sink.close()
+
+
+def test_an_edge_after_the_last_sample_stays_after_it_on_the_capture_timer(
+    short_run,  # type: ignore[no-untyped-def]
+) -> None:
+    """An edge in the last sample period, within a tick of the run's end, is latched at
+    the run's end, not on the last sample (which read the count before it). On
+    `encoder_heldout26`'s `stribeck_friction-1` the timer put such an edge on the last
+    sample, and calibrate refused the run the testbed had written."""
+    import copy
+
+    from rosdrill.io.record import EdgeEvents
+
+    rec = copy.deepcopy(short_run)
+    grid = rec.time_s
+    period = float(grid[1] - grid[0])
+    last = int(rec.encoder_counts[-1])
+    before = rec.edges
+    late = [grid[-1] + 0.25 * period, grid[-1] + period - 0.4e-6]  # up, then down again
+    rec.edges = EdgeEvents(
+        np.concatenate([before.time_s, late]),
+        np.concatenate([before.counts_after, [last + 1, last]]).astype(np.int64),
+        np.concatenate([before.direction, [1, -1]]).astype(np.int64),
+    )
+    check_edges_against_counts(rec, "r")  # exact times: after the last sample
+    inside = before.time_s.copy()
+    quantise_edges(rec, 1e-6)
+    t = rec.edges.time_s
+    assert t[-2] == pytest.approx(grid[-1] + 0.25 * period + 0.5e-6, abs=1e-12)  # the tick at or after
+    assert t[-1] == grid[-1] + period  # the tick reaches the next sample's time: the run's end
+    ticks = (t[:-2] - inside) / 1e-6
+    assert np.all((ticks >= -1e-6) & (ticks < 1 + 1e-6))  # the others: at most a tick later
+    check_edges_against_counts(rec, "r")  # and the samples still read them

@@ -489,7 +489,10 @@ def check_edges_against_counts(record: RunRecord, name: str) -> None:
 def quantise_edges(record: RunRecord, resolution_s: float | None) -> None:
     """Edge times as a capture timer of ``resolution_s`` latches them: at the first tick
     at or after the edge (an edge never moves before the sample that reads it). A tick
-    that reaches the next sample lands on that sample's time exactly."""
+    that reaches the next sample lands on that sample's time exactly; after the last
+    sample, on the time the next would have (the run's end), which no sample reads.
+    Until 2026-12-22 such an edge landed on the last sample, which then disagreed with
+    it, and calibrate refused the run (`stribeck_friction-1` of `encoder_heldout26`)."""
     if resolution_s is None or record.edges is None or not len(record.edges):
         return
     t = record.edges.time_s
@@ -497,8 +500,8 @@ def quantise_edges(record: RunRecord, resolution_s: float | None) -> None:
     period = float(grid[1] - grid[0])
     k = np.clip(np.searchsorted(grid, t, side="left") - 1, 0, len(grid) - 1)
     after = grid[k] + np.ceil((t - grid[k]) / resolution_s - 1e-9) * resolution_s
-    nxt = np.minimum(k + 1, len(grid) - 1)
-    record.edges.time_s = np.where(after >= grid[k] + period - 1e-12, grid[nxt], after)
+    nxt = np.where(k + 1 < len(grid), grid[np.minimum(k + 1, len(grid) - 1)], grid[k] + period)
+    record.edges.time_s = np.where(after >= grid[k] + period - 1e-12, nxt, after)
     record.metadata["edge_resolution_s"] = resolution_s
 
 
