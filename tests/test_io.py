@@ -10,6 +10,8 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
 from rosdrill.config import ExperimentConfig
 from rosdrill.experiment import Experiment
@@ -270,3 +272,52 @@ def test_an_edge_after_the_last_sample_stays_after_it_on_the_capture_timer(
     ticks = (t[:-2] - inside) / 1e-6
     assert np.all((ticks >= -1e-6) & (ticks < 1 + 1e-6))  # the others: at most a tick later
     check_edges_against_counts(rec, "r")  # and the samples still read them
+
+
+@settings(max_examples=200, deadline=None, derandomize=True, database=None)
+@given(
+    n=st.integers(2, 40),
+    ticks_per_period=st.sampled_from([1, 2, 5, 50]),
+    raw=st.lists(st.floats(0.0, 1.0, exclude_max=True), min_size=1, max_size=60),
+    ups=st.lists(st.booleans(), min_size=60, max_size=60),
+)
+def test_the_capture_timer_latches_each_edge_at_its_first_tick_and_the_samples_still_read_them(
+    n: int, ticks_per_period: int, raw: list[float], ups: list[bool]
+) -> None:
+    """Against an exact reference: edges anywhere in the run, up to its end (the last
+    sample plus a period), some exactly on a tick or a sample. Each latched time is the
+    first tick at or after the edge (a sample's time where the tick reaches it, the run's
+    end after the last sample), the order is kept, and every sample reads the count the
+    exact edge times give it."""
+    from rosdrill.io.record import EdgeEvents, RunRecord
+
+    period = 5e-5
+    res = period / ticks_per_period
+    grid = np.arange(n) * period
+    end = n * period
+    # edge times on an integer grid of 1/4 tick, so "on a tick" and "on a sample" occur
+    quarter = res / 4
+    t = np.sort(np.round(np.asarray(raw) * end / quarter) * quarter)
+    t = t[t > 0]
+    if not t.size:
+        return
+    direction = np.where(np.asarray(ups[: t.size]), 1, -1).astype(np.int64)
+    after = np.cumsum(direction)
+    idx = np.searchsorted(t, grid, side="right") - 1  # the exact reading of each sample
+    counts = np.where(idx >= 0, after[np.maximum(idx, 0)], 0).astype(np.int64)
+    rec = RunRecord(
+        time_s=grid,
+        command_V=np.zeros(n),
+        encoder_counts=counts,
+        counts_per_rev=4000,
+        torque_per_volt_Nm_per_V=0.012,
+        edges=EdgeEvents(t.copy(), after.copy(), direction.copy()),
+    )
+    check_edges_against_counts(rec, "r")
+    quantise_edges(rec, res)
+    got = rec.edges.time_s
+    want = np.ceil(t / res - 1e-9) * res  # the first tick at or after (ticks from 0)
+    assert np.allclose(got, want, rtol=0, atol=1e-12)
+    assert np.all(got >= t - 1e-12) and np.all(got <= end + 1e-12)
+    assert np.all(np.diff(got) >= 0)
+    check_edges_against_counts(rec, "r")
