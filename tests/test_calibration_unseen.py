@@ -157,6 +157,32 @@ def test_a_line_located_from_the_residual_must_beat_the_larger_margin() -> None:
     assert _choose(fit, {"torque_bias": trial(7.0)}, lib) == "torque_bias"  # type: ignore[arg-type]
 
 
+def test_an_effect_whose_fit_gives_no_positive_inertia_is_not_added() -> None:
+    """A model with a fitted inertia at or below zero is no drill (MuJoCo refuses to
+    compile it): on `heldout12`'s step-and-hold `torque_bias-2` a clip at 0.9 V lowered
+    the held-out error most, with the inertia at -0.26x the plant's, and calibrate then
+    refused the run. The candidate is passed over; the next one that passes is added."""
+    from types import SimpleNamespace
+
+    from rosdrill.identify.calibration import _choose
+    from rosdrill.identify.library import EFFECTS
+
+    fit = SimpleNamespace(error_held=90.0, bic=0.0)
+
+    def trial(err: float, inertia: float, name: str) -> SimpleNamespace:
+        return SimpleNamespace(
+            error_held=err, bic=-100.0, coef={"qdd": inertia, "bias": 5e-4}, nonlinear={name: 0.9}
+        )
+
+    lib = {n: EFFECTS[n]() for n in ("command_saturation", "torque_bias")}
+    clip, bias = trial(60.0, -4.4e-8, "command_saturation"), trial(72.0, 1.6e-7, "torque_bias")
+    assert _choose(fit, {"command_saturation": clip, "torque_bias": bias}, lib) == "torque_bias"  # type: ignore[arg-type]
+    clip.coef["qdd"] = 1.6e-7  # the same clip with a positive inertia is added
+    assert _choose(fit, {"command_saturation": clip, "torque_bias": bias}, lib) == "command_saturation"  # type: ignore[arg-type]
+    clip.coef["qdd"] = 0.0
+    assert _choose(fit, {"command_saturation": clip}, lib) is None  # type: ignore[arg-type]
+
+
 @pytest.mark.slow
 def test_an_effect_in_half_the_run_is_tried_in_a_window_though_it_ranks_low_over_the_run(
     tmp_path: Path,

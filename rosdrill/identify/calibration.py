@@ -457,6 +457,7 @@ class Calibrator:
                 and drop >= MIN_ABSOLUTE_DROP
                 and new.bic < fit.bic
                 and gated.physical(new.coef, new.nonlinear.get(e.name))
+                and _positive_inertia(new)
             ):
                 continue
             state.current, state.fit = trial, new
@@ -902,6 +903,8 @@ def _choose(
     for n in order:
         if not lib[n].physical(trials[n].coef, trials[n].nonlinear.get(n)):
             continue  # e.g. a Stribeck curve below Coulomb, a negative stiffness
+        if not _positive_inertia(trials[n]):
+            continue  # no body has it: MuJoCo cannot compile the model it would give
         drop = fit.error_held - trials[n].error_held
         bar = MIN_RELATIVE_DROP if min_relative is None else min_relative
         if lib[n].refines_from_residual:
@@ -909,6 +912,13 @@ def _choose(
         if drop / fit.error_held >= bar and drop >= MIN_ABSOLUTE_DROP and trials[n].bic < fit.bic:
             return n
     return None
+
+
+def _positive_inertia(fit: Fit) -> bool:
+    """Whether the fitted inertia is above zero. An effect whose fit drives it to zero or
+    below (a clip that scales the command down by more than the motion needs) does not
+    describe a drill, whatever its held-out error: it is not added."""
+    return fit.coef.get(EFFECTS["inertia"].std_column or "", 1.0) > 0.0
 
 
 def _residual_verdict(prob: Problem, fit: Fit, validated: bool, units: dict[str, str]) -> dict[str, Any]:
