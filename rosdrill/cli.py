@@ -969,6 +969,10 @@ def main(argv: Sequence[str] | None = None) -> int:
     args = parser.parse_args(argv)
     if threading.current_thread() is threading.main_thread():
         signal.signal(signal.SIGTERM, _terminated)
+        if hasattr(signal, "pthread_sigmask"):
+            # a SIGTERM blocked by the parent (the mask is inherited) would stay pending
+            # while the run goes on to its end and exits 0
+            signal.pthread_sigmask(signal.SIG_UNBLOCK, {signal.SIGTERM})
     try:
         return int(args.func(args))
     except InputError as exc:

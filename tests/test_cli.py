@@ -144,24 +144,52 @@ def test_version_is_printed(tmp_path: Path) -> None:
     assert res.returncode == 0 and res.stdout.startswith("rosdrill ")
 
 
-def test_sigterm_during_simulate_leaves_no_partial_file(tmp_path: Path) -> None:
+def _signal_state(pid: int) -> str:
+    """The process's blocked, ignored and caught signal masks (Linux), for a failure's
+    message: a SIGTERM blocked or ignored from the parent would let the run finish."""
+    try:
+        lines = Path(f"/proc/{pid}/status").read_text().splitlines()
+    except OSError:
+        return "no /proc status"
+    return " ".join(line for line in lines if line.startswith(("SigBlk", "SigIgn", "SigCgt")))
+
+
+@pytest.mark.parametrize("blocked_by_parent", [False, True])
+def test_sigterm_during_simulate_leaves_no_partial_file(tmp_path: Path, blocked_by_parent: bool) -> None:
+    """SIGTERM mid-run: exit 128 + 15, no traceback, nothing left. Also where the parent
+    started rosdrill with SIGTERM blocked (a blocked mask is inherited; the CLI unblocks
+    it, else the run went on to its end and exited 0)."""
     import signal
     import time
 
-    (tmp_path / "long.toml").write_text("[loop]\nduration_s = 5.0\n")
+    def block() -> None:
+        signal.pthread_sigmask(signal.SIG_BLOCK, {signal.SIGTERM})
+
+    # 20 s simulated: the signal lands mid-run even on a loaded machine (a 5 s run once
+    # ran to its end, exit 0, in a suite on two busy cores; not reproduced alone)
+    (tmp_path / "long.toml").write_text("[loop]\nduration_s = 20.0\n")
+    started = time.monotonic()
     proc = subprocess.Popen(
         [sys.executable, "-m", "rosdrill", "simulate", "--config", "long.toml"],
         cwd=tmp_path,
         stdout=subprocess.PIPE,
         stderr=subprocess.PIPE,
         text=True,
+        preexec_fn=block if blocked_by_parent else None,
     )
-    deadline = time.monotonic() + 60
+    deadline = started + 60
     while not list((tmp_path / "runs").glob(".*.partial")) and time.monotonic() < deadline:
         time.sleep(0.05)  # the recording has started
+    seen = time.monotonic() - started
+    state = _signal_state(proc.pid)
+    assert proc.poll() is None, f"the run ended before the signal ({seen:.1f} s)"
     proc.send_signal(signal.SIGTERM)
-    _, err = proc.communicate(timeout=60)
-    assert proc.returncode == 128 + signal.SIGTERM, err
+    out, err = proc.communicate(timeout=120)
+    took = time.monotonic() - started
+    assert proc.returncode == 128 + signal.SIGTERM, (
+        f"rc {proc.returncode}; recording seen at {seen:.1f} s, exit at {took:.1f} s; {state}; "
+        f"stderr {err!r}; stdout tail {out[-300:]!r}"
+    )
     assert "Traceback" not in err
     assert not (tmp_path / "runs").exists()  # made by this run, removed with what it held
 
