@@ -46,6 +46,7 @@ HELDOUT11_SEED = 20270118  # frozen 2026-12-21 (third session), before heldout10
 HELDOUT12_SEED = 20270120  # frozen 2026-12-22, before heldout11 was run
 HELDOUT13_SEED = 20270122  # frozen 2026-12-22 (second session), before heldout12 was run
 HELDOUT14_SEED = 20270124  # frozen 2026-12-22 (second session), after heldout13 was measured once
+HELDOUT15_SEED = 20270126  # frozen 2026-12-22 (third session), before heldout14 was run
 TUNING_SEED = 7
 
 
@@ -164,6 +165,7 @@ def test_heldout_family_is_frozen_and_has_the_composition_issue_12_asks() -> Non
         "heldout12": HELDOUT12_SEED,
         "heldout13": HELDOUT13_SEED,
         "heldout14": HELDOUT14_SEED,
+        "heldout15": HELDOUT15_SEED,
     }
     for name, seed in later.items():
         later_frozen = json.loads((FAMILY_DIR / f"{name}.json").read_text())
