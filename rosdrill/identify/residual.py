@@ -18,9 +18,11 @@ __all__ = ["ljung_box", "structure_test"]
 
 
 def ljung_box(r: F64, lags: int = 20) -> float:
-    """p-value of the Ljung-Box test that r is white."""
+    """p-value of the Ljung-Box test that r is white (at most n // 3 lags: a sparse
+    hold-out, a step-and-hold run's ramps, has few samples)."""
     r = r - r.mean()
     n = len(r)
+    lags = max(1, min(lags, n // 3))
     denom = float(r @ r)
     q = 0.0
     for k in range(1, lags + 1):
@@ -31,7 +33,9 @@ def ljung_box(r: F64, lags: int = 20) -> float:
 
 
 def _ar_whiten(r_fit: F64, r_apply: F64, order: int = 8) -> F64:
-    """Prewhiten r_apply with an AR(order) model fitted (least squares) on r_fit."""
+    """Prewhiten r_apply with an AR(order) model fitted (least squares) on r_fit (at most
+    a quarter as many lags as either has samples)."""
+    order = max(1, min(order, len(r_fit) // 4, len(r_apply) // 4))
     x = np.column_stack([r_fit[order - k - 1 : len(r_fit) - k - 1] for k in range(order)])
     a, *_ = np.linalg.lstsq(x, r_fit[order:], rcond=None)
     xa = np.column_stack([r_apply[order - k - 1 : len(r_apply) - k - 1] for k in range(order)])
@@ -56,9 +60,16 @@ def structure_test(prob: Problem, fit: Fit) -> dict[str, Any]:
     white_p = ljung_box(_ar_whiten(fit.residual_est, fit.residual_held))
     fe = _structure_features(prob.est)[prob.est_sel]
     fh = _structure_features(prob.held)[prob.held_sel]
-    coef, *_ = np.linalg.lstsq(fe, fit.residual_est - fit.residual_est.mean(), rcond=None)
     rh = fit.residual_held - fit.residual_held.mean()
-    pred = fh @ coef
+    if prob.folds is None:
+        coef, *_ = np.linalg.lstsq(fe, fit.residual_est - fit.residual_est.mean(), rcond=None)
+        pred = fh @ coef
+    else:  # cross-validated: each fold's residual predicted from the others'
+        pred = np.empty_like(rh)
+        for f in np.unique(prob.folds):
+            m = prob.folds == f
+            coef, *_ = np.linalg.lstsq(fe[~m], rh[~m], rcond=None)
+            pred[m] = fh[m] @ coef
     r2 = 1.0 - float(((rh - pred) ** 2).sum()) / float((rh**2).sum())
     # Where: the frequency band with most excess residual power, and the speed range
     # with the largest mean residual relative to its standard error.
