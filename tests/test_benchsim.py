@@ -47,6 +47,7 @@ HELDOUT12_SEED = 20270120  # frozen 2026-12-22, before heldout11 was run
 HELDOUT13_SEED = 20270122  # frozen 2026-12-22 (second session), before heldout12 was run
 HELDOUT14_SEED = 20270124  # frozen 2026-12-22 (second session), after heldout13 was measured once
 HELDOUT15_SEED = 20270126  # frozen 2026-12-22 (third session), before heldout14 was run
+HELDOUT16_SEED = 20270127  # frozen 2026-12-22 (third session), before heldout15 was run
 TUNING_SEED = 7
 
 
@@ -166,6 +167,7 @@ def test_heldout_family_is_frozen_and_has_the_composition_issue_12_asks() -> Non
         "heldout13": HELDOUT13_SEED,
         "heldout14": HELDOUT14_SEED,
         "heldout15": HELDOUT15_SEED,
+        "heldout16": HELDOUT16_SEED,
     }
     for name, seed in later.items():
         later_frozen = json.loads((FAMILY_DIR / f"{name}.json").read_text())
