@@ -272,3 +272,25 @@ def test_a_line_in_a_window_at_rest_keeps_its_bounds() -> None:
     # a residual with a line of period 2.5e-3 rad over a stroke of 0.01: located near it
     lo, hi, _ = cog.refine_bounds(np.sin(2 * np.pi * q / 2.5e-3), 5e-4, 1e-3, 5e-3, [], position=q)
     assert lo < 2.5e-3 < hi
+
+
+def test_the_whiteness_test_takes_a_short_residual() -> None:
+    """An encoder-only run's IDIM start may hold out 10 samples, 2 after the AR(8)
+    prewhitening: with 20 lags the Ljung-Box sum divided by zero. Now at most n // 3
+    lags; the test still tells a white residual from a correlated one."""
+    import numpy as np
+
+    from rosdrill.identify.residual import _ar_whiten, ljung_box
+
+    rng = np.random.default_rng(3)
+    white = rng.standard_normal(2000)
+    ar = np.zeros(2000)
+    for k in range(1, 2000):
+        ar[k] = 0.9 * ar[k - 1] + white[k]
+    assert ljung_box(white) > 0.01
+    assert ljung_box(ar) < 1e-6
+    for n in (2, 5, 10, 20):
+        p = ljung_box(white[:n])
+        assert 0.0 <= p <= 1.0
+    short = _ar_whiten(white[:10], white[10:20])
+    assert len(short) >= 1 and 0.0 <= ljung_box(short) <= 1.0

@@ -181,9 +181,6 @@ MIN_MOVING_SAMPLES = 50
 #: On the twentieth encoder family's `clean-3` (8 steps, each held 0.25 s), the IDIM
 #: refused the run, so it was not calibrated at all
 ENCODER_START_MIN_MOVING_SAMPLES = 10
-#: folds of the cross-validation over moving segments, where the samples in dither are
-#: left out (a step-and-hold run's ramps: 20-110 decimated samples in 8-25 ramps)
-DITHER_FOLDS = 5
 
 
 class TooLittleMotion(InputError):
@@ -238,12 +235,10 @@ class Calibrator:
                 raise InputError(
                     "--validate", "a run of the same machine (same joint type and torque per volt)", vds.name
                 )
-            # a validation run keeps its samples in dither (the hold-out need not be sparse)
-            rest = est.rest_mask(dither=False)
             held = Processed(vds)
             n_held = len(held.dec(held.sig.t))
             est_idx = np.flatnonzero(~rest)
-            held_idx = np.flatnonzero(~held.rest_mask(dither=False))
+            held_idx = np.flatnonzero(~held.rest_mask())
             least = self.min_moving_samples
             if len(est_idx) < least or len(held_idx) < least:
                 raise TooLittleMotion(
@@ -262,19 +257,6 @@ class Calibrator:
         est_idx = np.flatnonzero(~held_mask & ~guard & ~rest)
         held_idx = np.flatnonzero(held_mask & ~guard & ~rest)
         least = self.min_moving_samples
-        folds = None
-        if "dither" in est.exclusion_ and min(len(est_idx), len(held_idx)) < least:
-            # What is left is the ramps between holds: too few samples for one hold-out,
-            # so every ramp is held out once (cross-validation over whole segments).
-            kept = np.flatnonzero(~rest)
-            folds = _segment_folds(kept)
-            if folds is None:
-                rest = est.rest_mask(dither=False)
-                est_idx = np.flatnonzero(~held_mask & ~guard & ~rest)
-                held_idx = np.flatnonzero(held_mask & ~guard & ~rest)
-            else:
-                est_idx = held_idx = kept
-                least = min(least, len(kept))
         if len(est_idx) < least or len(held_idx) < least:
             raise TooLittleMotion(
                 f"{ds.name}",
@@ -288,11 +270,6 @@ class Calibrator:
             f"{100 * self.holdout_fraction:.0f} % of {ds.name} in interleaved blocks "
             f"({n_blocks} blocks of {_block_length(n_est) * est.decimation * ds.dt * 1e3:.0f} ms)"
         )
-        if folds is not None:
-            desc = (
-                f"each of the {len(est_idx)} moving samples of {ds.name} out of rest and dither, predicted "
-                f"from the others: its {int(folds.max()) + 1} folds of whole moving segments"
-            )
         self.split_ = {
             "est_samples": len(est_idx),
             "held_samples": len(held_idx),
@@ -302,7 +279,7 @@ class Calibrator:
             "excluded": est.exclusion_,
         }
         return (
-            Problem(est, est, est_idx, held_idx, rest, folds=folds),
+            Problem(est, est, est_idx, held_idx, rest),
             desc,
             slice(0, raw_cut),
             slice(raw_cut, len(ds.time_s)),
@@ -701,24 +678,6 @@ GATED_MIN_RELATIVE_DROP = 0.3
 PAIR_CANDIDATES = 3
 MIN_BLOCK = 20
 GUARD = 2
-
-
-def _segment_folds(kept: NDArray[np.int64]) -> NDArray[np.int64] | None:
-    """Folds of a sparse run's kept samples, one per kept sample: the samples fall in
-    segments (the ramps between a step-and-hold run's holds; gaps of 2 GUARD samples or
-    fewer close up), and the segments go to DITHER_FOLDS folds in turn, so each fold
-    spans the run. None where there are fewer than MIN_KEPT_DITHER samples or fewer
-    segments than folds."""
-    from rosdrill.identify.signals import MIN_KEPT_DITHER
-
-    if len(kept) < MIN_KEPT_DITHER:
-        return None
-    breaks = np.flatnonzero(np.diff(kept) > 2 * GUARD + 1) + 1
-    if len(breaks) + 1 < DITHER_FOLDS:
-        return None
-    segment = np.zeros(len(kept), dtype=np.int64)
-    segment[breaks] = 1
-    return np.cumsum(segment) % DITHER_FOLDS
 
 
 def _block_length(n: int) -> int:

@@ -65,9 +65,7 @@ Selection = slice | NDArray[np.int64]
 class Problem:
     """Estimation and held-out parts, each a `Processed` and a sample selection (a slice
     or the indices of the decimated samples used). ``rest`` marks the estimation data
-    set's samples left out as rest (for `Fit.residual_full`). ``folds``: one fold number
-    per estimation sample, where the held-out part is the estimation part itself,
-    cross-validated (each fold predicted by a fit on the others: a sparse run)."""
+    set's samples left out as rest (for `Fit.residual_full`)."""
 
     def __init__(
         self,
@@ -76,11 +74,9 @@ class Problem:
         est_sel: Selection,
         held_sel: Selection,
         rest: NDArray[np.bool_] | None = None,
-        folds: NDArray[np.int64] | None = None,
     ) -> None:
         self.est, self.held, self.est_sel, self.held_sel = est, held, est_sel, held_sel
         self.rest = rest
-        self.folds = folds
         self.excitation_lines = _lines(est.ds)
 
     def solve(self, effects: list[Effect], nl: dict[str, float]) -> Fit:
@@ -98,16 +94,9 @@ class Problem:
             std = np.sqrt(np.maximum(np.diag(cov), 0.0))
         except np.linalg.LinAlgError:
             std = np.full(k, np.nan)
-        if self.folds is not None:
-            yh, rh = y, np.empty_like(y)
-            for f in np.unique(self.folds):
-                m = self.folds == f
-                c_f, *_ = np.linalg.lstsq(x[~m], y[~m], rcond=None)
-                rh[m] = y[m] - x[m] @ c_f
-        else:
-            names_h, xh, yh = _design(self.held, effects, nl)
-            xh, yh = xh[self.held_sel], yh[self.held_sel]
-            rh = yh - xh @ coef
+        names_h, xh, yh = _design(self.held, effects, nl)
+        xh, yh = xh[self.held_sel], yh[self.held_sel]
+        rh = yh - xh @ coef
         n_params = k + len(nl)
         bic = n * math.log(max(float(r @ r), 1e-300) / n) + n_params * math.log(n)
         return Fit(

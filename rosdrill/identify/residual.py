@@ -18,8 +18,9 @@ __all__ = ["ljung_box", "structure_test"]
 
 
 def ljung_box(r: F64, lags: int = 20) -> float:
-    """p-value of the Ljung-Box test that r is white (at most n // 3 lags: a sparse
-    hold-out, a step-and-hold run's ramps, has few samples)."""
+    """p-value of the Ljung-Box test that r is white, with at most n // 3 lags: an
+    encoder-only run's IDIM start may hold out as few as 10 samples
+    (`ENCODER_START_MIN_MOVING_SAMPLES`), where 20 lags divided by zero."""
     r = r - r.mean()
     n = len(r)
     lags = max(1, min(lags, n // 3))
@@ -60,16 +61,9 @@ def structure_test(prob: Problem, fit: Fit) -> dict[str, Any]:
     white_p = ljung_box(_ar_whiten(fit.residual_est, fit.residual_held))
     fe = _structure_features(prob.est)[prob.est_sel]
     fh = _structure_features(prob.held)[prob.held_sel]
+    coef, *_ = np.linalg.lstsq(fe, fit.residual_est - fit.residual_est.mean(), rcond=None)
     rh = fit.residual_held - fit.residual_held.mean()
-    if prob.folds is None:
-        coef, *_ = np.linalg.lstsq(fe, fit.residual_est - fit.residual_est.mean(), rcond=None)
-        pred = fh @ coef
-    else:  # cross-validated: each fold's residual predicted from the others'
-        pred = np.empty_like(rh)
-        for f in np.unique(prob.folds):
-            m = prob.folds == f
-            coef, *_ = np.linalg.lstsq(fe[~m], rh[~m], rcond=None)
-            pred[m] = fh[m] @ coef
+    pred = fh @ coef
     r2 = 1.0 - float(((rh - pred) ** 2).sum()) / float((rh**2).sum())
     # Where: the frequency band with most excess residual power, and the speed range
     # with the largest mean residual relative to its standard error.

@@ -30,7 +30,7 @@ from rosdrill.sim.encoder import check_record
 
 F64 = NDArray[np.float64]
 
-__all__ = ["Dataset", "Processed", "dither_marks", "load_dataset"]
+__all__ = ["Dataset", "Processed", "load_dataset"]
 
 #: rest detection (`Processed.rest_mask`); tuned on the tuning family only
 EFFECT_CACHE_SIZE = 256
@@ -41,21 +41,6 @@ REST_SPEED_CAP = 0.2
 SIGN_MARGIN = 2.0
 #: decimated samples (0.1 s at 2 kHz) a rule must leave in the regression to be used
 MIN_KEPT = 200
-#: Dither: where the friction velocity reverses more often than this per sample (over
-#: windows of two decimation periods), a loop holding position on the encoder hunts
-#: between counts (2-3 kHz on step-and-hold runs). Each reversal switches the friction
-#: inside a sample interval at a time the sampled velocity does not resolve, and the
-#: friction column is wrong there: on a clean step-and-hold run under PD + feed-forward
-#: (`tests/test_dither.py`) the nominal fit's held-out error is 14.4 % with the column
-#: and 0.36 % with the plant's own friction impulses (`scripts/friction_impulses.py`).
-#: Those samples are left out (`rest_mask`); a 750 Hz line reverses 0.075 times per
-#: sample, the bench families' fastest.
-REVERSAL_RATE_MAX = 0.12
-#: the least the dither rule must leave (the holds carry nothing on the inertia or the
-#: viscous damping: the ramps between them identify the model); chosen on a tuning set
-#: of 14 step-and-hold runs drawn for it (`tests/families/tuning_step_hold.json`, seed
-#: 880011), not on a held-out family
-MIN_KEPT_DITHER = 20
 #: cut-off of the velocity that friction columns are functions of (share of the
 #: sampling rate; None: the main cut-off). A loop closed on an encoder moves the drill
 #: in jerks above the main cut-off; the friction follows the drill's velocity, not a
@@ -255,16 +240,6 @@ def zero_phase_decimation_filter(x: F64, q: int) -> F64:
     return np.asarray(y[::-1][edge:-edge], dtype=np.float64)
 
 
-def dither_marks(velocity: F64, window: int) -> F64:
-    """1 at the samples where the velocity reverses more than REVERSAL_RATE_MAX times per
-    sample over ``window`` samples (a centred moving mean of the sign changes), else 0."""
-    from scipy.ndimage import uniform_filter1d
-
-    rev = np.zeros(len(velocity))
-    rev[1:] = np.sign(velocity[1:]) * np.sign(velocity[:-1]) < 0
-    return (uniform_filter1d(rev, window) > REVERSAL_RATE_MAX).astype(np.float64)
-
-
 class Processed:
     """The IDIM signal chain of one data set (Butterworth, derivatives, decimation)."""
 
@@ -386,18 +361,11 @@ class Processed:
         noise2 = (self._unit_noise()["diff_rms"] * self.position_noise() / self.ds.dt) ** 2
         return np.sqrt(np.maximum(local - noise2, 0.0))
 
-    def dither_marks(self) -> F64:
-        """Full-rate samples in dither (`dither_marks` of the friction velocity)."""
-        v = self.sig.qd if self.sig.qd_nonlinear is None else self.sig.qd_nonlinear
-        return dither_marks(v, 2 * self.decimation)
-
-    def rest_mask(self, dither: bool = True) -> NDArray[np.bool_]:
+    def rest_mask(self) -> NDArray[np.bool_]:
         """Decimated samples that hold rest (stick): True where more than REST_SHARE of a
         sample's decimation filter comes from full-rate samples in a rest phase, a run of
         at least one decimation period below `rest_speed`. A turnaround of a moving
-        sine crosses zero speed in a few samples and is not rest. With ``dither``, the
-        strictest level also leaves out samples in dither (`dither_marks`), where that
-        leaves at least MIN_KEPT_DITHER samples."""
+        sine crosses zero speed in a few samples and is not rest."""
         n_dec = len(self.dec(self.sig.t))
         if not self.ds.exclude_rest:
             self.exclusion_ = "none (the published recipe keeps every sample)"
@@ -414,18 +382,11 @@ class Processed:
         unsure[speed < SIGN_MARGIN * self.fast_motion_speed()] = 1.0
         # Strictest first; relaxed where it would leave fewer than MIN_KEPT samples (a
         # loop that chatters all the time): the level used is in `exclusion_`.
-        levels = []
-        if dither and self.ds.targets is None:  # a bench angle (the encoder-only start keeps them)
-            marks = np.maximum(unsure, self.dither_marks())
-            levels.append(("rest, unsure sign and dither", marks, REST_SHARE, MIN_KEPT_DITHER))
-        levels += [
-            ("rest and unsure sign", unsure, REST_SHARE, MIN_KEPT),
-            ("rest and unsure sign", unsure, 0.5, MIN_KEPT),
-        ]
-        levels += [("rest only", rest, REST_SHARE, MIN_KEPT), ("rest only", rest, 0.5, MIN_KEPT)]
-        for what, marks, share, least in levels:
+        levels = [("rest and unsure sign", unsure, REST_SHARE), ("rest and unsure sign", unsure, 0.5)]
+        levels += [("rest only", rest, REST_SHARE), ("rest only", rest, 0.5)]
+        for what, marks, share in levels:
             mask = np.abs(self.dec(marks)) > share if marks.any() else np.zeros(n_dec, dtype=bool)
-            if int((~mask).sum()) >= least:
+            if int((~mask).sum()) >= MIN_KEPT:
                 self.exclusion_ = f"{what} (a sample out where over {share:g} of it is)"
                 return mask
         self.exclusion_ = "none: the run is at rest or unsure almost everywhere"
