@@ -137,7 +137,7 @@ def main() -> None:
             rec, v_end = _recorded(lambda h=hidden: bench_run(h, seed=4))
             _measure(f"legacy {name}", f"legacy-{name}", rec, v_end, root, hidden.get("stribeck_friction"))
     if args.family:
-        from rosdrill.identify.benchsim import _simulate
+        from rosdrill.identify.benchsim import run_case
         from rosdrill.identify.families import load_family
 
         for case in load_family(args.family):
@@ -145,18 +145,8 @@ def main() -> None:
             if kind != args.kind or case.outside is not None or (args.only and args.only not in case.name):
                 continue
             twin = dataclasses.replace(case, hidden={}, windows_s={}, saturation_share=None)
-            rec, v_end = _recorded(lambda c=twin: _simulate(c, {}))
-            rng = np.random.default_rng(twin.seed)  # the bench sensor, as `run_case` adds it
-            rec.angle_ref_rad = rec.angle_true_rad + (
-                rng.normal(0.0, twin.noise_rad, len(rec.time_s)) if twin.noise_rad > 0 else 0.0
-            )
-            rec.angle_true_rad = None
-            rec.model = {
-                "inertia_kg_m2": twin.inertia_kg_m2,
-                "viscous_Nm_s_per_rad": twin.viscous_Nm_s_per_rad,
-                "coulomb_Nm": twin.coulomb_Nm,
-                "joint": "hinge",
-            }
+            # the twin has no effects, so `run_case` simulates it once: the velocities recorded
+            rec, v_end = _recorded(lambda c=twin: run_case(c))
             _measure(f"{case.name}.twin ({twin.controller})", f"{case.name}.twin", rec, v_end, root, None)
 
 
