@@ -49,6 +49,7 @@ HELDOUT14_SEED = 20270124  # frozen 2026-12-22 (second session), after heldout13
 HELDOUT15_SEED = 20270126  # frozen 2026-12-22 (third session), before heldout14 was run
 HELDOUT16_SEED = 20270127  # frozen 2026-12-22 (third session), before heldout15 was run
 HELDOUT17_SEED = 20270128  # frozen 2026-12-22 (third session), before heldout16 was run
+HELDOUT18_SEED = 20270130  # frozen 2026-12-22 (fourth session), before heldout17 was run
 TUNING_SEED = 7
 
 
@@ -170,6 +171,7 @@ def test_heldout_family_is_frozen_and_has_the_composition_issue_12_asks() -> Non
         "heldout15": HELDOUT15_SEED,
         "heldout16": HELDOUT16_SEED,
         "heldout17": HELDOUT17_SEED,
+        "heldout18": HELDOUT18_SEED,
     }
     for name, seed in later.items():
         later_frozen = json.loads((FAMILY_DIR / f"{name}.json").read_text())
