@@ -544,6 +544,8 @@ def cmd_calibrate(args: argparse.Namespace) -> int:
     held = held_note(report)
     if held:
         print(f"  note: {held}")
+    for caution in report.get("cautions", []):
+        print(f"  caution: {caution}")
     if report.get("encoder_only") is not None:
         _print_encoder_only(report)
     else:

@@ -101,6 +101,8 @@ def test_run_without_extra_effect_adds_nothing(bench: dict[str, Any]) -> None:
     assert r["effects_added"] == []
     assert r["unexplained"] is None
     assert r["error_after"] == r["error_before"] < 0.5
+    # a multisine the loop follows: almost no sample in dither (2 % measured), no caution
+    assert r["processing"]["dither_share"] < 0.1 and r["cautions"] == []
 
 
 @pytest.mark.slow

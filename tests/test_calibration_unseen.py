@@ -11,7 +11,7 @@ from pathlib import Path
 import pytest
 
 from rosdrill.identify.benchsim import BenchCase, run_case
-from rosdrill.identify.calibration import calibrate
+from rosdrill.identify.calibration import DITHER_CAUTION_SHARE, calibrate
 from rosdrill.identify.report import _markdown, public_report
 
 DELTA = 2 * math.pi / 4000
@@ -91,6 +91,8 @@ def test_a_bias_present_in_part_of_the_run_is_found_with_its_window(
     assert p["torque_bias_Nm"] == pytest.approx(2.5e-3, rel=0.05)
     assert p["inertia_kg_m2"] == pytest.approx(case.inertia_kg_m2, rel=0.05)
     assert any(s["action"] == "gated" for s in r["steps"])
+    # 80 % of its samples in dither (measured), under the caution's share: none
+    assert r["processing"]["dither_share"] < DITHER_CAUTION_SHARE and r["cautions"] == []
     md = _markdown(r)
     # every printed percentage is a measurement: none negative
     assert not re.search(r"-\d[\d.]*\s*%", md), md

@@ -56,7 +56,7 @@ from rosdrill.identify.encoder_fit import fit_encoder
 from rosdrill.identify.library import EFFECTS, NOMINAL, TIME_LOOKALIKES, library
 from rosdrill.identify.problem import Fit, Problem
 from rosdrill.identify.residual import structure_test
-from rosdrill.identify.signals import Dataset, Processed, load_dataset
+from rosdrill.identify.signals import REVERSAL_RATE_MAX, Dataset, Processed, load_dataset
 from rosdrill.io.errors import InputError
 
 __all__ = ["CalibrationResult", "Calibrator", "calibrate"]
@@ -80,6 +80,14 @@ PARSIMONY_SHARE = 0.5
 #: lower the held-out error by at least this share of it (and MIN_ABSOLUTE_DROP)
 UNEXPLAINED_SHARE = 0.1
 MAX_STEPS = 6
+#: Where at least this share of the kept samples is in dither (`Processed.reliable_mask`:
+#: a loop hunting between encoder counts), the report cautions that the friction column
+#: is wrong there and the fit rests on those samples. Chosen on the tuning family
+#: (`tests/families/tuning.json`): its 12 step-and-hold runs have 0.85-0.99 of their
+#: samples in dither, 9 of them 0.9 or more, and its other runs at most 0.89 (chirps under
+#: the chattering PID, which calibrate as well as the others). Every run reports its
+#: share (``processing``).
+DITHER_CAUTION_SHARE = 0.9
 
 
 def _params(fit: Fit, effects: list[Effect], units: dict[str, str]) -> dict[str, float]:
@@ -153,6 +161,9 @@ class CalibrationResult:
     sim_mode: str | None = None
     refinement: dict[str, Any] | None = None
     sim_notes: list[str] = field(default_factory=list)
+    #: what the figures above cannot be trusted for on this run, in words (a run in
+    #: dither: `DITHER_CAUTION_SHARE`)
+    cautions: list[str] = field(default_factory=list)
     #: the simulated model's effects as loop blocks, and the run's controller (calibrated.toml)
     sim_effects: dict[str, dict[str, float]] | None = None
     sim_controller: list[Any] | None = None
@@ -251,6 +262,7 @@ class Calibrator:
                 "held_samples": len(held_idx),
                 "rest_est": int(rest.sum()),
                 "rest_held": int(n_held - len(held_idx)),
+                **_dither(est, ~rest),
             }
             return prob, f"the validation run {vds.name}", slice(0, len(ds.time_s)), slice(0, len(vds.time_s))
         held_mask, guard = holdout_blocks(n_est, self.holdout_fraction)
@@ -277,6 +289,7 @@ class Calibrator:
             "rest_share": float(rest.mean()),
             "rest_speed": est.rest_speed() if ds.exclude_rest else None,
             "excluded": est.exclusion_,
+            **_dither(est, ~guard & ~rest),
         }
         return (
             Problem(est, est, est_idx, held_idx, rest),
@@ -563,6 +576,8 @@ class Calibrator:
         self._backward(prob, state)
         enc = self._encoder(state, dataset, validation, raw_est, raw_held)
         verdict = _residual_verdict(prob, state.fit, validation is not None, state.units)
+        # an encoder-only run's edge fit decides its structure, not this IDIM start
+        cautions = _dither_caution(self.split_) if dataset.targets is None else []
         params = _params(state.fit, state.current, state.units)
         if enc["encoder"] is not None:
             e = enc["encoder"]
@@ -620,6 +635,7 @@ class Calibrator:
                 "min_moving_samples": self.min_moving_samples,
                 **self.split_,
             },
+            cautions=cautions,
             history=state.history,
             problem=prob,
             dataset=dataset,
@@ -912,6 +928,34 @@ def _choose(
         if drop / fit.error_held >= bar and drop >= MIN_ABSOLUTE_DROP and trials[n].bic < fit.bic:
             return n
     return None
+
+
+def _dither(est: Processed, kept: NDArray[np.bool_]) -> dict[str, Any]:
+    """The share of the kept decimated samples (estimation and held out) in dither, and
+    how many are not (`Processed.reliable_mask`)."""
+    out = est.reliable_mask()[kept]
+    return {
+        "dither_share": float(1.0 - out.mean()) if len(out) else 0.0,
+        "samples_out_of_dither": int(out.sum()),
+    }
+
+
+def _dither_caution(split: dict[str, Any]) -> list[str]:
+    """The report's caution where most of the kept samples are in dither, else none."""
+    share = split["dither_share"]
+    if share < DITHER_CAUTION_SHARE:
+        return []
+    return [
+        f"{100 * share:.0f} % of the samples the fit uses are in dither (the loop hunts between "
+        f"encoder counts: the velocity reverses more than {REVERSAL_RATE_MAX:g} times per sample), "
+        f"and {split['samples_out_of_dither']} are not. In dither the friction switches inside "
+        "sample intervals, which the friction column does not resolve, so the errors above and the "
+        "effects added rest mostly on samples the model cannot describe. On six clean step-and-hold "
+        "runs, the nominal model's held-out error was 13.7 to 27.6 % with the column and 0.36 to 2.7 % with "
+        "the plant's own friction, and most spurious effects in the bench families measured were "
+        "added to step-and-hold runs (README, 'What falls short'): confirm what was added here on a "
+        "run that keeps moving (a chirp or a multisine under a loop that does not chatter)"
+    ]
 
 
 def _positive_inertia(fit: Fit) -> bool:

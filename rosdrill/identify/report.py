@@ -218,6 +218,7 @@ def _markdown(r: dict[str, Any]) -> str:
         f"- effects added, in order: {', '.join(r['effects_added']) or 'none'}",
         f"- criterion: {r['criterion']}",
         "",
+        *(["## Cautions", "", *[f"- {c}" for c in r.get("cautions", [])], ""] if r.get("cautions") else []),
         "## Steps",
         "",
         "| step | effect | held-out torque error | relative drop (of what the step was judged on) | "

@@ -30,7 +30,7 @@ from rosdrill.sim.encoder import check_record
 
 F64 = NDArray[np.float64]
 
-__all__ = ["Dataset", "Processed", "load_dataset"]
+__all__ = ["Dataset", "Processed", "dither_marks", "load_dataset"]
 
 #: rest detection (`Processed.rest_mask`); tuned on the tuning family only
 EFFECT_CACHE_SIZE = 256
@@ -41,6 +41,15 @@ REST_SPEED_CAP = 0.2
 SIGN_MARGIN = 2.0
 #: decimated samples (0.1 s at 2 kHz) a rule must leave in the regression to be used
 MIN_KEPT = 200
+#: Dither: where the friction velocity reverses more often than this per sample (over
+#: windows of two decimation periods), a loop holding position on the encoder hunts
+#: between counts (2-3 kHz on step-and-hold runs). Each reversal switches the friction
+#: inside a sample interval at a time the sampled velocity does not resolve, so the
+#: friction column is wrong there (`scripts/friction_impulses.py`: a clean step-and-hold
+#: run's nominal fit has 14.4 % held-out error with the column, 0.36 % with the plant's
+#: own friction). A 750 Hz line reverses 0.075 times per sample, the bench families'
+#: fastest. `Processed.reliable_mask` marks the samples out of dither.
+REVERSAL_RATE_MAX = 0.12
 #: cut-off of the velocity that friction columns are functions of (share of the
 #: sampling rate; None: the main cut-off). A loop closed on an encoder moves the drill
 #: in jerks above the main cut-off; the friction follows the drill's velocity, not a
@@ -240,6 +249,16 @@ def zero_phase_decimation_filter(x: F64, q: int) -> F64:
     return np.asarray(y[::-1][edge:-edge], dtype=np.float64)
 
 
+def dither_marks(velocity: F64, window: int) -> F64:
+    """1 at the samples where the velocity reverses more than REVERSAL_RATE_MAX times per
+    sample over ``window`` samples (a centred moving mean of the sign changes), else 0."""
+    from scipy.ndimage import uniform_filter1d
+
+    rev = np.zeros(len(velocity))
+    rev[1:] = np.sign(velocity[1:]) * np.sign(velocity[:-1]) < 0
+    return (uniform_filter1d(rev, window) > REVERSAL_RATE_MAX).astype(np.float64)
+
+
 class Processed:
     """The IDIM signal chain of one data set (Butterworth, derivatives, decimation)."""
 
@@ -391,6 +410,16 @@ class Processed:
                 return mask
         self.exclusion_ = "none: the run is at rest or unsure almost everywhere"
         return np.zeros(n_dec, dtype=bool)
+
+    def reliable_mask(self) -> NDArray[np.bool_]:
+        """Decimated samples out of dither: at most REST_SHARE of the sample's decimation
+        filter comes from full-rate samples in dither (`dither_marks` of the friction
+        velocity over two decimation periods), the rule `rest_mask` applies to rest."""
+        v = self.sig.qd if self.sig.qd_nonlinear is None else self.sig.qd_nonlinear
+        marks = dither_marks(v, 2 * self.decimation)
+        if not marks.any():
+            return np.ones(len(self.dec(self.sig.t)), dtype=bool)
+        return np.abs(self.dec(marks)) <= REST_SHARE
 
     def dec(self, x: F64) -> F64:
         """Decimated and trimmed: `scipy.signal.decimate` (order-8 Chebyshev I, zero
