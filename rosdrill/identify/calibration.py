@@ -53,7 +53,7 @@ from scipy.optimize import minimize_scalar
 
 from rosdrill.identify.effects import Effect, Gated, describe_units
 from rosdrill.identify.encoder_fit import fit_encoder
-from rosdrill.identify.library import EFFECTS, NOMINAL, TIME_LOOKALIKES, library
+from rosdrill.identify.library import EFFECTS, NOMINAL, TIME_LOOKALIKES, LongCogging, library
 from rosdrill.identify.problem import Fit, Problem
 from rosdrill.identify.residual import structure_test
 from rosdrill.identify.signals import REVERSAL_RATE_MAX, Dataset, Processed, load_dataset
@@ -88,6 +88,8 @@ MAX_STEPS = 6
 #: the chattering PID, which calibrate as well as the others). Every run reports its
 #: share (``processing``).
 DITHER_CAUTION_SHARE = 0.9
+#: a `LongCogging` period below this share of its search's end is placed by the data
+LONG_COGGING_INTERIOR = 0.95
 
 
 def _params(fit: Fit, effects: list[Effect], units: dict[str, str]) -> dict[str, float]:
@@ -525,6 +527,42 @@ class Calibrator:
                     changed = True
                     break
 
+    # -- a spring's look-alike -----------------------------------------------------------
+    @staticmethod
+    def _long_cogging(prob: Problem, state: _State) -> None:
+        """Where a torsional stiffness was added: a cogging of a period longer than the
+        stroke (`LongCogging`) fitted in its place (in its window, where it has one). Where
+        the data place that period inside the search's range (not at its end: the end
+        means a straighter function of position, the spring) and the held-out error is at
+        most the spring's, the report names the two as look-alikes; the model keeps the
+        spring (a period the motion does not cover once is not something the run can
+        call periodic: `COGGING_MAX_PERIOD_STROKES`)."""
+        names = [e.name for e in state.current]
+        if "torsional_stiffness" not in names or "cogging_torque" in names:
+            return
+        spring = state.current[names.index("torsional_stiffness")]
+        sig = prob.est.sig
+        if not LongCogging().applicable(sig):
+            return
+        others = [e for e in state.current if e.name != "torsional_stiffness"]
+        cog: Effect = LongCogging()
+        if isinstance(spring, Gated):
+            cog = Gated(cog, spring.start_s, spring.end_s)
+        start = {k: v for k, v in state.fit.nonlinear.items() if k != "torsional_stiffness"}
+        trial = prob.fit(others + [cog], start=start, only="cogging_torque")
+        period = trial.nonlinear["cogging_torque"]
+        _, hi, _ = cog.bounds(sig)
+        interior = period < LONG_COGGING_INTERIOR * hi
+        if not (interior and trial.error_held <= state.fit.error_held and _positive_inertia(trial)):
+            return
+        state.lookalikes.append(
+            f"torsional_stiffness and cogging_torque explain the residual about as well: a cogging of "
+            f"period {period:.4g} rad ({period / sig.stroke:.2f} strokes, longer than the cogging search "
+            f"covers) in the spring's place gives {trial.error_held:.3f} % held out, against the "
+            f"spring's {state.fit.error_held:.3f} %; over less than one period a position-periodic "
+            "torque is a smooth function of position, which this run cannot tell from a spring"
+        )
+
     # -- the encoder sub-model --------------------------------------------------------------
     @staticmethod
     def _encoder(
@@ -574,6 +612,7 @@ class Calibrator:
         self._forward(prob, state)
         self._gate(prob, state)
         self._backward(prob, state)
+        self._long_cogging(prob, state)
         enc = self._encoder(state, dataset, validation, raw_est, raw_held)
         verdict = _residual_verdict(prob, state.fit, validation is not None, state.units)
         # an encoder-only run's edge fit decides its structure, not this IDIM start

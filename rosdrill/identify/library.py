@@ -445,6 +445,29 @@ class CoggingTorque(Effect):
         return -p["cogging"] * np.sin(2 * math.pi * q / p["cogging_period"] + p.get("cogging_phase", 0.0))
 
 
+#: the longest period `LongCogging` searches, in strokes (its shortest: one stroke)
+LONG_COGGING_MAX_STROKES = 3.0
+
+
+class LongCogging(CoggingTorque):
+    """A cogging of period one to LONG_COGGING_MAX_STROKES strokes: beyond what the
+    search for cogging covers (`COGGING_MAX_PERIOD_STROKES`), where over less than one
+    period a position-periodic torque is a smooth function of position, a spring's
+    look-alike. Not a candidate: `rosdrill.identify.calibration` fits it in a spring's
+    place to say whether the run can tell the two apart."""
+
+    refines_from_residual = False
+
+    def bounds(self, sig: Signals) -> tuple[float, float, bool]:
+        return sig.stroke, LONG_COGGING_MAX_STROKES * sig.stroke, True
+
+    def excluded(self, sig: Signals) -> list[tuple[float, float]]:
+        return []  # the encoder's fractions of a count are far below a stroke
+
+    def applicable(self, sig: Signals) -> bool:
+        return sig.stroke > 0.0
+
+
 class PeriodicDisturbance(Effect):
     """A torque line at a frequency of its own: A sin(2 pi f t + phi)."""
 
