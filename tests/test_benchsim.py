@@ -50,6 +50,7 @@ HELDOUT15_SEED = 20270126  # frozen 2026-12-22 (third session), before heldout14
 HELDOUT16_SEED = 20270127  # frozen 2026-12-22 (third session), before heldout15 was run
 HELDOUT17_SEED = 20270128  # frozen 2026-12-22 (third session), before heldout16 was run
 HELDOUT18_SEED = 20270130  # frozen 2026-12-22 (fourth session), before heldout17 was run
+HELDOUT19_SEED = 20270131  # frozen 2026-12-22 (fourth session), before heldout18 was run
 TUNING_SEED = 7
 
 
@@ -172,6 +173,7 @@ def test_heldout_family_is_frozen_and_has_the_composition_issue_12_asks() -> Non
         "heldout16": HELDOUT16_SEED,
         "heldout17": HELDOUT17_SEED,
         "heldout18": HELDOUT18_SEED,
+        "heldout19": HELDOUT19_SEED,
     }
     for name, seed in later.items():
         later_frozen = json.loads((FAMILY_DIR / f"{name}.json").read_text())
