@@ -302,7 +302,7 @@ def test_the_whiteness_test_takes_a_short_residual() -> None:
 def test_a_spring_added_for_a_cogging_longer_than_the_stroke_names_the_cogging(tmp_path: Path) -> None:
     """Fourteenth held-out family (seen) cogging_torque-2: a ramped 500 Hz sine under a
     cogging of period 2.1 strokes, beyond the cogging search (one stroke). A spring was
-    added and the cogging went unnamed. A cogging of one to three strokes fitted in the
+    added and the cogging went unnamed. A cogging of one to five strokes fitted in the
     spring's place now places its period inside that range and does as well (0.097 %
     against 0.099 % held out, measured), so the report names the two as look-alikes."""
     from rosdrill.identify.families import load_family
@@ -320,11 +320,29 @@ def test_a_spring_added_for_a_cogging_longer_than_the_stroke_names_the_cogging(t
 @pytest.mark.slow
 def test_a_spring_is_not_named_a_cogging_where_the_long_period_runs_to_its_bound(tmp_path: Path) -> None:
     """Tuning-family torsional_stiffness-0 (a chirp): the cogging fitted in the spring's
-    place runs to the end of its range (three strokes: the straighter, the better), and
-    its error is above the spring's (0.566 % against 0.507 %, measured): no look-alike."""
+    place runs to the end of its range (five strokes: the straighter, the better; its
+    error 0.508 % against the spring's 0.507 %, measured): no period, no look-alike."""
     from rosdrill.identify.families import load_family
 
     case = next(c for c in load_family("tuning") if c.name == "torsional_stiffness-0")
     r = _calibrated(tmp_path, case)
     assert r["effects_added"] == ["torsional_stiffness"]
     assert not any("cogging_torque" in s for s in r["look_alike"])
+
+
+@pytest.mark.slow
+def test_a_bias_added_for_a_cogging_longer_than_the_stroke_names_the_cogging(tmp_path: Path) -> None:
+    """Seventeenth held-out family (seen) cogging_torque-0: a ramped 500 Hz sine under a
+    cogging of period 2.9 strokes came back as a torque bias, the cogging unnamed. A
+    cogging of one to five strokes in the bias's place gives 0.125 % held out against
+    0.156 % (measured), its period inside the range: the report names the two."""
+    from rosdrill.identify.families import load_family
+
+    case = next(c for c in load_family("heldout17") if c.name == "cogging_torque-0")
+    r = _calibrated(tmp_path, case)
+    assert r["effects_added"] == ["torque_bias"]
+    said = [s for s in r["look_alike"] if "torque_bias" in s and "cogging_torque" in s and "longer" in s]
+    assert len(said) == 1
+    period = float(re.search(r"period ([\d.e-]+) rad", said[0]).group(1))  # type: ignore[union-attr]
+    # 0.01738 rad measured, for the plant's 0.01531
+    assert period == pytest.approx(case.hidden["cogging_torque"]["cogging_period"], rel=0.2)

@@ -90,6 +90,8 @@ MAX_STEPS = 6
 DITHER_CAUTION_SHARE = 0.9
 #: a `LongCogging` period below this share of its search's end is placed by the data
 LONG_COGGING_INTERIOR = 0.95
+#: the added effects a `LongCogging` is fitted in place of, and what the report calls them
+LONG_COGGING_LOOKALIKES = {"torsional_stiffness": "spring", "torque_bias": "constant torque"}
 
 
 def _params(fit: Fit, effects: list[Effect], units: dict[str, str]) -> dict[str, float]:
@@ -527,41 +529,43 @@ class Calibrator:
                     changed = True
                     break
 
-    # -- a spring's look-alike -----------------------------------------------------------
+    # -- a cogging's look-alikes ------------------------------------------------------------
     @staticmethod
     def _long_cogging(prob: Problem, state: _State) -> None:
-        """Where a torsional stiffness was added: a cogging of a period longer than the
-        stroke (`LongCogging`) fitted in its place (in its window, where it has one). Where
-        the data place that period inside the search's range (not at its end: the end
-        means a straighter function of position, the spring) and the held-out error is at
-        most the spring's, the report names the two as look-alikes; the model keeps the
-        spring (a period the motion does not cover once is not something the run can
-        call periodic: `COGGING_MAX_PERIOD_STROKES`)."""
+        """Where a torsional stiffness or a torque bias was added (and no cogging): a
+        cogging of a period longer than the stroke (`LongCogging`) fitted in its place
+        (in its window, where it has one). Where the data place that period inside the
+        search's range (not at its end: the end means the flattest function of position,
+        the spring or the bias) and the held-out error is at most the model's, the report
+        names the two as look-alikes; the model keeps what it added (a period the motion
+        does not cover once is not something the run can call periodic:
+        `COGGING_MAX_PERIOD_STROKES`)."""
         names = [e.name for e in state.current]
-        if "torsional_stiffness" not in names or "cogging_torque" in names:
-            return
-        spring = state.current[names.index("torsional_stiffness")]
         sig = prob.est.sig
-        if not LongCogging().applicable(sig):
+        if "cogging_torque" in names or not LongCogging().applicable(sig):
             return
-        others = [e for e in state.current if e.name != "torsional_stiffness"]
-        cog: Effect = LongCogging()
-        if isinstance(spring, Gated):
-            cog = Gated(cog, spring.start_s, spring.end_s)
-        start = {k: v for k, v in state.fit.nonlinear.items() if k != "torsional_stiffness"}
-        trial = prob.fit(others + [cog], start=start, only="cogging_torque")
-        period = trial.nonlinear["cogging_torque"]
-        _, hi, _ = cog.bounds(sig)
-        interior = period < LONG_COGGING_INTERIOR * hi
-        if not (interior and trial.error_held <= state.fit.error_held and _positive_inertia(trial)):
-            return
-        state.lookalikes.append(
-            f"torsional_stiffness and cogging_torque explain the residual about as well: a cogging of "
-            f"period {period:.4g} rad ({period / sig.stroke:.2f} strokes, longer than the cogging search "
-            f"covers) in the spring's place gives {trial.error_held:.3f} % held out, against the "
-            f"spring's {state.fit.error_held:.3f} %; over less than one period a position-periodic "
-            "torque is a smooth function of position, which this run cannot tell from a spring"
-        )
+        for name, what in LONG_COGGING_LOOKALIKES.items():
+            if name not in names:
+                continue
+            added = state.current[names.index(name)]
+            others = [e for e in state.current if e.name != name]
+            cog: Effect = LongCogging()
+            if isinstance(added, Gated):
+                cog = Gated(cog, added.start_s, added.end_s)
+            start = {k: v for k, v in state.fit.nonlinear.items() if k != name}
+            trial = prob.fit(others + [cog], start=start, only="cogging_torque")
+            period = trial.nonlinear["cogging_torque"]
+            _, hi, _ = cog.bounds(sig)
+            interior = period < LONG_COGGING_INTERIOR * hi
+            if not (interior and trial.error_held <= state.fit.error_held and _positive_inertia(trial)):
+                continue
+            state.lookalikes.append(
+                f"{name} and cogging_torque explain the residual about as well: a cogging of period "
+                f"{period:.4g} rad ({period / sig.stroke:.2f} strokes, longer than the cogging search "
+                f"covers) in the {what}'s place gives {trial.error_held:.3f} % held out, against "
+                f"{state.fit.error_held:.3f} % with it; over less than one period a position-periodic "
+                f"torque is a smooth function of position, which this run cannot tell from a {what}"
+            )
 
     # -- the encoder sub-model --------------------------------------------------------------
     @staticmethod

@@ -445,16 +445,18 @@ class CoggingTorque(Effect):
         return -p["cogging"] * np.sin(2 * math.pi * q / p["cogging_period"] + p.get("cogging_phase", 0.0))
 
 
-#: the longest period `LongCogging` searches, in strokes (its shortest: one stroke)
-LONG_COGGING_MAX_STROKES = 3.0
+#: the longest period `LongCogging` searches, in strokes (its shortest: one stroke). At
+#: 3, the seventeenth held-out family's ramped-sine cogging (2.9 strokes, a bias added
+#: instead) ran to the end of the range, which reads as "no period": 5 since then
+LONG_COGGING_MAX_STROKES = 5.0
 
 
 class LongCogging(CoggingTorque):
     """A cogging of period one to LONG_COGGING_MAX_STROKES strokes: beyond what the
     search for cogging covers (`COGGING_MAX_PERIOD_STROKES`), where over less than one
-    period a position-periodic torque is a smooth function of position, a spring's
-    look-alike. Not a candidate: `rosdrill.identify.calibration` fits it in a spring's
-    place to say whether the run can tell the two apart."""
+    period a position-periodic torque is a smooth function of position, a look-alike of
+    a spring or of a constant torque. Not a candidate: `rosdrill.identify.calibration`
+    fits it in their place to say whether the run can tell them apart."""
 
     refines_from_residual = False
 
