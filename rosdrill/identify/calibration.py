@@ -616,7 +616,8 @@ class Calibrator:
         self._forward(prob, state)
         self._gate(prob, state)
         self._backward(prob, state)
-        self._long_cogging(prob, state)
+        if dataset.targets is None:  # an encoder-only run's edge fit names its own look-alikes
+            self._long_cogging(prob, state)
         enc = self._encoder(state, dataset, validation, raw_est, raw_held)
         verdict = _residual_verdict(prob, state.fit, validation is not None, state.units)
         # an encoder-only run's edge fit decides its structure, not this IDIM start
