@@ -346,3 +346,21 @@ def test_a_bias_added_for_a_cogging_longer_than_the_stroke_names_the_cogging(tmp
     period = float(re.search(r"period ([\d.e-]+) rad", said[0]).group(1))  # type: ignore[union-attr]
     # 0.01738 rad measured, for the plant's 0.01531
     assert period == pytest.approx(case.hidden["cogging_torque"]["cogging_period"], rel=0.2)
+
+
+@pytest.mark.slow
+def test_a_hysteresis_no_wider_than_the_reference_noise_is_not_added(tmp_path: Path) -> None:
+    """Seventeenth held-out family (seen) clean-9, a clean step-and-hold run under PD +
+    feed-forward: the hysteresis fit ended at 0 rad, and its offset halved the held-out
+    count mismatch (0.369 -> 0.050), so an encoder hysteresis of 0 was added. A band must
+    now be wider than the reference noise's spread (HYSTERESIS_NOISE_SIGMAS standard
+    deviations): nothing is added."""
+    from rosdrill.identify.calibration import HYSTERESIS_NOISE_SIGMAS
+    from rosdrill.identify.families import load_family
+
+    case = next(c for c in load_family("heldout17") if c.name == "clean-9")
+    r = _calibrated(tmp_path, case)
+    assert r["encoder"]["hysteresis_rad"] < HYSTERESIS_NOISE_SIGMAS * case.noise_rad
+    assert r["encoder"]["hyst_mismatch_held"] < 0.5 * r["encoder"]["mismatch_held"]  # it passed the old rule
+    assert r["effects_added"] == []
+    assert "encoder_hysteresis_rad" not in r["parameters"]

@@ -56,7 +56,7 @@ from rosdrill.identify.encoder_fit import fit_encoder
 from rosdrill.identify.library import EFFECTS, NOMINAL, TIME_LOOKALIKES, LongCogging, library
 from rosdrill.identify.problem import Fit, Problem
 from rosdrill.identify.residual import structure_test
-from rosdrill.identify.signals import REVERSAL_RATE_MAX, Dataset, Processed, load_dataset
+from rosdrill.identify.signals import REST_NOISE_SIGMAS, REVERSAL_RATE_MAX, Dataset, Processed, load_dataset
 from rosdrill.io.errors import InputError
 
 __all__ = ["CalibrationResult", "Calibrator", "calibrate"]
@@ -88,6 +88,15 @@ MAX_STEPS = 6
 #: the chattering PID, which calibrate as well as the others). Every run reports its
 #: share (``processing``).
 DITHER_CAUTION_SHARE = 0.9
+#: The encoder hysteresis must be wider than the reference's noise: a band narrower than
+#: its spread, +-REST_NOISE_SIGMAS standard deviations, is the count flicker the noise
+#: puts into the reading predicted from the reference where the drill sits at an edge,
+#: which a narrow band or a shifted offset takes up. On `heldout17`'s clean
+#: step-and-hold `clean-9` the hysteresis fit ended at 0 rad and was added, its better
+#: offset halving the count mismatch; the spurious ones seen (0 to 6.3 noise standard
+#: deviations) and the true ones (44 or more; the bench draws 0.15-0.3 counts) lie far
+#: either side of the bound
+HYSTERESIS_NOISE_SIGMAS = 2 * REST_NOISE_SIGMAS
 #: a `LongCogging` period below this share of its search's end is placed by the data
 LONG_COGGING_INTERIOR = 0.95
 #: the added effects a `LongCogging` is fitted in place of, and what the report calls them
@@ -570,10 +579,16 @@ class Calibrator:
     # -- the encoder sub-model --------------------------------------------------------------
     @staticmethod
     def _encoder(
-        state: _State, ds: Dataset, vds: Dataset | None, raw_est: slice, raw_held: slice
+        state: _State,
+        ds: Dataset,
+        vds: Dataset | None,
+        raw_est: slice,
+        raw_held: slice,
+        noise_rad: float,
     ) -> dict[str, Any]:
-        """Offset angle, and hysteresis where it halves the held-out count mismatch (an
-        encoder-only run has no reference to fit them against: the edge fit does,
+        """Offset angle, and hysteresis where it halves the held-out count mismatch and
+        is wider than the reference's noise, HYSTERESIS_NOISE_SIGMAS of ``noise_rad``
+        (an encoder-only run has no reference to fit them against: the edge fit does,
         `rosdrill.identify.edge_fit`)."""
         if ds.targets is not None:
             return {"encoder": None, "before": None, "after": None, "hysteresis": False}
@@ -581,7 +596,11 @@ class Calibrator:
         if enc is None:
             return {"encoder": None, "before": None, "after": None, "hysteresis": False}
         before = after = enc["mismatch_held"]
-        added = enc["hyst_mismatch_held"] < 0.5 * before and before - enc["hyst_mismatch_held"] > 0.002
+        added = (
+            enc["hyst_mismatch_held"] < 0.5 * before
+            and before - enc["hyst_mismatch_held"] > 0.002
+            and enc["hysteresis_rad"] > HYSTERESIS_NOISE_SIGMAS * noise_rad
+        )
         if added:
             after = enc["hyst_mismatch_held"]
             state.steps.append(
@@ -618,7 +637,7 @@ class Calibrator:
         self._backward(prob, state)
         if dataset.targets is None:  # an encoder-only run's edge fit names its own look-alikes
             self._long_cogging(prob, state)
-        enc = self._encoder(state, dataset, validation, raw_est, raw_held)
+        enc = self._encoder(state, dataset, validation, raw_est, raw_held, prob.est.position_noise())
         verdict = _residual_verdict(prob, state.fit, validation is not None, state.units)
         # an encoder-only run's edge fit decides its structure, not this IDIM start
         cautions = _dither_caution(self.split_) if dataset.targets is None else []
