@@ -95,7 +95,8 @@ DITHER_CAUTION_SHARE = 0.9
 #: step-and-hold `clean-9` the hysteresis fit ended at 0 rad and was added, its better
 #: offset halving the count mismatch; the spurious ones seen (0 to 6.3 noise standard
 #: deviations) and the true ones (44 or more; the bench draws 0.15-0.3 counts) lie far
-#: either side of the bound
+#: either side of the bound. The band against +-REST_NOISE_SIGMAS, not against
+#: REST_NOISE_SIGMAS: that would leave in the step-and-hold tuning set's 6.3
 HYSTERESIS_NOISE_SIGMAS = 2 * REST_NOISE_SIGMAS
 #: a `LongCogging` period below this share of its search's end is placed by the data
 LONG_COGGING_INTERIOR = 0.95
