@@ -52,6 +52,7 @@ HELDOUT17_SEED = 20270128  # frozen 2026-12-22 (third session), before heldout16
 HELDOUT18_SEED = 20270130  # frozen 2026-12-22 (fourth session), before heldout17 was run
 HELDOUT19_SEED = 20270131  # frozen 2026-12-22 (fourth session), before heldout18 was run
 HELDOUT20_SEED = 20270132  # frozen 2026-12-22 (fourth session), before heldout19 was run
+HELDOUT21_SEED = 20270133  # frozen 2026-12-23, before heldout20 was run
 TUNING_SEED = 7
 
 
@@ -176,6 +177,7 @@ def test_heldout_family_is_frozen_and_has_the_composition_issue_12_asks() -> Non
         "heldout18": HELDOUT18_SEED,
         "heldout19": HELDOUT19_SEED,
         "heldout20": HELDOUT20_SEED,
+        "heldout21": HELDOUT21_SEED,
     }
     for name, seed in later.items():
         later_frozen = json.loads((FAMILY_DIR / f"{name}.json").read_text())
