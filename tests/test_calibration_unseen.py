@@ -364,3 +364,78 @@ def test_a_hysteresis_no_wider_than_the_reference_noise_is_not_added(tmp_path: P
     assert r["encoder"]["hyst_mismatch_held"] < 0.5 * r["encoder"]["mismatch_held"]  # it passed the old rule
     assert r["effects_added"] == []
     assert "encoder_hysteresis_rad" not in r["parameters"]
+
+
+def test_the_hold_out_over_the_moving_samples_spans_the_run_and_follows_the_nearest_one() -> None:
+    """`moving_holdout`: the blocks of `holdout_blocks` over the sequence of samples not
+    at rest; a rest sample takes the side of the moving sample nearest in time, so a
+    boundary inside a rest phase guards only rest samples."""
+    import numpy as np
+
+    from rosdrill.identify.calibration import GUARD, holdout_blocks, moving_holdout
+
+    rng = np.random.default_rng(3)
+    n = 3980
+    rest = np.ones(n, dtype=bool)
+    starts = np.sort(rng.choice(np.arange(0, n - 20, 25), size=19, replace=False))
+    for s0 in starts:  # 19 bursts of 8 to 19 samples, as a step-and-hold run's ramps
+        rest[s0 : s0 + rng.integers(8, 20)] = False
+    moving = np.flatnonzero(~rest)
+    held, guard = moving_holdout(rest, 0.3)
+    # on the moving samples, the same blocks and share as holdout_blocks over their sequence
+    ref_held, _ = holdout_blocks(len(moving), 0.3)
+    assert np.array_equal(held[moving], ref_held)
+    assert 0.2 < held[moving].mean() < 0.4  # 3 blocks of 13 here: the blocks' granularity
+    # every rest sample on the side of its nearest moving sample
+    for i in np.flatnonzero(rest)[::37]:
+        j = moving[np.argmin(np.abs(moving - i))]
+        d = abs(j - i)
+        if abs(np.abs(moving - i).min() - d) == 0 and np.sum(np.abs(moving - i) == d) == 1:
+            assert held[i] == held[j]
+    # guard: GUARD samples each side of every boundary, nothing else
+    change = np.flatnonzero(np.diff(held.astype(np.int8)) != 0)
+    assert guard.sum() <= 2 * GUARD * len(change)
+    assert all(guard[c] and guard[c + 1] for c in change)
+    # the held-out blocks spread over the run: 3 of 13 here (blocks 3, 6 and 9), so
+    # held-out moving samples in 3 of its 5 fifths and estimation samples in all 5
+    fifths = np.array_split(moving, 5)
+    assert sum(bool(held[part].any()) for part in fifths) >= 3
+    assert all((~held[part]).any() for part in fifths)
+    # the guards fall on rest samples wherever a boundary sits in a rest phase: of the
+    # held-out moving samples, only those at a boundary inside a burst are lost
+    inside = sum(1 for c in change if not rest[c] and not rest[c + 1])
+    assert np.count_nonzero(held[moving] & ~guard[moving]) >= held[moving].sum() - 2 * GUARD * inside
+
+
+@pytest.mark.slow
+def test_a_run_that_sticks_in_its_holds_is_held_out_over_its_moving_samples(tmp_path: Path) -> None:
+    """A step-and-hold run under PD + feed-forward that sticks in its 19 holds of 0.11 s
+    (`heldout20`'s `cogging_torque-0`, measured once: refused there, then seen): 248 of
+    its 3980 decimated samples move, and the interleaved blocks in time held out 38 of
+    them, under the 50 a side the IDIM needs, so `rosdrill calibrate` refused the run.
+    Held out over its moving samples it is calibrated: the cogging named alone, its
+    period and amplitude within 2 %, the inertia within 5 %."""
+    import numpy as np
+
+    from rosdrill.identify.calibration import MIN_MOVING_SAMPLES, holdout_blocks
+    from rosdrill.identify.families import load_family
+    from rosdrill.identify.signals import Processed, load_dataset
+
+    case = next(c for c in load_family("heldout20") if c.name == "cogging_torque-0")
+    run_case(case).save(tmp_path / case.name)
+    path = tmp_path / f"{case.name}.csv"
+    est = Processed(load_dataset(path))
+    rest = est.rest_mask()
+    held, guard = holdout_blocks(len(rest), 0.3)
+    assert np.count_nonzero(held & ~guard & ~rest) < MIN_MOVING_SAMPLES  # refused before
+    r = public_report(calibrate(path, simulate=False))
+    assert r["processing"]["holdout_over"] == "moving samples"
+    assert min(r["processing"]["est_samples"], r["processing"]["held_samples"]) >= MIN_MOVING_SAMPLES
+    assert "not at rest" in r["held_out"]
+    assert r["effects_added"] == ["cogging_torque"]
+    truth = case.hidden["cogging_torque"]
+    p = r["parameters"]
+    assert p["cogging_period_rad"] == pytest.approx(truth["cogging_period"], rel=0.02)
+    assert p["cogging_Nm"] == pytest.approx(truth["cogging"], rel=0.02)
+    assert p["inertia_kg_m2"] == pytest.approx(case.inertia_kg_m2, rel=0.05)
+    assert r["error_after"] < 0.2 * r["error_before"]

@@ -198,27 +198,41 @@ def test_a_windowed_candidate_fitted_afresh_has_its_window_placed_again(tmp_path
 
 
 def test_an_encoder_only_run_that_rests_too_long_for_the_idims_hold_out_is_calibrated(tmp_path: Path) -> None:
-    """Step-and-hold that rests most of the time: the IDIM refuses it for its own
-    hold-out (`TooLittleMotion`, fewer than `MIN_MOVING_SAMPLES` moving samples a side).
-    On an encoder-only run the IDIM only starts the edge fit, which holds out windows of
-    its own, so the run is calibrated from an IDIM with `ENCODER_START_MIN_MOVING_SAMPLES`
-    and the report says so; the plant within the clean tolerances of issue 14. A run
-    with a reference angle gets no such leave: it is refused as before."""
+    """Step-and-hold that rests most of the time: the interleaved blocks in time leave
+    fewer than `MIN_MOVING_SAMPLES` moving samples a side, so the IDIM holds out over
+    the moving samples (`moving_holdout`); where even those are too few (here at a
+    hold-out of 10 %) it refuses the run (`TooLittleMotion`). On an encoder-only run the
+    IDIM only starts the edge fit, which holds out windows of its own, so the run is then
+    calibrated from an IDIM with `ENCODER_START_MIN_MOVING_SAMPLES` and the report says
+    so; the plant within the clean tolerances of issue 14. A run with a reference angle
+    gets no such leave: it is refused as before."""
+    import numpy as np
+
     from rosdrill.identify.calibration import (
         ENCODER_START_MIN_MOVING_SAMPLES,
         MIN_MOVING_SAMPLES,
         Calibrator,
         TooLittleMotion,
         calibrate,
+        holdout_blocks,
     )
+    from rosdrill.identify.signals import Processed
 
     # the twentieth encoder family's clean-3 (8 steps, each held 0.25 s; 44 moving samples
-    # held out): refused outright before
+    # held out by the blocks in time): refused outright before 1e6e136
     case = next(c for c in load_family("encoder_heldout20") if c.name == "clean-3")
     path = _blind_run(case, tmp_path, "rest")
+    ds = load_dataset(path)
+    rest = Processed(ds).rest_mask()
+    held, guard = holdout_blocks(len(rest), 0.3)
+    assert np.count_nonzero(held & ~guard & ~rest) < MIN_MOVING_SAMPLES
+    calibrator = Calibrator()
+    calibrator._problem(ds, None)
+    assert calibrator.split_["holdout_over"] == "moving samples"
+    assert calibrator.split_["held_samples"] >= MIN_MOVING_SAMPLES
     with pytest.raises(TooLittleMotion, match="not at rest each side"):
-        Calibrator().fit(load_dataset(path))
-    r = calibrate(path, simulate=False)
+        Calibrator(holdout_fraction=0.1).fit(ds)
+    r = calibrate(path, simulate=False, holdout_fraction=0.1)
     assert ENCODER_START_MIN_MOVING_SAMPLES <= r.processing["held_samples"] < MIN_MOVING_SAMPLES
     assert any("moves too little for the IDIM's hold-out" in n for n in r.encoder_only["notes"])
     p = r.parameters

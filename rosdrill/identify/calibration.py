@@ -29,7 +29,10 @@ benchmark's published recipe (Janot, Gautier, Brunot 2019):
 Metric: relative error of the filtered torque, 100 ||y - y_hat|| / ||y|| (percent),
 always on data not used for fitting: ``--validate OTHER``, else 30 % of the run in
 interleaved blocks that span it (`holdout_blocks`: a chirp's last part is its fastest,
-so a hold-out at the end sees other frequencies than the estimation part). Selection:
+so a hold-out at the end sees other frequencies than the estimation part; where those
+blocks leave fewer than MIN_MOVING_SAMPLES moving samples a side, as on a step-and-hold
+run that sticks in its holds, the blocks are laid over the moving samples instead,
+`moving_holdout`). Selection:
 starting from the nominal set, each candidate of the library is fitted in turn; the
 best is added if it lowers the held-out error by at least MIN_RELATIVE_DROP of its
 value and MIN_ABSOLUTE_DROP points, lowers the BIC on the estimation data, and its
@@ -283,6 +286,23 @@ class Calibrator:
         est_idx = np.flatnonzero(~held_mask & ~guard & ~rest)
         held_idx = np.flatnonzero(held_mask & ~guard & ~rest)
         least = self.min_moving_samples
+        n_blocks = int(np.ceil(n_est / _block_length(n_est)))
+        desc = (
+            f"{100 * self.holdout_fraction:.0f} % of {ds.name} in interleaved blocks "
+            f"({n_blocks} blocks of {_block_length(n_est) * est.decimation * ds.dt * 1e3:.0f} ms)"
+        )
+        holdout_over = "time"
+        if len(est_idx) < least or len(held_idx) < least:
+            held_mask, guard = moving_holdout(rest, self.holdout_fraction)
+            est_idx = np.flatnonzero(~held_mask & ~guard & ~rest)
+            held_idx = np.flatnonzero(held_mask & ~guard & ~rest)
+            holdout_over = "moving samples"
+            n_moving = int((~rest).sum())
+            desc = (
+                f"{100 * self.holdout_fraction:.0f} % of the {n_moving} samples of {ds.name} not at rest, "
+                f"in interleaved blocks of {_block_length(n_moving)} (the run's blocks in time left "
+                f"fewer than {least} on a side)"
+            )
         if len(est_idx) < least or len(held_idx) < least:
             raise TooLittleMotion(
                 f"{ds.name}",
@@ -291,12 +311,8 @@ class Calibrator:
             )
         cut = int(round((1 - self.holdout_fraction) * n_est))
         raw_cut = (cut + est.trim) * est.decimation
-        n_blocks = int(np.ceil(n_est / _block_length(n_est)))
-        desc = (
-            f"{100 * self.holdout_fraction:.0f} % of {ds.name} in interleaved blocks "
-            f"({n_blocks} blocks of {_block_length(n_est) * est.decimation * ds.dt * 1e3:.0f} ms)"
-        )
         self.split_ = {
+            "holdout_over": holdout_over,
             "est_samples": len(est_idx),
             "held_samples": len(held_idx),
             "rest_samples": int(rest.sum()),
@@ -774,11 +790,38 @@ def holdout_blocks(n: int, fraction: float) -> tuple[NDArray[np.bool_], NDArray[
     k = np.arange(block.max() + 1)
     held_block = np.floor((k + 1) * fraction + 1e-9) > np.floor(k * fraction + 1e-9)
     held = held_block[block]
+    return held, _guard(held)
+
+
+def _guard(held: NDArray[np.bool_]) -> NDArray[np.bool_]:
+    """GUARD samples each side of every boundary between the held-out part and the rest."""
     change = np.flatnonzero(np.diff(held.astype(np.int8)) != 0)
-    guard = np.zeros(n, dtype=bool)
+    guard = np.zeros(len(held), dtype=bool)
     for c in change:
         guard[max(c + 1 - GUARD, 0) : c + 1 + GUARD] = True
-    return held, guard
+    return guard
+
+
+def moving_holdout(rest: NDArray[np.bool_], fraction: float) -> tuple[NDArray[np.bool_], NDArray[np.bool_]]:
+    """(held out, guard) masks over the run's samples, as `holdout_blocks` gives, but with
+    the blocks laid over the sequence of the samples not at rest instead of over time:
+    every sample takes the side of the moving sample nearest to it in time, so a
+    boundary between two blocks that falls in a rest phase sits in its middle, and its
+    guard on samples left out anyway. For a run that rests most of the time (a
+    step-and-hold run whose holds stick), where the blocks in time put almost no moving
+    sample in one part: `heldout20`'s `cogging_torque-0` (19 holds of 0.11 s, 248 of its
+    3980 samples not at rest) held out 38 of them. Both parts still span the whole run."""
+    n = len(rest)
+    moving = np.flatnonzero(~rest)
+    if len(moving) == 0:
+        return np.zeros(n, dtype=bool), np.zeros(n, dtype=bool)
+    held_moving, _ = holdout_blocks(len(moving), fraction)
+    i = np.arange(n)
+    right = np.clip(np.searchsorted(moving, i), 0, len(moving) - 1)
+    left = np.clip(right - 1, 0, len(moving) - 1)
+    nearest = np.where(np.abs(moving[right] - i) <= np.abs(i - moving[left]), right, left)
+    held = held_moving[nearest]
+    return held, _guard(held)
 
 
 def _best_window(

@@ -148,13 +148,17 @@ def _full_rate_masks(result: CalibrationResult, n: int) -> tuple[NDArray[np.bool
     """(estimation, held-out) masks over the run's n samples: the calibration's
     interleaved blocks mapped back to full rate (rest samples in both: simulation
     handles stick)."""
-    from rosdrill.identify.calibration import holdout_blocks
+    from rosdrill.identify.calibration import holdout_blocks, moving_holdout
 
     prob = result.problem
     assert prob is not None
     est = prob.est
     n_dec = len(est.dec(est.sig.t))
-    held_dec, guard_dec = holdout_blocks(n_dec, float(result.processing.get("holdout_fraction", 0.3)))
+    fraction = float(result.processing.get("holdout_fraction", 0.3))
+    if result.processing.get("holdout_over") == "moving samples" and prob.rest is not None:
+        held_dec, guard_dec = moving_holdout(prob.rest, fraction)  # the IDIM's own blocks
+    else:
+        held_dec, guard_dec = holdout_blocks(n_dec, fraction)
     idx = np.clip(np.arange(n) // est.decimation - est.trim, 0, n_dec - 1)
     held, guard = held_dec[idx], guard_dec[idx]
     return ~held & ~guard, held & ~guard
