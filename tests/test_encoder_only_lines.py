@@ -201,7 +201,7 @@ def test_an_encoder_only_run_that_rests_too_long_for_the_idims_hold_out_is_calib
     """Step-and-hold that rests most of the time: the interleaved blocks in time leave
     fewer than `MIN_MOVING_SAMPLES` moving samples a side, so the IDIM holds out over
     the moving samples (`moving_holdout`); where even those are too few (here at a
-    hold-out of 10 %) it refuses the run (`TooLittleMotion`). On an encoder-only run the
+    hold-out of 15 %) it refuses the run (`TooLittleMotion`). On an encoder-only run the
     IDIM only starts the edge fit, which holds out windows of its own, so the run is then
     calibrated from an IDIM with `ENCODER_START_MIN_MOVING_SAMPLES` and the report says
     so; the plant within the clean tolerances of issue 14. A run with a reference angle
@@ -231,8 +231,8 @@ def test_an_encoder_only_run_that_rests_too_long_for_the_idims_hold_out_is_calib
     assert calibrator.split_["holdout_over"] == "moving samples"
     assert calibrator.split_["held_samples"] >= MIN_MOVING_SAMPLES
     with pytest.raises(TooLittleMotion, match="not at rest each side"):
-        Calibrator(holdout_fraction=0.1).fit(ds)
-    r = calibrate(path, simulate=False, holdout_fraction=0.1)
+        Calibrator(holdout_fraction=0.15).fit(ds)
+    r = calibrate(path, simulate=False, holdout_fraction=0.15)
     assert ENCODER_START_MIN_MOVING_SAMPLES <= r.processing["held_samples"] < MIN_MOVING_SAMPLES
     assert any("moves too little for the IDIM's hold-out" in n for n in r.encoder_only["notes"])
     p = r.parameters
