@@ -8,6 +8,7 @@ the same plant without its effects is calibrated too, for the torque-error targe
 Usage:
     python scripts/calibration_cases.py --family heldout [--jobs 2] [--out DIR] [--json F]
     python scripts/calibration_cases.py --family tuning --only stribeck
+    python scripts/calibration_cases.py --family heldout5 --kind step-hold --no-twins --json F
     python scripts/calibration_cases.py --legacy     # the single-multisine cases of tests/test_calibration.py
 """
 
@@ -82,6 +83,8 @@ def _one(args: tuple[dict[str, Any], str, bool]) -> dict[str, Any]:
     ]
     row["excluded"] = rep["processing"].get("excluded")
     row["rest_share"] = rep["processing"].get("rest_share")
+    row["dither_share"] = rep["processing"].get("dither_share")
+    row["holdout_over"] = rep["processing"].get("holdout_over")
     return row
 
 
@@ -89,10 +92,16 @@ def _fmt(x: float | None, spec: str) -> str:
     return "-" if x is None or (isinstance(x, float) and math.isnan(x)) else format(x, spec)
 
 
-def run_family(name: str, out: Path, jobs: int, twins: bool, only: str | None) -> list[dict[str, Any]]:
+def run_family(
+    name: str, out: Path, jobs: int, twins: bool, only: str | None, kind: str | None = None
+) -> list[dict[str, Any]]:
     from rosdrill.identify.families import load_family
 
-    cases = [c for c in load_family(name) if only is None or only in c.name]
+    cases = [
+        c
+        for c in load_family(name)
+        if (only is None or only in c.name) and (kind is None or c.trajectory["kind"] == kind)
+    ]
     work = [(c.as_dict(), str(out), twins) for c in cases]
     if jobs > 1:
         with ProcessPoolExecutor(jobs) as pool:
@@ -138,6 +147,7 @@ def main() -> None:
     ap.add_argument("--jobs", type=int, default=2)
     ap.add_argument("--no-twins", action="store_true", help="skip the clean twins (no torque-error ratio)")
     ap.add_argument("--only", help="cases whose name contains this")
+    ap.add_argument("--kind", help="cases of this trajectory kind only (chirp, multisine, step-hold, ...)")
     ap.add_argument("--json", help="write the rows here")
     ap.add_argument("--legacy", action="store_true", help="the single-multisine cases of the test suite")
     args = ap.parse_args()
@@ -146,7 +156,7 @@ def main() -> None:
     root = Path(args.out) if args.out else Path(tempfile.mkdtemp())
     root.mkdir(parents=True, exist_ok=True)
     t0 = time.perf_counter()
-    rows = run_family(args.family, root, args.jobs, not args.no_twins, args.only)
+    rows = run_family(args.family, root, args.jobs, not args.no_twins, args.only, args.kind)
     print_family(rows)
     print(f"family {args.family}: {len(rows)} runs in {time.perf_counter() - t0:.0f} s ({args.jobs} jobs)")
     if args.json:
