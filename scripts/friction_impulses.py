@@ -22,8 +22,15 @@ and where the IDIM's law misses the plant's friction: the rms of (F_k minus the 
 the recorded velocities, linear in each period) by speed, decimated, over the rms
 torque.
 
+With ``--stuck`` (``--legacy`` only) it also fits the IDIM's own columns with the
+target and the friction columns zeroed at the control instants where the plant is stuck
+(its speed under a threshold at both ends of the periods around it): there the friction
+is the applied torque and the inertial terms vanish, so the filtered equation stays
+exact without the friction law. It measures how much of the Stribeck run's gap the
+sticks at the reversals hold.
+
 Usage:
-    python scripts/friction_impulses.py --legacy              # tests/test_calibration.py's runs
+    python scripts/friction_impulses.py --legacy [--stuck]    # tests/test_calibration.py's runs
     python scripts/friction_impulses.py --family tuning [--only clean] [--kind step-hold]
 """
 
@@ -114,6 +121,38 @@ def _measure(
     )
 
 
+def _stuck(
+    label: str, stem: str, rec: Any, v_end: np.ndarray, root: Path, law: dict[str, float] | None
+) -> None:
+    """The IDIM's columns with the target and friction columns zeroed where the plant is stuck."""
+    from rosdrill.identify.calibration import Calibrator
+    from rosdrill.identify.library import NOMINAL, library
+    from rosdrill.identify.signals import load_dataset
+
+    rec.save(root / stem)
+    prob = Calibrator()._problem(load_dataset(root / f"{stem}.csv"), None)[0]
+    est, lib = prob.est, library()
+    full: dict[str, np.ndarray] = {}
+    for name in NOMINAL:
+        full.update(lib[name].columns(est.sig, None))
+    if law is not None:
+        full.update(lib["stribeck_friction"].columns(est.sig, law["stribeck_velocity"]))
+    y_full = est.sig.torque_per_volt * est._aligned(est.sig.u)
+    v0 = np.concatenate([[0.0], v_end[:-1]])
+    y_ref = est.dec(y_full)
+    for eps in (0.0, 1e-3, 1e-2, 3e-2, 1e-1):
+        moving = (~((np.abs(v0) < eps) & (np.abs(v_end) < eps))).astype(float)
+        y = est.dec(y_full * moving)
+        x = np.column_stack(
+            [est.dec(full["qdd"]), est.dec(full["qd"])]
+            + [est.dec(full[k] * moving) for k in full if k not in ("qdd", "qd")]
+        )
+        c = np.linalg.lstsq(x[prob.est_sel], y[prob.est_sel], rcond=None)[0]
+        r = y[prob.held_sel] - x[prob.held_sel] @ c
+        err = 100 * float(np.linalg.norm(r) / np.linalg.norm(y_ref[prob.held_sel]))
+        print(f"| {label} | {eps:g} rad/s | {100 * (1 - moving.mean()):.2f} % | {err:.3f} % |")
+
+
 def main() -> None:
     ap = argparse.ArgumentParser()
     ap.add_argument(
@@ -122,8 +161,18 @@ def main() -> None:
     ap.add_argument("--family", help="a bench family (name or JSON file): the clean twins of its runs")
     ap.add_argument("--kind", default="step-hold", help="trajectory kind of the family's runs to take")
     ap.add_argument("--only", help="cases whose name contains this")
+    ap.add_argument("--stuck", action="store_true", help="with --legacy: the stuck instants taken out")
     args = ap.parse_args()
     root = Path(tempfile.mkdtemp())
+    if args.legacy and args.stuck:
+        from rosdrill.identify.bench import bench_run, draw_hidden
+
+        print("| run | stuck below | instants stuck | IDIM held-out error |\n|---|---|---|---|")
+        for name in ("none", "stribeck_friction"):
+            hidden = {} if name == "none" else {name: draw_hidden(name, np.random.default_rng(11))}
+            rec, v_end = _recorded(lambda h=hidden: bench_run(h, seed=4))
+            _stuck(f"legacy {name}", f"legacy-{name}", rec, v_end, root, hidden.get("stribeck_friction"))
+        return
     print(
         "| run | IDIM held-out error | IDIM inertia, Coulomb / plant | with the plant's friction: error | "
         "inertia / plant, friction coefficient | law missed, |v| < 1 | 1-3 | 3-6 | > 6 rad/s |"
