@@ -173,9 +173,10 @@ def test_stribeck_friction_is_named_with_its_level(bench: dict[str, Any]) -> Non
 @pytest.mark.xfail(
     strict=True,
     reason="with a friction level at rest of 3x F_c the residual after the Stribeck fit stays near 3x the "
-    "clean level: the IDIM's friction columns miss the plant's friction under 1 rad/s, where the drill stops "
-    "at reversals for a sample or two (with the plant's own friction in the column, from the momentum "
-    "balance, 0.072 %: scripts/friction_impulses.py --legacy); not resolved (README, 'What falls short')",
+    "clean level: the IDIM's friction columns miss the plant's friction under 1 rad/s, which the drill "
+    "passes through at its reversals (it stops at few: scripts/friction_impulses.py --legacy --stuck; with "
+    "the plant's own friction in the column, from the momentum balance, 0.072 %: --legacy); not resolved "
+    "(README, 'What falls short')",
 )
 def test_stribeck_residual_falls_to_the_clean_level(bench: dict[str, Any]) -> None:
     _, r, _ = bench["stribeck_friction"]
