@@ -205,21 +205,43 @@ def test_an_effect_in_half_the_run_is_tried_in_a_window_though_it_ranks_low_over
 
 
 @pytest.mark.slow
-def test_a_windowed_delay_names_the_lag_fitted_in_the_same_window(tmp_path: Path) -> None:
+def test_a_windowed_lag_is_fitted_in_its_window_with_the_command_aligned_outside(tmp_path: Path) -> None:
     """Third held-out family case motor_inductance-2 (a lag in 0.12-0.93 s of a ramped
-    500 Hz sine): in its window a delay fits it best, and the lag was not among the
-    windowed tries, so the report named the delay alone. A delay and a lag look alike
-    (the library's note): the leader's pair is now fitted in the same window, and the
-    report names both."""
+    500 Hz sine). A lag replaces the alignment of the held command to the sample
+    instants with its own exact response; in a window, outside it the command must be
+    aligned as without the lag. Until 2026-12-23 it was the held command there, half a
+    sample off, so the windowed lag fitted worse than a delay and the report named the
+    delay (with the lag as its look-alike, the pair fitted in the same window). Now the
+    torque outside the window is the nominal one exactly, the lag is added in its
+    window, and the report still names the delay beside it as its look-alike."""
+    import numpy as np
+
+    from rosdrill.identify.effects import Gated
     from rosdrill.identify.families import load_family
+    from rosdrill.identify.library import library
+    from rosdrill.identify.signals import Processed, load_dataset
 
     case = next(c for c in load_family("heldout3") if c.name == "motor_inductance-2")
     r = _calibrated(tmp_path, case)
-    assert set(r["effects_added"]) & {"input_delay", "motor_inductance"}
-    assert any("input_delay" in n and "motor_inductance" in n for n in r["look_alike"]), r["look_alike"]
+    t0, t1 = case.windows_s["motor_inductance"]
     tau = case.hidden["motor_inductance"]["electrical_time_constant"]
-    found = r["parameters"].get("input_delay_s", r["parameters"].get("electrical_time_constant_s"))
-    assert found == pytest.approx(tau, rel=0.1)
+    # outside the window the torque is the aligned command, to the last bit
+    est = Processed(load_dataset(tmp_path / f"{case.name}.csv"))
+    gated = Gated(library()["motor_inductance"], t0, t1)
+    outside = (est.sig.t < t0) | (est.sig.t >= t1)
+    sig = est.sig
+    with_lag = est.torque([(gated, tau)])
+    nominal = est.torque([])
+    response = gated.inner.apply_input(sig.u, sig, tau)
+    lag_full = est.dec(sig.torque_per_volt * np.where(outside, est._aligned(sig.u), response))
+    assert np.array_equal(with_lag, lag_full)
+    assert not np.array_equal(with_lag, nominal)
+    assert "motor_inductance" in r["effects_added"]
+    p = r["parameters"]
+    assert p["motor_inductance_end_s"] == pytest.approx(t1, abs=5e-3)
+    assert p["motor_inductance_start_s"] == pytest.approx(t0, abs=0.04)
+    assert p["electrical_time_constant_s"] == pytest.approx(tau, rel=0.15)
+    assert any("input_delay" in n and "motor_inductance" in n for n in r["look_alike"]), r["look_alike"]
 
 
 @pytest.mark.slow

@@ -455,7 +455,12 @@ class Processed:
 
         A held command is aligned to the sample instants (the mean of the two holds
         around each) at position 1 of the chain, unless an effect there replaces the
-        alignment with its own exact response to the held command (a lag).
+        alignment with its own exact response to the held command (a lag). A lag in a
+        window of the run (`Gated`) replaces it inside the window only: outside, the
+        command is aligned as without it. (Until 2026-12-23 it was the held command
+        there, half a sample off: on `heldout22`'s chirp `motor_inductance-2`, a lag in
+        0.17-1.04 s, the lag fitted in its true window left 2.95 % held out against the
+        nominal model's 1.38 %.)
         """
         sig = self.sig
         x = sig.u
@@ -464,7 +469,11 @@ class Processed:
             if not aligned and e.regression_order >= 1:
                 aligned = True
                 if e.replaces_hold_alignment:
-                    x = e.apply_input(x, sig, v)
+                    response = e.apply_input(x, sig, v)
+                    window = getattr(e, "window", None)
+                    if window is not None:
+                        response = np.where(window(sig.t) > 0, response, self._aligned(x))
+                    x = response
                     continue
                 x = self._aligned(x)
             x = e.apply_input(x, sig, v)
