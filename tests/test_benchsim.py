@@ -55,6 +55,7 @@ HELDOUT20_SEED = 20270132  # frozen 2026-12-22 (fourth session), before heldout1
 HELDOUT21_SEED = 20270133  # frozen 2026-12-23, before heldout20 was run
 HELDOUT22_SEED = 20270135  # frozen 2026-12-23, before heldout21 was run
 HELDOUT23_SEED = 20270136  # frozen 2026-12-23, before heldout22 was run
+HELDOUT24_SEED = 20270138  # frozen 2026-12-23, before heldout23 was run
 TUNING_SEED = 7
 
 
@@ -182,6 +183,7 @@ def test_heldout_family_is_frozen_and_has_the_composition_issue_12_asks() -> Non
         "heldout21": HELDOUT21_SEED,
         "heldout22": HELDOUT22_SEED,
         "heldout23": HELDOUT23_SEED,
+        "heldout24": HELDOUT24_SEED,
     }
     for name, seed in later.items():
         later_frozen = json.loads((FAMILY_DIR / f"{name}.json").read_text())
