@@ -18,7 +18,7 @@ import numpy as np
 from numpy.typing import NDArray
 from scipy import signal
 
-from rosdrill.identify.effects import Effect, Signals
+from rosdrill.identify.effects import Effect, Gated, Signals
 from rosdrill.identify.encoder_targets import (
     EdgeTargets,
     reconstruct,
@@ -470,9 +470,8 @@ class Processed:
                 aligned = True
                 if e.replaces_hold_alignment:
                     response = e.apply_input(x, sig, v)
-                    window = getattr(e, "window", None)
-                    if window is not None:
-                        response = np.where(window(sig.t) > 0, response, self._aligned(x))
+                    if isinstance(e, Gated):
+                        response = np.where(e.window(sig.t) > 0, response, self._aligned(x))
                     x = response
                     continue
                 x = self._aligned(x)
