@@ -410,9 +410,9 @@ def test_the_hold_out_over_the_moving_samples_spans_the_run_and_follows_the_near
     assert 0.2 < held[moving].mean() < 0.4  # 3 blocks of 13 here: the blocks' granularity
     # every rest sample on the side of its nearest moving sample
     for i in np.flatnonzero(rest)[::37]:
-        j = moving[np.argmin(np.abs(moving - i))]
-        d = abs(j - i)
-        if abs(np.abs(moving - i).min() - d) == 0 and np.sum(np.abs(moving - i) == d) == 1:
+        distance = np.abs(moving - i)
+        j = moving[np.argmin(distance)]
+        if np.sum(distance == distance.min()) == 1:  # a tie may go either way
             assert held[i] == held[j]
     # guard: GUARD samples each side of every boundary, nothing else
     change = np.flatnonzero(np.diff(held.astype(np.int8)) != 0)
