@@ -461,3 +461,90 @@ def test_a_run_that_sticks_in_its_holds_is_held_out_over_its_moving_samples(tmp_
     assert p["cogging_Nm"] == pytest.approx(truth["cogging"], rel=0.02)
     assert p["inertia_kg_m2"] == pytest.approx(case.inertia_kg_m2, rel=0.05)
     assert r["error_after"] < 0.2 * r["error_before"]
+
+
+def test_the_stribeck_fall_share_is_how_far_the_friction_curve_dips() -> None:
+    """`stribeck_fall_share` against the closed form: the friction S exp(-(v/vs)^2) + b v
+    has a local minimum where 2 x exp(-x^2) = beta (x = v/vs, beta = b vs / S) on
+    x > 1/sqrt(2), found here by root bracketing; none where beta exceeds
+    max 2 x exp(-x^2) = sqrt(2/e)."""
+    import numpy as np
+    from scipy.optimize import brentq
+
+    from rosdrill.identify.library import stribeck_fall_share
+
+    def reference(beta: float) -> float:
+        if beta >= math.sqrt(2 / math.e):
+            return 0.0
+        x = brentq(lambda x: 2 * x * math.exp(-(x**2)) - beta, 1 / math.sqrt(2), 40.0)
+        return max(0.0, 1.0 - (math.exp(-(x**2)) + beta * x))
+
+    s, vs = 3e-4, 1.7
+    for beta in [1e-6, 1e-3, 0.05, 0.14, 0.3, 0.52, 0.8, 0.85, 0.86, 2.0]:
+        assert stribeck_fall_share(s, vs, beta * s / vs) == pytest.approx(reference(beta), abs=2e-4)
+    assert stribeck_fall_share(s, vs, 0.0) == 1.0
+    assert stribeck_fall_share(s, vs, -0.2 * s / vs) == pytest.approx(1.2)
+    assert stribeck_fall_share(0.0, vs, 1e-6) == 0.0
+    # the share falls as the viscous slope rises
+    shares = [stribeck_fall_share(s, vs, b) for b in np.linspace(0.0, 1e-3, 50)]
+    assert all(a >= b for a, b in zip(shares, shares[1:], strict=False))
+
+
+@pytest.mark.slow
+def test_a_quadratic_drag_is_not_named_a_stribeck_curve_whose_fall_the_viscous_slope_takes_back(
+    tmp_path: Path,
+) -> None:
+    """`heldout23`'s quadratic_drag-1 (a drag c q'|q'|, outside the library, on a ramped
+    500 Hz sine; measured once, then seen): it came back as a Stribeck curve with nothing
+    unexplained (held-out 0.27 % -> 0.16 %), its viscous slope 23 times the plant's and
+    its Coulomb level below zero, so that the fitted friction never falls with speed.
+    Such a curve is not a Stribeck curve: the run reports structure no candidate explains
+    and adds nothing."""
+    from rosdrill.identify.families import load_family
+    from rosdrill.identify.library import STRIBECK_MIN_FALL_SHARE, stribeck_fall_share
+
+    case = next(c for c in load_family("heldout23") if c.name == "quadratic_drag-1")
+    run_case(case).save(tmp_path / case.name)
+    result = calibrate(tmp_path / f"{case.name}.csv", simulate=False)
+    r = public_report(result)
+    assert r["effects_added"] == []
+    assert r["unexplained"] is not None
+    # the Stribeck candidate of the first step: a curve that does not fall
+    prob = result.problem
+    from rosdrill.identify.library import library
+
+    lib = library()
+    nominal = [lib[n] for n in result.nominal]
+    trial = prob.fit(nominal + [lib["stribeck_friction"]], only="stribeck_friction")
+    share = stribeck_fall_share(
+        trial.coef["stribeck"], trial.nonlinear["stribeck_friction"], trial.coef["qd"]
+    )
+    assert share < STRIBECK_MIN_FALL_SHARE
+    assert trial.error_held < 0.8 * r["error_before"]  # it would have passed the margins
+
+
+@pytest.mark.slow
+def test_a_delay_removed_after_a_windowed_lag_is_named_its_look_alike_in_the_lags_window(
+    tmp_path: Path,
+) -> None:
+    """The tuning family's input_delay-2 (a delay in 0.48-1.36 s of a multisine under the
+    chattering PID): the delay was added over the whole run, the lag then in the
+    delay's window, and the backward pass removed the delay. The pair was never fitted
+    in the same window, so the report named the lag alone. The delay fitted in the
+    lag's place and window is now compared, and named where it explains the residual
+    about as well."""
+    from rosdrill.identify.calibration import LOOKALIKE_SHARE
+    from rosdrill.identify.families import load_family
+
+    case = next(c for c in load_family("tuning") if c.name == "input_delay-2")
+    r = _calibrated(tmp_path, case)
+    assert r["effects_added"] == ["motor_inductance"]
+    assert "input_delay" in r["effects_removed"]
+    t0, t1 = case.windows_s["input_delay"]
+    assert r["parameters"]["motor_inductance_start_s"] == pytest.approx(t0, abs=0.02)
+    assert r["parameters"]["motor_inductance_end_s"] == pytest.approx(t1, abs=0.02)
+    [sentence] = [s for s in r["look_alike"] if "fitted in its place in its window" in s]
+    assert sentence.startswith("motor_inductance and input_delay")
+    with_other, with_kept, neither = (float(x) for x in re.findall(r"([0-9.]+) %", sentence))
+    assert with_kept == pytest.approx(r["error_after"], abs=1e-3)
+    assert neither - with_other > LOOKALIKE_SHARE * (neither - with_kept)

@@ -83,6 +83,9 @@ PARSIMONY_SHARE = 0.5
 #: lower the held-out error by at least this share of it (and MIN_ABSOLUTE_DROP)
 UNEXPLAINED_SHARE = 0.1
 MAX_STEPS = 6
+#: two effects are named look-alikes where the other's drop in held-out error is more
+#: than this share of the one added's
+LOOKALIKE_SHARE = 0.8
 #: Where at least this share of the kept samples is in dither (`Processed.reliable_mask`:
 #: a loop hunting between encoder counts), the report cautions that the friction column
 #: is wrong there and the fit rests on those samples. Chosen on the tuning family
@@ -441,7 +444,8 @@ class Calibrator:
     ) -> None:
         fit, bt, lib = state.fit, trials[best], state.lib
         gain_b = fit.error_held - bt.error_held
-        close = [n for n in trials if n != best and (fit.error_held - trials[n].error_held) > 0.8 * gain_b]
+        bar = LOOKALIKE_SHARE * gain_b
+        close = [n for n in trials if n != best and (fit.error_held - trials[n].error_held) > bar]
         if close:
             state.lookalikes.append(
                 f"{best} and {', '.join(close)} explain the residual about as well at step "
@@ -593,6 +597,45 @@ class Calibrator:
                 f"torque is a smooth function of position, which this run cannot tell from a {what}"
             )
 
+    # -- a delay's and a lag's look-alike in the final model ---------------------------------
+    @staticmethod
+    def _time_lookalike(prob: Problem, state: _State) -> None:
+        """Where the final model holds a delay or a lag and not the other
+        (`TIME_LOOKALIKES`): the other fitted in its place (in its window, where it has
+        one). Where its drop from the model without either is at least
+        `LOOKALIKE_SHARE` of the kept one's, the report names the two as look-alikes
+        (the rule `_add` applies to the candidates of a step). It matters where the pair
+        was never fitted side by side: an effect gated after it was added, or one that
+        survived the backward pass when its look-alike, added first over the whole run,
+        was removed again."""
+        names = [e.name for e in state.current]
+        for idx, kept in enumerate(list(state.current)):
+            other = TIME_LOOKALIKES.get(kept.name)
+            if other is None or other in names:
+                continue
+            if any(kept.name in x and other in x for x in state.lookalikes):
+                continue
+            rest = [e for e in state.current if e.name != kept.name]
+            start = {k: v for k, v in state.fit.nonlinear.items() if k != kept.name}
+            alt: Effect = state.lib[other]
+            if isinstance(kept, Gated):
+                alt = Gated(alt, kept.start_s, kept.end_s)
+            base = prob.fit(rest, start=start)
+            trial = prob.fit(rest[:idx] + [alt] + rest[idx:], start=start, only=other)
+            gain_kept = base.error_held - state.fit.error_held
+            gain_other = base.error_held - trial.error_held
+            if gain_kept <= 0.0 or gain_other <= LOOKALIKE_SHARE * gain_kept:
+                continue
+            if not (alt.physical(trial.coef, trial.nonlinear.get(other)) and _positive_inertia(trial)):
+                continue
+            where = f" in its window {kept.start_s:.3g}-{kept.end_s:.3g} s" if isinstance(kept, Gated) else ""
+            state.lookalikes.append(
+                f"{kept.name} and {other} explain the residual about as well: {other} fitted in its "
+                f"place{where} gives {trial.error_held:.3f} % held out, against {state.fit.error_held:.3f} % "
+                f"with it and {base.error_held:.3f} % with neither; the data cannot tell a delay "
+                "from a lag well"
+            )
+
     # -- the encoder sub-model --------------------------------------------------------------
     @staticmethod
     def _encoder(
@@ -654,6 +697,7 @@ class Calibrator:
         self._backward(prob, state)
         if dataset.targets is None:  # an encoder-only run's edge fit names its own look-alikes
             self._long_cogging(prob, state)
+            self._time_lookalike(prob, state)
         enc = self._encoder(state, dataset, validation, raw_est, raw_held, prob.est.position_noise())
         verdict = _residual_verdict(prob, state.fit, validation is not None, state.units)
         # an encoder-only run's edge fit decides its structure, not this IDIM start

@@ -157,6 +157,31 @@ class TorsionalStiffness(Effect):
         return -p["stiffness"] * (q - p.get("neutral", 0.0))
 
 
+#: A Stribeck curve is friction that falls with speed from its level at rest. Fitted
+#: beside the viscous term, an excess S exp(-(v/vs)^2) whose fall the slope b v takes
+#: back (b vs / S above about 0.86: the total never falls) is only a bend of a friction
+#: that rises with speed, such as a drag growing with v|v| (outside the library). The
+#: total friction must fall below its level at rest by at least this share of S.
+#: Chosen on seen families (`tuning`, `heldout20`-`heldout23`): the quadratic drags
+#: fitted as a Stribeck curve fell by 0-0.14 of S, the true Stribeck curves named by
+#: 0.71-0.99 (README, issue 12).
+STRIBECK_MIN_FALL_SHARE = 0.5
+
+
+def stribeck_fall_share(excess: float, velocity: float, viscous: float) -> float:
+    """How far the friction S exp(-(v/vs)^2) + b v falls below its value at rest S, over
+    v >= 0, as a share of S (0 where it never falls; 1 or more where b <= 0). Exact to
+    about 1e-4: the minimum of exp(-x^2) + beta x on a grid of x = v / vs in [0, 8]
+    (beyond 8, exp(-x^2) < 1e-27 and the sum only grows)."""
+    if excess <= 0.0 or velocity <= 0.0:
+        return 0.0
+    if viscous <= 0.0:
+        return 1.0 - min(0.0, viscous * velocity / excess)
+    beta = viscous * velocity / excess
+    x = np.linspace(0.0, 8.0, 8001)
+    return float(1.0 - np.min(np.exp(-(x**2)) + beta * x))
+
+
 class StribeckFriction(Effect):
     """Friction above Coulomb near rest: (Fs - Fc) exp(-(q'/vs)^2) sign(q')."""
 
@@ -183,7 +208,12 @@ class StribeckFriction(Effect):
         return np.exp(-((sig.qd / (0.1 * sig.speed_scale)) ** 2)) * np.sign(sig.qd)
 
     def physical(self, coef: dict[str, float], nl: float | None) -> bool:
-        return coef["stribeck"] >= 0.0  # static friction at or above the Coulomb level
+        """Static friction at or above the Coulomb level, and a total friction (with the
+        viscous slope) that falls with speed by `STRIBECK_MIN_FALL_SHARE` of the excess."""
+        if coef["stribeck"] < 0.0:
+            return False
+        share = stribeck_fall_share(coef["stribeck"], float(nl or 0.0), coef.get("qd", 0.0))
+        return coef["stribeck"] == 0.0 or share >= STRIBECK_MIN_FALL_SHARE
 
     acts_on = "joint"
 
