@@ -548,3 +548,46 @@ def test_a_delay_removed_after_a_windowed_lag_is_named_its_look_alike_in_the_lag
     with_other, with_kept, neither = (float(x) for x in re.findall(r"([0-9.]+) %", sentence))
     assert with_kept == pytest.approx(r["error_after"], abs=1e-3)
     assert neither - with_other > LOOKALIKE_SHARE * (neither - with_kept)
+
+
+@pytest.mark.slow
+def test_a_clip_in_part_of_a_ramped_sine_is_ranked_in_its_window_at_a_level_of_its_own(
+    tmp_path: Path,
+) -> None:
+    """`heldout24`'s command_saturation-2 (measured once, then seen): a clip in
+    0.30-1.05 s of a ramped 500 Hz sine under the chattering PID. Over the whole run the
+    clip's best level (the search's lowest, 3 V) makes the fit worse than the nominal
+    one, and at that level it ranked last of nine in a window, so it was never tried
+    there: nothing added, 8.1 % held out against its twin's 0.06 %. Ranked in a window
+    over a grid of levels too (`_window_rank_grid`), it is placed at its own."""
+    import numpy as np
+
+    from rosdrill.identify.calibration import _window_rank_grid
+    from rosdrill.identify.families import load_family
+    from rosdrill.identify.library import library
+    from rosdrill.identify.signals import Processed, load_dataset
+
+    case = next(c for c in load_family("heldout24") if c.name == "command_saturation-2")
+    run_case(case).save(tmp_path / case.name)
+    path = tmp_path / f"{case.name}.csv"
+    result = calibrate(path, simulate=False)
+    r = public_report(result)
+    assert r["effects_added"] == ["command_saturation"]
+    t0, t1 = case.windows_s["command_saturation"]
+    p = r["parameters"]
+    assert p["command_saturation_start_s"] == pytest.approx(t0, abs=5e-3)
+    assert p["command_saturation_end_s"] == pytest.approx(t1, abs=5e-3)
+    u = load_dataset(path).command_V
+    level = case.saturation_share * float(np.max(np.abs(u)))  # the command clipped is the loop's own
+    assert p["saturation_V"] == pytest.approx(level, rel=0.05)
+    assert r["error_after"] < 0.02 * r["error_before"]
+    # over the whole run, the clip makes the nominal fit worse: it is found in a window only
+    assert r["candidates"]["command_saturation"][0] > r["error_before"]
+    # the grid spans the clip's bounds, and holds nothing for a line
+    lib = library()
+    sig = Processed(load_dataset(path)).sig
+    lo, hi, _ = lib["command_saturation"].bounds(sig)
+    grid = _window_rank_grid(lib["command_saturation"], sig)
+    assert grid[0] == pytest.approx(lo) and grid[-1] == pytest.approx(hi) and len(grid) > 2
+    assert _window_rank_grid(lib["cogging_torque"], sig) == []
+    assert _window_rank_grid(lib["torque_bias"], sig) == []

@@ -401,20 +401,31 @@ class Calibrator:
         in part of a run shows only a fraction of its drop over the whole run, and may
         rank low there), each restricted to its best window; the first that passes the
         same criterion is returned with its gated effect (and its fit put in
-        ``trials``)."""
+        ``trials``). An effect's rank in a window is its lowest cost there over its
+        whole-run nonlinear parameter and `_window_rank_grid`, and its window is placed
+        at the value it ranked at: a clip reached in part of the run only is fitted over
+        the whole run at a level that does not describe it."""
         fit = state.fit
         t = prob.est.column("t_plain", prob.est.sig.t, cache=True)
 
-        def in_window(n: str) -> float:
+        def in_window(n: str) -> tuple[float, dict[str, float]]:
             effects = state.current + [state.lib[n]]
-            return _segment_window(prob, effects, dict(trials[n].nonlinear), len(effects) - 1, t)[2]
+            idx, nl = len(effects) - 1, dict(trials[n].nonlinear)
+            best = (_segment_window(prob, effects, nl, idx, t)[2], nl)
+            for v in _window_rank_grid(state.lib[n], prob.est.sig):
+                at = {**nl, n: v}
+                cost = _segment_window(prob, effects, at, idx, t)[2]
+                if cost < best[0]:
+                    best = (cost, at)
+            return best
 
-        order = sorted(trials, key=in_window)[:GATED_CANDIDATES]
+        ranked = {n: in_window(n) for n in trials}
+        order = sorted(trials, key=lambda n: ranked[n][0])[:GATED_CANDIDATES]
         gated_trials: dict[str, Fit] = {}
         gated_effects: dict[str, Gated] = {}
         for n in order:
             effects = state.current + [state.lib[n]]
-            nl = dict(trials[n].nonlinear)
+            nl = ranked[n][1]  # the window is placed at the value the effect ranked at
             t0, t1 = _best_window(prob, effects, nl, len(effects) - 1, t)
             gated = Gated(state.lib[n], t0, t1)
             gated_trials[n] = prob.fit(state.current + [gated], start=nl, only=n)
@@ -811,6 +822,28 @@ GATE_SEGMENTS = 20
 WINDOW_COST_TIE = 1e-8
 #: candidates tried in a window when none passes over the whole run
 GATED_CANDIDATES = 3
+#: points of the nonlinear parameter's range at which a candidate is also ranked in a
+#: window (`_window_rank_grid`). Set on `heldout24`'s command_saturation-2 (seen): a clip
+#: in 0.30-1.05 s of a ramped sine under the chattering PID, fitted over the whole run
+#: at its lowest level (3 V, 17.4 % held out against the nominal 8.1 %), ranked last of
+#: nine in its window there (1.7e-3 against 2.6e-4 for the first) and first at the
+#: grid's best level (1.7e-4)
+WINDOW_RANK_GRID = 6
+
+
+def _window_rank_grid(effect: Effect, sig: Any) -> list[float]:
+    """Values of a candidate's nonlinear parameter at which it is ranked in a window too:
+    `WINDOW_RANK_GRID` points over its bounds (geometric where it is searched on a log
+    scale), outside its excluded ranges. None for an effect without one, and for a line
+    (a cogging period, a disturbance frequency), which is located from the residual."""
+    if effect.nonlinear is None or effect.refines_from_residual:
+        return []
+    lo, hi, log = effect.bounds(sig)
+    values = np.geomspace(lo, hi, WINDOW_RANK_GRID) if log else np.linspace(lo, hi, WINDOW_RANK_GRID)
+    banned = effect.excluded(sig)
+    return [float(v) for v in values if not any(a <= v <= b for a, b in banned)]
+
+
 #: the drop a candidate in a window must give: twice the plain margin, as the best of
 #: some 200 windows is chosen after seeing the data
 GATED_MIN_RELATIVE_DROP = 0.3
