@@ -192,3 +192,24 @@ def test_the_grid_screen_at_the_start_places_a_bias_the_linear_screen_there_does
     assert fit.rms_held_out_counts < 0.01
     assert fit.model.effects["torque_bias"]["torque_bias"] == pytest.approx(truth, rel=0.01)
     assert fit.model.overrides["inertia_kg_m2"] == pytest.approx(case.inertia_kg_m2, rel=0.01)
+
+
+def test_the_edge_fit_takes_a_stribeck_curve_only_where_it_falls() -> None:
+    """The IDIM's rule on the edge fit's models (`_falls`): the same Stribeck block
+    passes beside a small viscous slope and fails where the slope takes its fall back
+    (b vs / S above sqrt(2/e), where S exp(-(v/vs)^2) + b v never falls); other effects
+    and a zero excess pass."""
+    from rosdrill.identify.edge_fit import EdgeModel
+    from rosdrill.identify.encoder_calibration import _falls
+
+    s, vs = 4e-4, 1.5
+    block = {"stribeck": s, "stribeck_velocity": vs}
+
+    def model(viscous: float, effects: dict) -> EdgeModel:  # type: ignore[type-arg]
+        return EdgeModel({"inertia_kg_m2": 2e-7, "viscous_Nm_s_per_rad": viscous}, effects, 1e-3)
+
+    assert _falls("stribeck_friction", model(0.05 * s / vs, {"stribeck_friction": block}))
+    assert not _falls("stribeck_friction", model(0.9 * s / vs, {"stribeck_friction": block}))
+    assert not _falls("stribeck_friction", model(0.6 * s / vs, {"stribeck_friction": block}))
+    assert _falls("stribeck_friction", model(0.9 * s / vs, {"stribeck_friction": {**block, "stribeck": 0.0}}))
+    assert _falls("torque_bias", model(0.9 * s / vs, {"torque_bias": {"torque_bias": 1e-4}}))

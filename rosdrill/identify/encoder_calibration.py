@@ -37,7 +37,13 @@ from numpy.typing import NDArray
 from scipy import signal
 
 from rosdrill.identify.edge_fit import EdgeFit, EdgeModel, EdgeProblem, fit_edges, residuals
-from rosdrill.identify.library import EFFECTS, LEVEL_LOOKALIKES, TIME_LOOKALIKES
+from rosdrill.identify.library import (
+    EFFECTS,
+    LEVEL_LOOKALIKES,
+    STRIBECK_MIN_FALL_SHARE,
+    TIME_LOOKALIKES,
+    stribeck_fall_share,
+)
 from rosdrill.identify.simmodel import EFFECT_PARAMETERS, block_parameters
 from rosdrill.io.errors import InputError
 from rosdrill.scale.workers import fan_out, fan_out_workers
@@ -608,6 +614,18 @@ def _enters(
     return drop >= share * before and drop >= counts
 
 
+def _falls(name: str, model: EdgeModel) -> bool:
+    """Whether a fitted Stribeck curve falls with speed (the IDIM's rule,
+    `STRIBECK_MIN_FALL_SHARE`: the viscous slope may not take back more than half of its
+    excess); other effects pass."""
+    block = model.effects.get(name)
+    if name != "stribeck_friction" or block is None or block.get("stribeck", 0.0) <= 0.0:
+        return True
+    viscous = model.overrides.get("viscous_Nm_s_per_rad", 0.0)
+    share = stribeck_fall_share(block["stribeck"], block["stribeck_velocity"], viscous)
+    return share >= STRIBECK_MIN_FALL_SHARE
+
+
 def _round_best(
     prob: EdgeProblem,
     trials: dict[str, EdgeFit],
@@ -616,8 +634,15 @@ def _round_best(
     tried: dict[str, list[float]],
 ) -> str:
     """The round's best candidate by held-out rms, its look-alike (`PAIRS`) fitted from
-    the equivalent start first (``trials`` and ``tried`` gain that fit)."""
-    best = min(trials, key=lambda n: trials[n].rms_held_out_counts)
+    the equivalent start first (``trials`` and ``tried`` gain that fit). A Stribeck
+    curve that does not fall (`_falls`) is chosen only where no other candidate was
+    fitted, and then not added."""
+
+    def best_of() -> str:
+        ok = [n for n in trials if _falls(n, trials[n].model)] or list(trials)
+        return min(ok, key=lambda n: trials[n].rms_held_out_counts)
+
+    best = best_of()
     _restore(prob, trials[best].states)
     twin = _pair_fit(prob, trials[best].model, best, pool, held)
     if twin is not None:
@@ -625,7 +650,7 @@ def _round_best(
         tried[other].append(fit.rms_held_out_counts)
         if other not in trials or fit.rms_held_out_counts < trials[other].rms_held_out_counts:
             trials[other] = fit
-        best = min(trials, key=lambda n: trials[n].rms_held_out_counts)
+        best = best_of()
     return best
 
 
@@ -1420,7 +1445,7 @@ def calibrate_encoder_only(result: CalibrationResult, fixed: dict[str, float] | 
         if trials:
             best = _round_best(prob, trials, pool, held, tried)
             after = trials[best].rms_held_out_counts
-            accepted = _enters(before, after)
+            accepted = _enters(before, after) and _falls(best, trials[best].model)
         fresh: set[str] = set()
         if not accepted and afresh:
             # nothing added yet, and no candidate fitted from the nominal fit helps (or
@@ -1487,7 +1512,7 @@ def calibrate_encoder_only(result: CalibrationResult, fixed: dict[str, float] | 
                         fresh.add(name)
                 best = _round_best(prob, trials, pool, held, tried)
                 after = trials[best].rms_held_out_counts
-                accepted = _enters(before, after)
+                accepted = _enters(before, after) and _falls(best, trials[best].model)
                 if accepted:
                     break
         drop = before - after
