@@ -57,6 +57,7 @@ HELDOUT22_SEED = 20270135  # frozen 2026-12-23, before heldout21 was run
 HELDOUT23_SEED = 20270136  # frozen 2026-12-23, before heldout22 was run
 HELDOUT24_SEED = 20270138  # frozen 2026-12-23, before heldout23 was run
 HELDOUT25_SEED = 20270139  # frozen 2026-12-23, before heldout24 was run
+HELDOUT26_SEED = 20270141  # frozen 2026-12-23, before heldout25 was run
 TUNING_SEED = 7
 
 
@@ -186,6 +187,7 @@ def test_heldout_family_is_frozen_and_has_the_composition_issue_12_asks() -> Non
         "heldout23": HELDOUT23_SEED,
         "heldout24": HELDOUT24_SEED,
         "heldout25": HELDOUT25_SEED,
+        "heldout26": HELDOUT26_SEED,
     }
     for name, seed in later.items():
         later_frozen = json.loads((FAMILY_DIR / f"{name}.json").read_text())
