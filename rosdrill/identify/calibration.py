@@ -410,14 +410,9 @@ class Calibrator:
 
         def in_window(n: str) -> tuple[float, dict[str, float]]:
             effects = state.current + [state.lib[n]]
-            idx, nl = len(effects) - 1, dict(trials[n].nonlinear)
-            best = (_segment_window(prob, effects, nl, idx, t)[2], nl)
-            for v in _window_rank_grid(state.lib[n], prob.est.sig):
-                at = {**nl, n: v}
-                cost = _segment_window(prob, effects, at, idx, t)[2]
-                if cost < best[0]:
-                    best = (cost, at)
-            return best
+            idx = len(effects) - 1
+            at = _window_value(prob, effects, dict(trials[n].nonlinear), idx, t)
+            return _segment_window(prob, effects, at, idx, t)[2], at
 
         ranked = {n: in_window(n) for n in trials}
         order = sorted(trials, key=lambda n: ranked[n][0])[:GATED_CANDIDATES]
@@ -503,7 +498,8 @@ class Calibrator:
         for idx, e in enumerate(list(state.current)):
             if e.name in self.nominal or isinstance(e, Gated) or e.kind == "encoder":
                 continue
-            t0, t1 = _best_window(prob, state.current, state.fit.nonlinear, idx, t)
+            nl = _window_value(prob, state.current, state.fit.nonlinear, idx, t)
+            t0, t1 = _best_window(prob, state.current, nl, idx, t)
             gated = Gated(e, t0, t1)
             trial = list(state.current)
             trial[idx] = gated
@@ -829,6 +825,22 @@ GATED_CANDIDATES = 3
 #: nine in its window there (1.7e-3 against 2.6e-4 for the first) and first at the
 #: grid's best level (1.7e-4)
 WINDOW_RANK_GRID = 6
+
+
+def _window_value(
+    prob: Problem, effects: list[Effect], nl: dict[str, float], idx: int, t: NDArray[np.float64]
+) -> dict[str, float]:
+    """The nonlinear parameters at which effect ``idx`` is placed in a window: its value
+    over the whole run or the point of `_window_rank_grid` with the lowest cost in its
+    best window of whole segments (`_segment_window`), whichever is lower."""
+    name = effects[idx].name
+    best, at = _segment_window(prob, effects, nl, idx, t)[2], dict(nl)
+    for v in _window_rank_grid(effects[idx], prob.est.sig):
+        trial = {**nl, name: v}
+        cost = _segment_window(prob, effects, trial, idx, t)[2]
+        if cost < best:
+            best, at = cost, trial
+    return at
 
 
 def _window_rank_grid(effect: Effect, sig: Any) -> list[float]:
