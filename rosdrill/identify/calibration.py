@@ -609,7 +609,7 @@ class Calibrator:
     def _time_lookalike(prob: Problem, state: _State) -> None:
         """Where the final model holds a delay or a lag and not the other
         (`TIME_LOOKALIKES`): the other fitted in its place (in its window, where it has
-        one). Where its drop from the model without either is at least
+        one). Where its drop from the model without either is more than
         `LOOKALIKE_SHARE` of the kept one's, the report names the two as look-alikes
         (the rule `_add` applies to the candidates of a step). It matters where the pair
         was never fitted side by side: an effect gated after it was added, or one that
@@ -846,7 +846,7 @@ def _window_value(
 def _window_rank_grid(effect: Effect, sig: Any) -> list[float]:
     """Values of a candidate's nonlinear parameter at which it is ranked in a window too:
     `WINDOW_RANK_GRID` points over its bounds (geometric where it is searched on a log
-    scale), outside its excluded ranges. None for an effect without one, and for a line
+    scale), outside its excluded ranges. Empty for an effect without one, and for a line
     (a cogging period, a disturbance frequency), which is located from the residual."""
     if effect.nonlinear is None or effect.refines_from_residual:
         return []
