@@ -501,7 +501,7 @@ def test_a_quadratic_drag_is_not_named_a_stribeck_curve_whose_fall_the_viscous_s
     Such a curve is not a Stribeck curve: the run reports structure no candidate explains
     and adds nothing."""
     from rosdrill.identify.families import load_family
-    from rosdrill.identify.library import STRIBECK_MIN_FALL_SHARE, stribeck_fall_share
+    from rosdrill.identify.library import STRIBECK_MIN_FALL_SHARE, library, stribeck_fall_share
 
     case = next(c for c in load_family("heldout23") if c.name == "quadratic_drag-1")
     run_case(case).save(tmp_path / case.name)
@@ -511,8 +511,6 @@ def test_a_quadratic_drag_is_not_named_a_stribeck_curve_whose_fall_the_viscous_s
     assert r["unexplained"] is not None
     # the Stribeck candidate of the first step: a curve that does not fall
     prob = result.problem
-    from rosdrill.identify.library import library
-
     lib = library()
     nominal = [lib[n] for n in result.nominal]
     trial = prob.fit(nominal + [lib["stribeck_friction"]], only="stribeck_friction")
