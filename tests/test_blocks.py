@@ -79,6 +79,11 @@ def test_a_windowed_term_takes_one_window_for_all_drills_or_each_drills_own() ->
     # one time per drill
     got = each.torque(None, None, np.array([0.15, 0.15, 1.5]), slice(0, 3))
     assert got.tolist() == [1.0, 0.0, 0.0]
+    # one window for all, one time per drill (after the chunk's scalar calls above)
+    assert one.torque(None, None, np.array([0.15, 0.25, 0.1]), slice(0, 3)).tolist() == [1.0, 0.0, 1.0]
+    assert one.friction_level(None, slice(0, 3)).tolist() == [1.0, 0.0, 1.0]
+    assert one.torque(None, None, 0.15, slice(0, 3)).tolist() == [1.0, 1.0, 1.0]
+    assert one.friction_level(None, slice(0, 3)).tolist() == [1.0, 1.0, 1.0]
 
 
 def test_a_windowed_stage_takes_each_drills_own_window() -> None:

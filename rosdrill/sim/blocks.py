@@ -90,13 +90,12 @@ class EffectHook:
         drills' state. ``time_s`` is the step's time, or one time per drill of the chunk
         (windows of a run simulated side by side: `rosdrill.identify.shooting.Batch`)."""
         q, qd = d.qpos[drive.qpos], d.qvel[drive.dof]
-        if sl.stop - sl.start == 1 and np.ndim(time_s) == 0:  # one drill: floats (cheaper)
-            q, qd = float(q[0]), float(qd[0])
+        if sl.stop - sl.start == 1 and not (isinstance(time_s, np.ndarray) and time_s.ndim):
+            q, qd = float(q[0]), float(qd[0])  # one drill: floats (cheaper)
         torque: Any = 0
         level: Any = 0
-        for term in self.terms:
+        for term in self.terms:  # a term's torque before its level (a window's state)
             torque = torque + term.torque(q, qd, time_s, sl)
-        for term in self.terms:
             level = level + term.friction_level(qd, sl)
         d.qfrc_applied[drive.dof] = torque
         m.dof_frictionloss[drive.dof] = self._coulomb[sl.start] + level
@@ -218,10 +217,20 @@ class WindowedTerm:
         self.term, self.start_s, self.end_s = term, start_s, end_s
         #: per chunk of drills (chunks may step in parallel threads): on at the last torque
         self._on: dict[int, Any] = {}
+        #: per chunk of drills: its window's start and end, and whether both are scalars
+        self._edges: dict[tuple[int, int], tuple[Any, Any, bool]] = {}
+
+    def _chunk_edges(self, sl: slice) -> tuple[Any, Any, bool]:
+        key = (sl.start, sl.stop)
+        edges = self._edges.get(key)
+        if edges is None:
+            start, end = _window(self.start_s, sl), _window(self.end_s, sl)
+            edges = self._edges[key] = (start, end, np.ndim(start) == 0 and np.ndim(end) == 0)
+        return edges
 
     def torque(self, q: Any, qd: Any, t: Any, sl: slice) -> Any:
-        start, end = _window(self.start_s, sl), _window(self.end_s, sl)
-        if np.ndim(t) == 0 and np.ndim(start) == 0 and np.ndim(end) == 0:
+        start, end, scalar = self._chunk_edges(sl)
+        if scalar and not (isinstance(t, np.ndarray) and t.ndim):
             on = self._on[sl.start] = start <= t < end
             return self.term.torque(q, qd, t, sl) if on else 0.0
         # one time or one window per drill: on where each drill's time is inside its window
@@ -230,7 +239,7 @@ class WindowedTerm:
 
     def friction_level(self, qd: Any, sl: slice) -> Any:
         on = self._on.get(sl.start, False)
-        if np.ndim(on) == 0:
+        if not (isinstance(on, np.ndarray) and on.ndim):
             return self.term.friction_level(qd, sl) if on else 0.0
         return np.where(on, self.term.friction_level(qd, sl), 0.0) if on.any() else 0.0
 
