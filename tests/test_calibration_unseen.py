@@ -388,6 +388,28 @@ def test_a_hysteresis_no_wider_than_the_reference_noise_is_not_added(tmp_path: P
     assert "encoder_hysteresis_rad" not in r["parameters"]
 
 
+@pytest.mark.slow
+def test_a_hysteresis_band_of_a_few_noise_deviations_is_not_added(tmp_path: Path) -> None:
+    """Twenty-fifth held-out family (seen) clean-6, a clean step-and-hold run under the
+    chattering PID: the fitted band was 8.3 standard deviations of the estimated
+    reference noise, over the old bound (2 REST_NOISE_SIGMAS = 8), and its offset more
+    than halved the held-out count mismatch, so a hysteresis was added to a clean run.
+    Under HYSTERESIS_NOISE_SIGMAS it is not."""
+    from rosdrill.identify.calibration import HYSTERESIS_NOISE_SIGMAS
+    from rosdrill.identify.families import load_family
+    from rosdrill.identify.signals import REST_NOISE_SIGMAS
+
+    case = next(c for c in load_family("heldout25") if c.name == "clean-6")
+    r = _calibrated(tmp_path, case)
+    band = r["encoder"]["hysteresis_rad"]
+    # wider than the old bound even against the declared noise, which is below the estimate
+    assert band > 2 * REST_NOISE_SIGMAS * case.noise_rad
+    assert r["encoder"]["hyst_mismatch_held"] < 0.5 * r["encoder"]["mismatch_held"]  # it passed the old rule
+    assert band < HYSTERESIS_NOISE_SIGMAS * case.noise_rad
+    assert r["effects_added"] == []
+    assert "encoder_hysteresis_rad" not in r["parameters"]
+
+
 def test_the_hold_out_over_the_moving_samples_spans_the_run_and_follows_the_nearest_one() -> None:
     """`moving_holdout`: the blocks of `holdout_blocks` over the sequence of samples not
     at rest; a rest sample takes the side of the moving sample nearest in time, so a

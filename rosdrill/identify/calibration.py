@@ -102,8 +102,15 @@ DITHER_CAUTION_SHARE = 0.9
 #: offset halving the count mismatch; the spurious ones seen (0 to 6.3 noise standard
 #: deviations) and the true ones (44 or more; the bench draws 0.15-0.3 counts) lie far
 #: either side of the bound. The band against +-REST_NOISE_SIGMAS, not against
-#: REST_NOISE_SIGMAS: that would leave in the step-and-hold tuning set's 6.3
-HYSTERESIS_NOISE_SIGMAS = 2 * REST_NOISE_SIGMAS
+#: REST_NOISE_SIGMAS: that would leave in the step-and-hold tuning set's 6.3. Raised
+#: from 2 to 5 times REST_NOISE_SIGMAS on 2026-12-23 (second session): `heldout25`'s
+#: clean step-and-hold `clean-6` under the chattering PID (seen) got a band of 8.3
+#: standard deviations of the estimated noise (12.6 of the declared), just over the old
+#: bound, its offset more than halving the count mismatch (0.065 -> 0.026). Over the
+#: seen families `heldout20` to `heldout27` and `tuning`, the 42 true hysteresis bands
+#: lie at 42-2710 standard deviations, so 20 keeps a factor of 2 either side
+#: (`scripts/hysteresis_bands.py`)
+HYSTERESIS_NOISE_SIGMAS = 5 * REST_NOISE_SIGMAS
 #: a `LongCogging` period below this share of its search's end is placed by the data
 LONG_COGGING_INTERIOR = 0.95
 #: the added effects a `LongCogging` is fitted in place of, and what the report calls them
