@@ -60,6 +60,7 @@ HELDOUT25_SEED = 20270139  # frozen 2026-12-23, before heldout24 was run
 HELDOUT26_SEED = 20270141  # frozen 2026-12-23, before heldout25 was run
 HELDOUT27_SEED = 20270143  # frozen 2026-12-23, before heldout26 was run
 HELDOUT28_SEED = 20270144  # frozen 2026-12-23 (second session), before heldout27 was run
+HELDOUT29_SEED = 20270146  # frozen 2026-12-23 (second session), before heldout28 was run
 TUNING_SEED = 7
 
 
@@ -192,6 +193,7 @@ def test_heldout_family_is_frozen_and_has_the_composition_issue_12_asks() -> Non
         "heldout26": HELDOUT26_SEED,
         "heldout27": HELDOUT27_SEED,
         "heldout28": HELDOUT28_SEED,
+        "heldout29": HELDOUT29_SEED,
     }
     for name, seed in later.items():
         later_frozen = json.loads((FAMILY_DIR / f"{name}.json").read_text())

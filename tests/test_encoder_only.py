@@ -100,6 +100,7 @@ def run_with_truth() -> tuple[BenchCase, object]:
         ("encoder_heldout34", 20270140),
         ("encoder_heldout35", 20270142),
         ("encoder_heldout36", 20270145),
+        ("encoder_heldout37", 20270147),
     ],
 )
 def test_the_encoder_heldout_families_are_the_frozen_draws(name: str, seed: int) -> None:
