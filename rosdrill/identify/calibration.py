@@ -100,8 +100,8 @@ DITHER_CAUTION_SHARE = 0.9
 #: which a narrow band or a shifted offset takes up. On `heldout17`'s clean
 #: step-and-hold `clean-9` the hysteresis fit ended at 0 rad and was added, its better
 #: offset halving the count mismatch; the spurious ones seen (0 to 6.3 noise standard
-#: deviations) and the true ones (44 or more; the bench draws 0.15-0.3 counts) lie far
-#: either side of the bound. The band against +-REST_NOISE_SIGMAS, not against
+#: deviations) and the true ones (44 or more on the families seen then; the bench draws
+#: 0.15-0.3 counts) lie far either side of the bound. The band against +-REST_NOISE_SIGMAS, not against
 #: REST_NOISE_SIGMAS: that would leave in the step-and-hold tuning set's 6.3. Raised
 #: from 2 to 5 times REST_NOISE_SIGMAS on 2026-12-23 (second session): `heldout25`'s
 #: clean step-and-hold `clean-6` under the chattering PID (seen) got a band of 8.3
