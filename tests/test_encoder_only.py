@@ -731,3 +731,42 @@ def test_fits_afresh_side_by_side_are_the_fits_one_after_another(
         )
         assert fa.model == fb.model and fa.states == fb.states
         assert np.array_equal(fa.values, fb.values)
+
+
+def _spring_fit(
+    case: BenchCase, tmp_path: Path, name: str, stiffness: float
+) -> tuple[EdgeProblem, object, EdgeFit]:
+    """The case's run fitted with the true plant and a torsional stiffness (from ``stiffness``)."""
+    prob, ds = _problem(_blind_run(case, tmp_path, name))
+    model = _truth_model(case)
+    model.effects = {"torsional_stiffness": {"stiffness": stiffness, "neutral": 0.0}}
+    return prob, ds, fit_edges(prob, model, coarse=False, staged=False, max_nfev=8)
+
+
+def test_a_cogging_longer_than_the_stroke_is_named_beside_the_spring_that_stood_in(tmp_path: Path) -> None:
+    """A cogging of period 0.019 rad (about 1.7 strokes of this multisine) and 1.5 times the
+    friction, fitted as a spring of the same slope at 0: `_long_cogging` screens a cogging
+    in the spring's place over periods of one to five strokes, fits the best, and names
+    the two as look-alikes; the cogging it fits explains the edges better than the spring
+    (it is the truth) and its period is within 30 % of the true one. On a run with a true
+    spring of the same slope, the spring beats the best cogging by the add rule, and
+    nothing is named."""
+    from rosdrill.identify.encoder_calibration import _enters, _long_cogging
+
+    period, amp = 0.019, 1.5 * _case().coulomb_Nm
+    slope = amp * 2 * math.pi / period
+    cog = replace(_case(0.25), hidden={"cogging_torque": {"cogging": amp, "cogging_period": period}})
+    prob, ds, fit = _spring_fit(cog, tmp_path, "cog", slope)
+    sentences, tried = _long_cogging(prob, ds, fit, ["torsional_stiffness"], set(), DELTA)  # type: ignore[arg-type]
+    assert len(sentences) == 1 and "torsional_stiffness and cogging_torque" in sentences[0], tried
+    (entry,) = tried
+    best = min(entry["held_out_rms_counts_by_strokes"].items(), key=lambda kv: kv[1])
+    assert float(best[0]) * entry["stroke_rad"] == pytest.approx(period, rel=0.3)
+    assert best[1] < fit.rms_held_out_counts < entry["held_out_rms_counts_without"]
+
+    spring = replace(_case(0.25), hidden={"torsional_stiffness": {"stiffness": slope, "neutral": 0.0}})
+    prob, ds, fit = _spring_fit(spring, tmp_path, "spring", slope)
+    sentences, tried = _long_cogging(prob, ds, fit, ["torsional_stiffness"], set(), DELTA)  # type: ignore[arg-type]
+    assert sentences == [], tried
+    # the spring beats the best cogging by the add rule (the cogging within the grid)
+    assert _enters(min(tried[0]["held_out_rms_counts_by_strokes"].values()), fit.rms_held_out_counts)

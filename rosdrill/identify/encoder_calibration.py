@@ -28,7 +28,7 @@ from __future__ import annotations
 import math
 import time
 from collections.abc import Callable
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from functools import partial
 from typing import TYPE_CHECKING, Any
 
@@ -40,6 +40,7 @@ from rosdrill.identify.edge_fit import EdgeFit, EdgeModel, EdgeProblem, fit_edge
 from rosdrill.identify.library import (
     EFFECTS,
     LEVEL_LOOKALIKES,
+    LONG_COGGING_MAX_STROKES,
     STRIBECK_MIN_FALL_SHARE,
     TIME_LOOKALIKES,
     stribeck_fall_share,
@@ -342,6 +343,8 @@ class Screened:
     #: the block screened, where the screen chose it among several (`SCANNED`);
     #: None: the candidate's default
     block: dict[str, float] | None = None
+    #: each screened block's drop and step, in order: the default's, then the scan's
+    scanned: list[tuple[float, float]] = field(default_factory=list)
 
 
 #: a clip is screened at these shares of the peak command besides its default, and the
@@ -413,7 +416,11 @@ def _span_gain(d: F64, r0: F64, q: F64, seg: list[tuple[int, int]], i: int, j: i
 
 
 def screen(
-    prob: EdgeProblem, base: EdgeModel, candidates: dict[str, dict[str, float]], delta: float
+    prob: EdgeProblem,
+    base: EdgeModel,
+    candidates: dict[str, dict[str, float]],
+    delta: float,
+    scans: dict[str, list[dict[str, float]]] | None = None,
 ) -> dict[str, Screened]:
     """The relative drop of the rms residual each candidate would give, to first order
     (a score test): one batched simulation of the model so far and of each candidate at
@@ -424,7 +431,10 @@ def screen(
     perturbed by 1e-3 of their value). Each window starts from its own fitted state, so
     an effect acting in part of the run changes only the residuals of the windows it
     acts in: the same change restricted to each contiguous span of windows screens the
-    windowed candidate at no further simulation."""
+    windowed candidate at no further simulation.
+
+    ``scans``: further blocks of a candidate, each screened in the same batch; its best
+    is its screen (with ``block`` set), as for the clip's levels (`SCANNED`)."""
     names = [n for n in candidates if n == "encoder_hysteresis" or n in _NEUTRAL]
     blocks = [n for n in names if n != "encoder_hysteresis" and n not in base.effects]
     union = {k: dict(v) for k, v in base.effects.items()}
@@ -474,6 +484,7 @@ def screen(
             if n == "stribeck_friction" and candidates[n].get("stribeck_velocity", 0.0) > 0:
                 v0 = candidates[n]["stribeck_velocity"]
                 scan = [{**candidates[n], "stribeck_velocity": f * v0} for f in STRIBECK_SPEED_FACTORS]
+            scan += (scans or {}).get(n, [])
             for level in scan:
                 columns[n].append((len(models), level))
                 models.append(variant(**{f"{n}.block": level}))
@@ -535,6 +546,7 @@ def screen(
             sc.block = block
             found.append(sc)
         out[n] = max(found, key=lambda sc: sc.drop)  # the first (the default) on a tie
+        out[n].scanned = [(sc.drop, sc.step) for sc in found]
     return out
 
 
@@ -1568,6 +1580,8 @@ def calibrate_encoder_only(result: CalibrationResult, fixed: dict[str, float] | 
     current, removed = _prune(prob, current, added, given, held, steps)
     current_model = current.model
     look_alike = [m for m in look_alike if m.split(" and ", 1)[0] not in removed]
+    long_cogging, long_cogging_tried = _long_cogging(prob, ds, current, added, held, delta)
+    look_alike += long_cogging
     # both from the same window states (each term's passes move them): the nominal
     # model's terms as the final model's where nothing was added (on the tenth encoder
     # family's clean-7, 0.0026 and 0.0032 counts from the states each found). Those of
@@ -1581,6 +1595,7 @@ def calibrate_encoder_only(result: CalibrationResult, fixed: dict[str, float] | 
     enc_after = _encoder_terms(prob, current_model)
     ident = identifiability(current, prob)
     _write_back(result, current_model, added)
+    idim_look_alike = list(result.look_alike)
     result.look_alike = list(look_alike)  # the edge fit decides the structure, so its look-alikes
     result.encoder_only = {
         "targets": ds.targets.source,
@@ -1597,7 +1612,8 @@ def calibrate_encoder_only(result: CalibrationResult, fixed: dict[str, float] | 
         "effects_removed": removed,
         "steps": steps,
         "look_alike": look_alike,
-        "idim_look_alike": list(result.look_alike),
+        "idim_look_alike": idim_look_alike,
+        "long_cogging": long_cogging_tried,
         "candidates_held_out_rms_counts": tried,
         "screen_predicted_drop": screens,
         "before": enc_before,
@@ -1699,6 +1715,165 @@ def _prune(
         added.remove(name)
         removed.append(name)
         current = reduced
+
+
+#: the periods a cogging is screened at in a spring's or a constant torque's place, in
+#: strokes (peak-to-peak of the motion in the effect's window): one to
+#: `LONG_COGGING_MAX_STROKES`, the bench's range (`LongCogging`). The last is the
+#: flattest function of position the grid holds, the spring or the bias itself: a
+#: cogging that fits best there names nothing (the bench's `LONG_COGGING_INTERIOR`)
+LONG_COGGING_STROKES = tuple(float(x) for x in np.geomspace(1.0, LONG_COGGING_MAX_STROKES, 7))
+#: and the phases: with either sign of the screen's step, every eighth of a turn. Not 0:
+#: the edge fit moves no effect parameter that starts at 0
+LONG_COGGING_PHASES = tuple(math.pi * (2 * k + 1) / 8 for k in range(4))
+#: the screen's best periods fitted (side by side where there are workers)
+LONG_COGGING_FITS = 2
+
+
+def _cogging_trial(
+    prob: EdgeProblem,
+    states: dict[int, tuple[float, float]],
+    start: EdgeModel,
+    hysteresis: bool,
+    held: set[str],
+) -> EdgeFit:
+    _restore(prob, states)
+    return fit_edges(
+        prob, start, fit_hysteresis=hysteresis, fixed=held, coarse=False, staged=False, max_nfev=POLISH_NFEV
+    )
+
+
+def _cogging_in_place(
+    name: str, blk: dict[str, float], period: float, phase: float, step: float
+) -> dict[str, float]:
+    """The cogging of ``period`` that stands in for the spring or the bias ``blk``:
+    for the spring k (q - q0), the one of the same slope at q0, A = k P / (2 pi), phase
+    -2 pi q0 / P (plus a turn: never 0); for the bias, the screen's phase and step."""
+    if name == "torsional_stiffness":
+        q0 = float(blk.get("neutral", 0.0))
+        return {
+            "cogging": abs(float(blk["stiffness"])) * period / (2 * math.pi),
+            "cogging_period": period,
+            "cogging_phase": 2 * math.pi - 2 * math.pi * q0 / period,
+        }
+    return {
+        "cogging": abs(step) * abs(float(blk["torque_bias"])),
+        "cogging_period": period,
+        "cogging_phase": phase + (math.pi if step < 0 else 0.0),
+    }
+
+
+def _long_cogging(
+    prob: EdgeProblem, ds: Dataset, current: EdgeFit, added: list[str], held: set[str], delta: float
+) -> tuple[list[str], list[dict[str, Any]]]:
+    """Where the final model holds a torsional stiffness or a torque bias and no cogging:
+    a cogging of a period longer than the stroke fitted in its place (the bench IDIM's
+    `_long_cogging`, for the edge fit). Over less than one period a position-periodic
+    torque is a smooth function of position, so the run may not tell the two apart. The
+    model keeps what it added; the report names both where the cogging takes off the
+    held-out rms of the model without either more than `LOOK_ALIKE` of what the added
+    one takes (the rule of a round's candidates), and the added one would not pass the
+    add rule against the cogging (`_enters`: on a run with a true spring that moves the
+    run by a count, a cogging can take 80 % of the spring's drop and still leave a
+    hundred times its residual).
+
+    The edge fit holds a cogging's period (`edge_fit.FIXED`), so the period comes from a
+    screen: the model without the effect, refitted (`POLISH_NFEV`), screened in one batch
+    at each period of `LONG_COGGING_STROKES` and phase of `LONG_COGGING_PHASES` (a spring
+    replaced by the cogging of its slope); the `LONG_COGGING_FITS` best periods below the
+    last, fitted (`POLISH_NFEV`) in the effect's window. Returns the sentences and what was
+    tried. The problem's window states are left as ``current`` has them."""
+    from rosdrill.identify.calibration import LONG_COGGING_LOOKALIKES
+
+    sentences: list[str] = []
+    tried: list[dict[str, Any]] = []
+    model = current.model
+    if "cogging_torque" in model.effects:
+        return sentences, tried
+    hysteresis = "encoder_hysteresis" in added
+    for name, what in LONG_COGGING_LOOKALIKES.items():
+        blk = model.effects.get(name)
+        if blk is None:
+            continue
+        window = {k: float(blk[k]) for k in SPAN_KEYS if k in blk}
+        inside = np.ones(len(ds.time_s), bool)
+        if window:
+            inside = (ds.time_s >= window["start_s"]) & (ds.time_s < window["end_s"])
+        stroke = float(np.ptp(ds.position[inside])) if inside.any() else 0.0
+        sizes = [
+            abs(float(blk.get("stiffness", 0.0))) * k * stroke / (2 * math.pi) for k in LONG_COGGING_STROKES
+        ]
+        if name == "torque_bias":
+            sizes = [abs(float(blk["torque_bias"]))] * len(LONG_COGGING_STROKES)
+        if not (stroke > 0 and min(sizes) > 0):
+            continue
+        _restore(prob, current.states)
+        reduced = fit_edges(
+            prob,
+            _without(model, name),
+            fit_hysteresis=hysteresis,
+            fixed=held,
+            coarse=False,
+            staged=False,
+            max_nfev=POLISH_NFEV,
+        )
+        gain = reduced.rms_held_out_counts - current.rms_held_out_counts
+        entry: dict[str, Any] = {
+            "in_place_of": name,
+            "stroke_rad": stroke,
+            "held_out_rms_counts_with": current.rms_held_out_counts,
+            "held_out_rms_counts_without": reduced.rms_held_out_counts,
+        }
+        tried.append(entry)
+        if gain <= 0:
+            continue
+        blocks = [
+            {"cogging": size, "cogging_period": k * stroke, "cogging_phase": phase}
+            for k, size in zip(LONG_COGGING_STROKES, sizes, strict=True)
+            for phase in LONG_COGGING_PHASES
+        ]
+        scans = {"cogging_torque": blocks[1:]}
+        sc = screen(prob, reduced.model, {"cogging_torque": blocks[0]}, delta, scans)["cogging_torque"]
+        screened = []  # per period: the best phase's screen (drop, strokes, block, step)
+        per = len(LONG_COGGING_PHASES)
+        for i, k in enumerate(LONG_COGGING_STROKES):
+            j = max(range(i * per, (i + 1) * per), key=lambda c: sc.scanned[c][0])
+            screened.append((sc.scanned[j][0], k, blocks[j], sc.scanned[j][1]))
+        entry["screen_drop_by_strokes"] = {f"{k:.2f}": d for d, k, _, _ in screened}
+        ranked = sorted(screened, key=lambda x: -x[0])
+        if ranked[0][1] == LONG_COGGING_STROKES[-1]:
+            continue  # the flattest the grid holds: the spring or the bias itself
+        picks = [x for x in ranked if x[1] != LONG_COGGING_STROKES[-1]][:LONG_COGGING_FITS]
+        starts = [
+            _with_effect(
+                reduced.model,
+                "cogging_torque",
+                {**_cogging_in_place(name, blk, k * stroke, b["cogging_phase"], step), **window},
+                delta,
+            )
+            for _, k, b, step in picks
+        ]
+        tasks = [partial(_cogging_trial, prob, reduced.states, m, hysteresis, held) for m in starts]
+        fits = fan_out(tasks)
+        entry["held_out_rms_counts_by_strokes"] = {
+            f"{x[1]:.2f}": f.rms_held_out_counts for x, f in zip(picks, fits, strict=True)
+        }
+        i = int(np.argmin([f.rms_held_out_counts for f in fits]))
+        trial, k = fits[i], picks[i][1]
+        if reduced.rms_held_out_counts - trial.rms_held_out_counts <= LOOK_ALIKE * gain or _enters(
+            trial.rms_held_out_counts, current.rms_held_out_counts
+        ):
+            continue  # the cogging explains less, or the added one beats it by the add rule
+        period = k * stroke
+        sentences.append(
+            f"{name} and cogging_torque explain the edges about as well: a cogging of period "
+            f"{period:.4g} rad ({k:.2f} strokes) in the {what}'s place gives a held-out rms of "
+            f"{trial.rms_held_out_counts:.4f} counts, against {current.rms_held_out_counts:.4f} with it and "
+            f"{reduced.rms_held_out_counts:.4f} with neither; over less than one period a position-periodic "
+            f"torque is a smooth function of position, which this run cannot tell from a {what}"
+        )
+    _restore(prob, current.states)
+    return sentences, tried
 
 
 def _write_back(result: CalibrationResult, model: EdgeModel, added: list[str]) -> None:
