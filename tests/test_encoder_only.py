@@ -102,6 +102,7 @@ def run_with_truth() -> tuple[BenchCase, object]:
         ("encoder_heldout36", 20270145),
         ("encoder_heldout37", 20270147),
         ("encoder_heldout38", 20270149),
+        ("encoder_heldout39", 20270150),
     ],
 )
 def test_the_encoder_heldout_families_are_the_frozen_draws(name: str, seed: int) -> None:
