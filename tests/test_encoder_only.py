@@ -610,6 +610,45 @@ def test_the_papers_operating_case_gives_the_inertia_where_friction_is_known(tmp
     assert rep["encoder_only"]["fixed"]["coulomb_Nm"] == truth["coulomb_Nm"]
 
 
+def test_a_model_mujoco_cannot_integrate_does_not_move_the_models_batched_with_it(saved: Path) -> None:
+    """MuJoCo resets the whole mjData where one drill's state goes NaN or huge, and every
+    drill batched with it then runs on from rest: the true model came out 1.7 counts rms
+    off beside one with a millionth of its inertia, against 0.06 alone. `residuals` splits
+    such a call in halves down to the models that go unstable alone: the others' residuals
+    are their own bit for bit, the unstable one's `UNSTABLE_COUNTS`, and the window states
+    are as a call of several models leaves them."""
+    from rosdrill.identify.edge_fit import UNSTABLE_COUNTS, _Shooter
+
+    prob, _ = _problem(saved)
+    windows = [prob.anchor, *prob.estimation]
+    good = EdgeModel(
+        {
+            "inertia_kg_m2": 8e-7,
+            "viscous_Nm_s_per_rad": 2e-5,
+            "coulomb_Nm": 1.2e-3,
+            "torque_per_volt_Nm_per_V": 0.012,
+        },
+        {},
+        0.4 * DELTA,
+    )
+    bad = EdgeModel(dict(good.overrides, inertia_kg_m2=8e-13), {}, 0.4 * DELTA)
+    prob.states.clear()
+    alone = residuals(prob, [good], windows)
+    prob.states.clear()
+    sh = _Shooter(prob, [good, bad, good])
+    try:
+        raw = sh.residuals(windows)
+        assert sh.unstable  # the premise: MuJoCo warned, and the good ones were moved
+        assert np.max(np.abs(raw[:, 0] - alone[:, 0])) > 0.5
+    finally:
+        sh.close()
+    prob.states.clear()
+    got = residuals(prob, [good, bad, good], windows)
+    assert prob.states == {}
+    assert np.array_equal(got[:, 0], alone[:, 0]) and np.array_equal(got[:, 2], alone[:, 0])
+    assert np.all(got[:, 1] == UNSTABLE_COUNTS)
+
+
 def test_windows_side_by_side_are_the_windows_shot_one_at_a_time(
     saved: Path, monkeypatch: pytest.MonkeyPatch
 ) -> None:

@@ -82,6 +82,9 @@ MAX_HELD_OUT_WINDOWS = 16
 MAX_NFEV = 12
 #: the residual (counts) of a target where the simulation went unstable
 UNSTABLE_COUNTS = 100.0
+#: MuJoCo's warnings of a state it cannot integrate: it then resets the whole mjData,
+#: so every drill batched with the one that went unstable runs on from rest
+_BAD_STATE = ("mjWARN_BADQPOS", "mjWARN_BADQVEL", "mjWARN_BADQACC")
 #: drills side by side per thread at least (windows times models; below, one thread)
 SIDE_BY_SIDE_DRILLS_PER_THREAD = 16
 PLANT_KEYS = ("inertia_kg_m2", "viscous_Nm_s_per_rad", "coulomb_Nm")
@@ -275,6 +278,13 @@ class _Shooter:
         self.n_sub = self.batch.n_sub
         self.step = prob.dt / self.n_sub
         self.recon_speed = np.gradient(prob.reconstruction, prob.dt)
+        #: whether MuJoCo reset a batch (`_BAD_STATE`): its drills' states say nothing since
+        self.unstable = False
+
+    def _check(self, batch: Batch) -> None:
+        warned = batch.plant.warnings()
+        if any(warned.get(key, 0) for key in _BAD_STATE):
+            self.unstable = True
 
     def close(self) -> None:
         self.batch.close()
@@ -305,6 +315,7 @@ class _Shooter:
         q, w = np.empty((n, batch.k)), np.empty((n, batch.k))
         batch.start(q0, v0, self.prob.command_V, a)
         batch.run_fine(self.prob.command_V, a, b, q, w)
+        self._check(batch)
         return q, w
 
     def _simulate_side_by_side(
@@ -321,6 +332,7 @@ class _Shooter:
         q, w = np.empty((len(ctrl) + 1, drills)), np.empty((len(ctrl) + 1, drills))
         batch.start_states(q0, v0)
         batch.run_steps(ctrl, times, q, w)
+        self._check(batch)
         return q, w
 
     def _at(self, a: int, q: F64, w: F64, idx: NDArray[np.int64]) -> tuple[F64, F64]:
@@ -456,16 +468,39 @@ def residuals(
     (one model), the windows' initial-state fits start again from the last pass's
     (a cold start from the reconstruction may stop short: seen at 0.02 count rms where
     the warm one reaches 0.0003 on a step-and-hold run)."""
+    states = dict(prob.states)
     sh = _Shooter(prob, models)
     try:
         out = sh.residuals(windows)
         for _ in range(passes - 1):
             out = sh.residuals(windows)
+        unstable = sh.unstable
     finally:
         sh.close()
+    if unstable:
+        # MuJoCo reset a batch that a model it cannot integrate was in, and every model
+        # batched with it ran on from rest (a model 0.06 counts off came out 1.7 off
+        # beside one with a millionth of the inertia): the models in halves again, down
+        # to the ones that go unstable alone, whose residuals are `UNSTABLE_COUNTS`. The
+        # window states as a call of several models leaves them (unchanged), and as an
+        # unstable one's would be (not its own)
+        _restore_states(prob, states)
+        if len(models) == 1:
+            return np.full_like(out, UNSTABLE_COUNTS)
+        half = len(models) // 2
+        parts = []
+        for part in (models[:half], models[half:]):
+            parts.append(residuals(prob, part, windows, passes))
+            _restore_states(prob, states)  # each half from the same states
+        return np.concatenate(parts, axis=1)
     # a model MuJoCo cannot integrate (a trial step to a negative damping, say) gives
     # NaN: a large finite residual steers the fit away instead of ending it
     return np.nan_to_num(out, nan=UNSTABLE_COUNTS, posinf=UNSTABLE_COUNTS, neginf=-UNSTABLE_COUNTS)
+
+
+def _restore_states(prob: EdgeProblem, states: dict[int, tuple[float, float]]) -> None:
+    prob.states.clear()
+    prob.states.update(states)
 
 
 # -- the fitted vector ----------------------------------------------------------------------

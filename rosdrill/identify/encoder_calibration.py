@@ -12,7 +12,10 @@ A Ros-Drill has the command and its encoder, nothing else. `calibrate` on such a
    encoder's hysteresis, screened and fitted in turn with the model so far;
    the best is added where it lowers the held-out rms residual at the edges by
    `MIN_EDGE_DROP` of its value and `MIN_EDGE_DROP_COUNTS`; again with the rest, at
-   most `MAX_ADDED` times;
+   most `MAX_ADDED` times; then each added effect taken out again where the rest do
+   without it (`_prune`), and a cogging longer than the stroke fitted in a spring's or a
+   bias's place, named beside it where it explains the edges about as well
+   (`_long_cogging`);
 4. the report: the held-out errors before (nominal) and after, in encoder terms (rms
    residual at the edges in counts, rms edge-time error, counts agreement), and in
    simulation terms (the closed loop with the run's declared controller, where it has
