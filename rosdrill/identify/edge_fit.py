@@ -499,6 +499,9 @@ def residuals(
 
 
 def _restore_states(prob: EdgeProblem, states: dict[int, tuple[float, float]]) -> None:
+    """The problem's window states (each fit's warm start: `EdgeProblem.states`) set to
+    ``states``: a fit's result depends on them, so each of a round's fits starts from the
+    same ones, not from those of whichever fit ran before it."""
     prob.states.clear()
     prob.states.update(states)
 

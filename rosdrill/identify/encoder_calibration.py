@@ -40,6 +40,7 @@ from numpy.typing import NDArray
 from scipy import signal
 
 from rosdrill.identify.edge_fit import EdgeFit, EdgeModel, EdgeProblem, fit_edges, residuals
+from rosdrill.identify.edge_fit import _restore_states as _restore
 from rosdrill.identify.library import (
     EFFECTS,
     LEVEL_LOOKALIKES,
@@ -214,14 +215,6 @@ def _nominal_fit(prob: EdgeProblem, start: EdgeModel, held: set[str]) -> tuple[E
             break
     _restore(prob, best.states)
     return best, restarted
-
-
-def _restore(prob: EdgeProblem, states: dict[int, tuple[float, float]]) -> None:
-    """The problem's window states (each fit's warm start: `EdgeProblem.states`) set to
-    ``states``: a fit's result depends on them, so each of a round's fits starts from the
-    same ones, not from those of whichever fit ran before it."""
-    prob.states.clear()
-    prob.states.update(states)
 
 
 def _with_effect(model: EdgeModel, name: str, params: dict[str, float], delta: float) -> EdgeModel:
