@@ -745,9 +745,16 @@ def test_fits_afresh_side_by_side_are_the_fits_one_after_another(
     """The candidates fitted afresh run side by side in forked workers (`fan_out`), each
     from the reconstruction's window states: the fits, the window states each ended
     with and the problem's states after are those of the same fits one after another,
-    bit for bit (a bias from its grid and its default, and a stiffness: three fits)."""
+    bit for bit (a bias from its grid and its default, and a stiffness: three fits).
+    Each fit is cut to 3 evaluations without the coarse grid: what is compared is where
+    the same fits end, not how far they get (a full fit costs some 15 s here)."""
     from rosdrill.identify import encoder_calibration as ec
     from rosdrill.scale import workers
+
+    def short_fit(prob, first, **kw):  # type: ignore[no-untyped-def]
+        return fit_edges(prob, first, **{**kw, "coarse": False, "max_nfev": 3})
+
+    monkeypatch.setattr(ec, "fit_edges", short_fit)
 
     case, _ = run_with_truth
     start = _shares_start(case, 0.8, 0.5, 1.2)
@@ -783,6 +790,7 @@ def _spring_fit(
     return prob, ds, fit_edges(prob, model, coarse=False, staged=False, max_nfev=8)
 
 
+@pytest.mark.long
 def test_a_cogging_longer_than_the_stroke_is_named_beside_the_spring_that_stood_in(tmp_path: Path) -> None:
     """A cogging of period 0.019 rad (about 1.7 strokes of this multisine) and 1.5 times the
     friction, fitted as a spring of the same slope at 0: `_long_cogging` screens a cogging

@@ -22,6 +22,9 @@ from tests.test_encoder_only import (
     _shares_start,
 )
 
+#: every test here calibrates a seen encoder-family run in part (the `long` tier)
+pytestmark = pytest.mark.long
+
 
 def test_a_candidate_fitted_afresh_from_the_start_plant_finds_a_stiffness_the_nominal_fit_lost(
     tmp_path: Path,

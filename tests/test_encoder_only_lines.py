@@ -20,6 +20,9 @@ from tests.test_encoder_only import (
     _shares_start,
 )
 
+#: every test here calibrates a seen encoder-family run in part (the `long` tier)
+pytestmark = pytest.mark.long
+
 
 def test_a_line_the_idim_located_but_did_not_add_is_fitted_at_the_edges_where_the_screen_misses_it(
     tmp_path: Path,

@@ -87,6 +87,7 @@ def test_the_screen_scans_a_stribeck_velocity_where_the_default_scale_is_off(
     assert ec._enters(nominal.rms_held_out_counts, fit.rms_held_out_counts), fit.rms_held_out_counts
 
 
+@pytest.mark.long
 def test_the_screen_at_the_start_places_an_asymmetric_friction_the_nominal_fit_made_up_for(
     tmp_path: Path,
 ) -> None:
@@ -137,6 +138,7 @@ def test_the_best_span_is_the_contiguous_run_of_at_least_two_windows_with_most_g
         assert got[0] == pytest.approx(want[0]) and got[1:] == want[1:], (g, got, want)
 
 
+@pytest.mark.long
 def test_the_grid_screen_at_the_start_places_a_bias_the_linear_screen_there_does_not_rank_first(
     tmp_path: Path,
 ) -> None:
