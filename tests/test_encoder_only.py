@@ -748,7 +748,7 @@ def test_fits_afresh_side_by_side_are_the_fits_one_after_another(
     with and the problem's states after are those of the same fits one after another,
     bit for bit (a bias from its grid and its default, and a stiffness: three fits).
     Each fit is cut to 3 evaluations without the coarse grid: what is compared is where
-    the same fits end, not how far they get (a full fit costs some 15 s here)."""
+    the same fits end, not how far they get (the six full fits took 52-62 s in all)."""
     from rosdrill.identify import encoder_calibration as ec
     from rosdrill.scale import workers
 
