@@ -105,6 +105,7 @@ def run_with_truth() -> tuple[BenchCase, object]:
         ("encoder_heldout39", 20270150),
         ("encoder_heldout40", 20270152),
         ("encoder_heldout41", 20270155),
+        ("encoder_heldout42", 20270156),
     ],
 )
 def test_the_encoder_heldout_families_are_the_frozen_draws(name: str, seed: int) -> None:
