@@ -106,6 +106,7 @@ def run_with_truth() -> tuple[BenchCase, object]:
         ("encoder_heldout40", 20270152),
         ("encoder_heldout41", 20270155),
         ("encoder_heldout42", 20270156),
+        ("encoder_heldout43", 20270158),
     ],
 )
 def test_the_encoder_heldout_families_are_the_frozen_draws(name: str, seed: int) -> None:
