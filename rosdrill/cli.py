@@ -18,6 +18,7 @@ from collections.abc import Callable, Sequence
 from pathlib import Path
 from typing import Any, NoReturn
 
+from rosdrill.io import termination
 from rosdrill.io.errors import InputError
 
 __all__ = ["main"]
@@ -962,7 +963,12 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def _terminated(signum: int, frame: Any) -> None:
-    """SIGTERM unwinds like an interrupt, so partial output is removed on the way out."""
+    """SIGTERM unwinds like an interrupt, so partial output is removed on the way out.
+
+    Recorded too: where the exit raised here is dropped (the handler ran inside code that
+    C calls and whose errors C discards), the loop and the output commit raise it again.
+    """
+    termination.request(signum)
     raise SystemExit(128 + signum)
 
 
@@ -971,12 +977,15 @@ def main(argv: Sequence[str] | None = None) -> int:
     args = parser.parse_args(argv)
     if threading.current_thread() is threading.main_thread():
         signal.signal(signal.SIGTERM, _terminated)
+        termination.quiet_dropped_exits()
         if hasattr(signal, "pthread_sigmask"):
             # a SIGTERM blocked by the parent (the mask is inherited) would stay pending
             # while the run goes on to its end and exits 0
             signal.pthread_sigmask(signal.SIG_UNBLOCK, {signal.SIGTERM})
     try:
-        return int(args.func(args))
+        rc = int(args.func(args))
+        signum = termination.requested()  # a stop that came after the last check point
+        return rc if signum is None else 128 + signum
     except InputError as exc:
         return _fail(exc)
     except KeyboardInterrupt:

@@ -194,6 +194,81 @@ def test_sigterm_during_simulate_leaves_no_partial_file(tmp_path: Path, blocked_
     assert not (tmp_path / "runs").exists()  # made by this run, removed with what it held
 
 
+_DROPPED_SIGTERM = """
+import signal, sys, threading, weakref
+import rosdrill.cli as cli
+from rosdrill.sim.plant import Plant
+
+def drop_a_sigterm():
+    # SIGTERM handled inside a weakref callback, whose exception Python drops (reports as
+    # unraisable): what the import machinery did to a real SIGTERM, made deterministic
+    def callback(_ref):
+        signal.pthread_sigmask(signal.SIG_UNBLOCK, {signal.SIGTERM})  # the handler runs here
+
+    class Target:
+        pass
+
+    target = Target()
+    ref = weakref.ref(target, callback)
+    signal.pthread_sigmask(signal.SIG_BLOCK, {signal.SIGTERM})
+    signal.pthread_kill(threading.main_thread().ident, signal.SIGTERM)  # pending on this thread
+    del target
+    print("survived the handler", file=sys.stdout, flush=True)
+
+advance = Plant.advance
+calls = [0]
+
+def advance_then_drop(self, *args, **kwargs):
+    calls[0] += 1
+    if calls[0] == 200:
+        drop_a_sigterm()
+    return advance(self, *args, **kwargs)
+
+Plant.advance = advance_then_drop
+sys.exit(cli.main(["simulate", "--config", "run.toml"]))
+"""
+
+
+def test_a_sigterm_whose_exit_python_drops_still_stops_the_run(tmp_path: Path) -> None:
+    """The handler's exit raised where Python discards it (a weakref callback here; the
+    import lock's callback and a compiled module's ``abc.register`` in the runs that went
+    on to exit 0): the loop raises it again. Exit 128 + 15, stderr empty, nothing left."""
+    import signal
+
+    (tmp_path / "run.toml").write_text("[loop]\nduration_s = 2.0\n")
+    (tmp_path / "drop.py").write_text(_DROPPED_SIGTERM)
+    res = subprocess.run(
+        [sys.executable, "drop.py"], cwd=tmp_path, capture_output=True, text=True, timeout=300
+    )
+    assert "survived the handler" in res.stdout, (res.stdout, res.stderr)  # the exit was dropped
+    assert res.returncode == 128 + signal.SIGTERM, (res.returncode, res.stdout[-300:], res.stderr)
+    assert res.stderr == ""
+    assert not (tmp_path / "runs").exists()
+
+
+def test_a_requested_stop_commits_nothing_and_keeps_what_was_there(tmp_path: Path) -> None:
+    """`write_files_atomically` after a stop request: SystemExit(143), the old file whole,
+    no temporary sibling left."""
+    import signal
+
+    from rosdrill.io import termination
+    from rosdrill.io.record import write_files_atomically
+
+    old = tmp_path / "run.csv"
+    old.write_text("old\n")
+    termination.request(signal.SIGTERM)
+    try:
+        with pytest.raises(SystemExit) as stopped:
+            write_files_atomically({old: "new\n", tmp_path / "run.json": "{}\n"})
+    finally:
+        termination.clear()
+    assert stopped.value.code == 128 + signal.SIGTERM
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["run.csv"]
+    assert old.read_text() == "old\n"
+    write_files_atomically({old: "new\n"})  # the request cleared: written
+    assert old.read_text() == "new\n"
+
+
 @pytest.mark.parametrize("value", ["0", "two", "-1"])
 def test_a_bad_thread_cap_gets_one_line_exit_2_and_no_output(tmp_path: Path, value: str) -> None:
     """``ROSDRILL_THREADS`` (the threads a process steps MuJoCo in) is checked like a flag."""

@@ -20,6 +20,7 @@ from numpy.typing import NDArray
 from rosdrill import case
 from rosdrill.analysis import closed_forms as analysis
 from rosdrill.analysis.descriptors import describe
+from rosdrill.io import termination
 from rosdrill.io.record import EdgeEvents, RunRecord, temporary_sibling, write_files_atomically
 from rosdrill.sim.encoder import Encoder
 
@@ -47,6 +48,7 @@ def _save(fig: Any, path: Path) -> str:
     try:
         with os.fdopen(fd, "wb") as fh:
             fig.savefig(fh, format="png", dpi=110, bbox_inches="tight")
+        termination.check()  # stopped while drawing: nothing is committed
         os.replace(tmp, path)
     except BaseException:
         tmp.unlink(missing_ok=True)

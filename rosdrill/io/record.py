@@ -36,6 +36,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
+from rosdrill.io import termination
 from rosdrill.io.errors import InputError
 
 __all__ = [
@@ -308,12 +309,15 @@ def write_files_atomically(
             else:
                 with os.fdopen(fd, "w", encoding="utf-8", newline="\n") as fh:
                     fh.write(text)
+        termination.check()  # stopped while writing: nothing is committed
         for tmp, target_path in temps:
             current = target_path
             os.replace(tmp, target_path)
-    except OSError as exc:
+    except BaseException as exc:
         for tmp, _ in temps:
             tmp.unlink(missing_ok=True)
+        if not isinstance(exc, OSError):
+            raise
         name = (fields or {}).get(current, field)
         raise InputError(name, f"a path in a writable directory ({exc.strerror})", str(current)) from None
 

@@ -52,6 +52,7 @@ from typing import Any
 
 import numpy as np
 
+from rosdrill.io import termination
 from rosdrill.io.errors import InputError
 from rosdrill.scale.workers import process_pool
 
@@ -397,8 +398,13 @@ def _write_parquet(rows: Any, path: Path) -> None:
 
     frame = rows if isinstance(rows, pd.DataFrame) else pd.DataFrame(rows)
     tmp = path.with_name(f".{path.name}.partial")
-    frame.to_parquet(tmp, index=False)
-    os.replace(tmp, path)
+    try:
+        frame.to_parquet(tmp, index=False)
+        termination.check()  # stopped while writing: nothing is committed
+        os.replace(tmp, path)
+    except BaseException:
+        tmp.unlink(missing_ok=True)
+        raise
 
 
 def _connect(scheduler: str) -> Any:

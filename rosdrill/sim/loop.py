@@ -20,6 +20,7 @@ from typing import Any, Protocol
 import mujoco
 import numpy as np
 
+from rosdrill.io import termination
 from rosdrill.io.errors import InputError
 from rosdrill.io.record import EdgeEvents, RunRecord
 from rosdrill.sim.control import BatchController, LoopContext, ScalarBank, VectorisedOne
@@ -218,6 +219,8 @@ def _drive(
     pending = EdgeEvents()
     block_start, block_edges = 0, len(trace.edges)
     for k in range(trace.n):
+        if termination._requested is not None:  # a SIGTERM whose exit was dropped on the way
+            termination.check()
         t_k = k * period_s
         trace.angle[k] = theta[0]
         trace.counts[k] = c_now
