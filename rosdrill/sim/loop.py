@@ -219,8 +219,7 @@ def _drive(
     pending = EdgeEvents()
     block_start, block_edges = 0, len(trace.edges)
     for k in range(trace.n):
-        if termination._requested is not None:  # a SIGTERM whose exit was dropped on the way
-            termination.check()
+        termination.check()  # a SIGTERM whose exit Python dropped on the way (40 ns)
         t_k = k * period_s
         trace.angle[k] = theta[0]
         trace.counts[k] = c_now
