@@ -355,6 +355,45 @@ def test_a_candidate_start_moves_from_the_neutral_block_by_the_screens_step() ->
     assert _scaled("input_delay", {"delay": 1e-5}, 2 * STEP_BOUNDS[1]) is None
 
 
+def test_the_asymmetric_friction_started_from_a_bias_is_that_bias_while_the_drill_moves() -> None:
+    """`_asymmetric_from_bias`: the excess 2|b| on the side of b over a Coulomb level |b|
+    lower gives, at every speed but 0, the friction and torque of the Coulomb level with
+    the bias b (the library's own terms, either sign of b); a bias in part of the run,
+    or none, gives no start."""
+    from rosdrill.identify.encoder_calibration import _asymmetric_from_bias
+    from rosdrill.identify.library import AsymmetricFriction, TorqueBias
+
+    fc = 1.2e-3
+    start = EdgeModel(
+        {
+            "inertia_kg_m2": 3e-7,
+            "viscous_Nm_s_per_rad": 5e-6,
+            "coulomb_Nm": fc,
+            "torque_per_volt_Nm_per_V": 5e-3,
+        },
+        {},
+        0.5 * DELTA,
+    )
+    v = np.array([-20.0, -1.0, -1e-4, 1e-4, 1.0, 20.0])
+    for b in (3e-4, -4.5e-4):
+        eq = _asymmetric_from_bias(start, {"torque_bias": {"torque_bias": b}})
+        assert eq is not None
+        plant, block = eq
+        assert plant.overrides["coulomb_Nm"] == pytest.approx(fc - abs(b), rel=1e-12)
+        assert start.overrides["coulomb_Nm"] == fc  # the start itself is left as it was
+        coulomb = {k: block[k] for k in ("coulomb_extra_pos", "coulomb_extra_neg")}
+        level = plant.overrides["coulomb_Nm"] + AsymmetricFriction().friction_level(v, coulomb)
+        with_asym = -level * np.sign(v)
+        with_bias = -fc * np.sign(v) + TorqueBias().torque(0.0, v, 0.0, {"torque_bias": b})
+        np.testing.assert_allclose(with_asym, with_bias, rtol=0, atol=1e-15)
+        assert block["viscous_extra_pos"] > 0  # a parameter at 0 is not moved by the fit
+    assert (
+        _asymmetric_from_bias(start, {"torque_bias": {"torque_bias": 3e-4, "start_s": 0.5, "end_s": 1.0}})
+        is None
+    )
+    assert _asymmetric_from_bias(start, {"input_delay": {"delay": 1e-5}}) is None
+
+
 def test_a_lag_is_fitted_from_the_delay_that_stood_in_for_it(tmp_path: Path) -> None:
     """A motor lag of 40 us (w tau = 0.11 at the 430 Hz line): a transport delay of the
     same time lags each line by the same phase to first order, so it explains part of

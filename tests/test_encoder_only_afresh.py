@@ -140,3 +140,27 @@ def test_an_effect_fitted_afresh_starts_from_the_reconstructions_window_states(t
     k_true = case.hidden["torsional_stiffness"]["stiffness"]
     assert fit.model.effects["torsional_stiffness"]["stiffness"] == pytest.approx(k_true, rel=0.01)
     _assert_the_plant(fit, case, offset_counts=0.02, rms_counts=0.005)
+
+
+def test_a_bias_a_spring_stood_in_for_is_fitted_afresh_and_named(tmp_path: Path) -> None:
+    """A 500 Hz ramped sine under the PID with a torque bias 1.3 times the Coulomb
+    friction (the forty-first encoder family's `torque_bias-0`, seen). The nominal edge
+    fit ends over a count off, and from there a spring to the zero angle passes the add
+    rule (1.16 -> 0.76 counts held out): it stands in for the constant torque through
+    the drill's mean angle, the inertia 41 % high taking up its part at 500 Hz (the code
+    before added the spring alone). The bias the IDIM proposed, fitted afresh as the
+    nominal was (`_spring_level_rivals`), beats it, and is the one effect added, at the
+    true level."""
+    from rosdrill.identify.calibration import calibrate
+
+    case = next(c for c in load_family("encoder_heldout41") if c.name == "torque_bias-0")
+    r = calibrate(_blind_run(case, tmp_path, "b"))
+    e = r.encoder_only or {}
+    assert "torque_bias" in e["proposed_by_idim"]
+    assert r.effects_added == ["torque_bias"], e["steps"]
+    first = e["steps"][1]
+    assert first["effect"] == "torque_bias" and first.get("start") == "afresh"
+    assert first["held_out_rms_counts_before"] > 1.0 > 0.1 > first["held_out_rms_counts"]
+    bias = case.hidden["torque_bias"]["torque_bias"]
+    assert r.parameters["torque_bias_Nm"] == pytest.approx(bias, rel=0.02)
+    assert r.parameters["inertia_kg_m2"] == pytest.approx(case.inertia_kg_m2, rel=0.05)

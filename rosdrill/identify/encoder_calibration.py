@@ -1136,6 +1136,59 @@ def _candidate_fit(prob: EdgeProblem, start: EdgeModel, held: set[str]) -> EdgeF
     )
 
 
+def _spring_level_rivals(proposals: dict[str, dict[str, float]]) -> list[str]:
+    """The IDIM's proposals of a level (a torque bias, an asymmetric friction), each with
+    its look-alike in level (`LEVEL_LOOKALIKES`): the effects a spring's fit from a
+    nominal fit that is off can stand in for (`calibrate_encoder_only`'s first round)."""
+    first = [n for n in proposals if n in LEVEL_LOOKALIKES]
+    return list(dict.fromkeys([*first, *(LEVEL_LOOKALIKES[n] for n in first)]))
+
+
+def _asymmetric_from_bias(
+    start: EdgeModel, proposals: dict[str, dict[str, float]]
+) -> tuple[EdgeModel, dict[str, float]] | None:
+    """The asymmetric friction equivalent to the IDIM's proposed bias b over the whole
+    run, as a start: an excess 2|b| on the side of b's sign over a Coulomb level |b|
+    lower (p 1(v > 0) = p/2 + (p/2) sign(v) while the drill moves), at least a tenth of
+    the start's level. None where the IDIM proposed no bias, or one in part of the run.
+    From the screen's default, the fresh fit of a ramped sine's asymmetric friction ended
+    with the Coulomb level 4 times the truth and 1.17 counts off (the forty-second
+    encoder family's `asymmetric_friction-0`, seen); from here, 0.27 counts."""
+    bias = proposals.get("torque_bias")
+    if bias is None or "start_s" in bias:
+        return None
+    b = bias["torque_bias"]
+    fc = start.overrides["coulomb_Nm"]
+    if fc <= 0.0 or b == 0.0:
+        return None
+    plant = EdgeModel(
+        {**start.overrides, "coulomb_Nm": max(fc - abs(b), 0.1 * fc)},
+        dict(start.effects),
+        start.offset_angle_rad,
+        start.hysteresis_rad,
+    )
+    fv = start.overrides["viscous_Nm_s_per_rad"]
+    block = {
+        "coulomb_extra_pos": 2.0 * b if b > 0 else 0.0,
+        "coulomb_extra_neg": -2.0 * b if b < 0 else 0.0,
+        # not 0: the edge fit moves no effect parameter that starts at 0 (the screen's default)
+        "viscous_extra_pos": 0.1 * (fv if fv > 0 else 1e3 * start.overrides["inertia_kg_m2"]),
+    }
+    return plant, block
+
+
+def _merge_fresh(
+    trials: dict[str, EdgeFit], fits: dict[str, EdgeFit], tried: dict[str, list[float]], fresh: set[str]
+) -> None:
+    """Fits afresh into the round's trials: each where it ends better on the estimation
+    windows than the candidate's fit so far (``fresh`` gains its name)."""
+    for name, fit in fits.items():
+        tried[name].append(fit.rms_held_out_counts)
+        if name not in trials or fit.rms_estimation_counts < trials[name].rms_estimation_counts:
+            trials[name] = fit
+            fresh.add(name)
+
+
 def _pair_fit(
     prob: EdgeProblem,
     model: EdgeModel,
@@ -1455,6 +1508,36 @@ def calibrate_encoder_only(result: CalibrationResult, fixed: dict[str, float] | 
             after = trials[best].rms_held_out_counts
             accepted = _enters(before, after) and _falls(best, trials[best].model)
         fresh: set[str] = set()
+        level = [n for n in _spring_level_rivals(proposals) if n in pool]
+        if accepted and afresh and best == "torsional_stiffness" and before > START_SCREEN_COUNTS and level:
+            # a spring to the zero angle takes a constant torque's place through the mean
+            # angle (-k q_mean), the inertia taking up its part at the drive's frequency
+            # (J w^2 - k): where the nominal fit made up for an effect and the IDIM
+            # proposed a level (`_spring_level_rivals`), that level is fitted afresh too,
+            # and the better of the two by held-out rms is the round's
+            fits = _fresh_fits(
+                prob,
+                start,
+                ds,
+                seeds,
+                level,
+                delta,
+                held,
+                {n: v.block for n, v in predicted.items() if v.block is not None},
+                {},
+                _window_starts(proposals, predicted, level),
+            )
+            _merge_fresh(trials, fits, tried, fresh)
+            equivalent = _asymmetric_from_bias(start, proposals) if "asymmetric_friction" in level else None
+            if equivalent is not None:
+                plant, block = equivalent
+                fits = _fresh_fits(
+                    prob, plant, ds, {"asymmetric_friction": block}, ["asymmetric_friction"], delta, held
+                )
+                _merge_fresh(trials, fits, tried, fresh)
+            best = _round_best(prob, trials, pool, held, tried)
+            after = trials[best].rms_held_out_counts
+            accepted = _enters(before, after) and _falls(best, trials[best].model)
         if not accepted and afresh:
             # nothing added yet, and no candidate fitted from the nominal fit helps (or
             # none passed the screen's floor): the nominal fit may have ended far off (an
@@ -1513,11 +1596,7 @@ def calibrate_encoder_only(result: CalibrationResult, fixed: dict[str, float] | 
                 if windowed:
                     lead = min(windowed, key=lambda n: fits[n].rms_held_out_counts)
                     fits[lead] = _span_refined(prob, fits[lead], lead, held)
-                for name, fit in fits.items():
-                    tried[name].append(fit.rms_held_out_counts)
-                    if name not in trials or fit.rms_estimation_counts < trials[name].rms_estimation_counts:
-                        trials[name] = fit
-                        fresh.add(name)
+                _merge_fresh(trials, fits, tried, fresh)
                 best = _round_best(prob, trials, pool, held, tried)
                 after = trials[best].rms_held_out_counts
                 accepted = _enters(before, after) and _falls(best, trials[best].model)
