@@ -68,6 +68,7 @@ HELDOUT33_SEED = 20270154  # frozen 2026-12-24, before heldout31 was run
 HELDOUT34_SEED = 20270157  # frozen 2026-12-24 (second session), before heldout33 was run
 HELDOUT35_SEED = 20270159  # frozen 2026-12-24 (second session), before heldout34 was run
 HELDOUT36_SEED = 20270160  # frozen 2026-12-24 (third session), before heldout35 was run
+HELDOUT37_SEED = 20270162  # frozen 2026-12-24 (third session), before heldout36 was run
 TUNING_SEED = 7
 
 
@@ -208,6 +209,7 @@ def test_heldout_family_is_frozen_and_has_the_composition_issue_12_asks() -> Non
         "heldout34": HELDOUT34_SEED,
         "heldout35": HELDOUT35_SEED,
         "heldout36": HELDOUT36_SEED,
+        "heldout37": HELDOUT37_SEED,
     }
     for name, seed in later.items():
         later_frozen = json.loads((FAMILY_DIR / f"{name}.json").read_text())
