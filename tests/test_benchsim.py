@@ -69,6 +69,7 @@ HELDOUT34_SEED = 20270157  # frozen 2026-12-24 (second session), before heldout3
 HELDOUT35_SEED = 20270159  # frozen 2026-12-24 (second session), before heldout34 was run
 HELDOUT36_SEED = 20270160  # frozen 2026-12-24 (third session), before heldout35 was run
 HELDOUT37_SEED = 20270162  # frozen 2026-12-24 (third session), before heldout36 was run
+HELDOUT38_SEED = 20270164  # frozen 2026-12-24 (fourth session), before heldout37 was run
 TUNING_SEED = 7
 
 
@@ -210,6 +211,7 @@ def test_heldout_family_is_frozen_and_has_the_composition_issue_12_asks() -> Non
         "heldout35": HELDOUT35_SEED,
         "heldout36": HELDOUT36_SEED,
         "heldout37": HELDOUT37_SEED,
+        "heldout38": HELDOUT38_SEED,
     }
     for name, seed in later.items():
         later_frozen = json.loads((FAMILY_DIR / f"{name}.json").read_text())

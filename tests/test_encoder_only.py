@@ -109,6 +109,7 @@ def run_with_truth() -> tuple[BenchCase, object]:
         ("encoder_heldout43", 20270158),
         ("encoder_heldout44", 20270161),
         ("encoder_heldout45", 20270163),
+        ("encoder_heldout46", 20270165),
     ],
 )
 def test_the_encoder_heldout_families_are_the_frozen_draws(name: str, seed: int) -> None:
