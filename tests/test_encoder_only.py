@@ -396,6 +396,58 @@ def test_the_asymmetric_friction_started_from_a_bias_is_that_bias_while_the_dril
     assert _asymmetric_from_bias(start, {"input_delay": {"delay": 1e-5}}) is None
 
 
+def test_a_kept_level_and_its_twin_are_one_torque_while_the_drill_moves() -> None:
+    """`_level_twin_start`, what the final model's look-alike check fits from: a bias b
+    over the whole run swapped for an asymmetric friction, and an asymmetric friction
+    swapped for a bias, give at every speed but 0 the Coulomb torque and bias of the
+    model they replace (the library's own terms; the twin's one-sided viscous start
+    aside, which acts with the speed). Over a window the Coulomb level stays and the
+    window does too; an asymmetric friction without a side's excess gives no bias."""
+    from rosdrill.identify.encoder_calibration import _level_twin_start
+    from rosdrill.identify.library import AsymmetricFriction, TorqueBias
+
+    fc = 1.2e-3
+    plant = {
+        "inertia_kg_m2": 3e-7,
+        "viscous_Nm_s_per_rad": 5e-6,
+        "coulomb_Nm": fc,
+        "torque_per_volt_Nm_per_V": 5e-3,
+    }
+    v = np.array([-20.0, -1.0, -1e-9, 1e-9, 1.0, 20.0])
+
+    def torque(model: EdgeModel) -> np.ndarray:
+        out = -model.overrides["coulomb_Nm"] * np.sign(v)
+        asym = model.effects.get("asymmetric_friction")
+        if asym is not None:
+            out = out - AsymmetricFriction().friction_level(v, asym) * np.sign(v)
+        bias = model.effects.get("torque_bias")
+        if bias is not None:
+            out = out + TorqueBias().torque(0.0, v, 0.0, bias)
+        return out
+
+    for b in (3e-4, -4.5e-4):
+        model = EdgeModel(dict(plant), {"torque_bias": {"torque_bias": b}}, 0.5 * DELTA)
+        twin = _level_twin_start(model, "torque_bias")
+        assert twin is not None and "torque_bias" not in twin.effects
+        assert twin.overrides["coulomb_Nm"] == pytest.approx(fc - abs(b), rel=1e-12)
+        np.testing.assert_allclose(torque(twin), torque(model), rtol=0, atol=1e-15)
+        assert model.effects == {"torque_bias": {"torque_bias": b}}  # the model is left as it was
+        for pos, neg in ((4e-4, 0.0), (0.0, 6e-4), (5e-4, 2e-4)):
+            asym = {"coulomb_extra_pos": pos, "coulomb_extra_neg": neg, "viscous_extra_pos": 0.0}
+            model = EdgeModel(dict(plant), {"asymmetric_friction": asym}, 0.5 * DELTA)
+            twin = _level_twin_start(model, "asymmetric_friction")
+            assert twin is not None and set(twin.effects) == {"torque_bias"}
+            np.testing.assert_allclose(torque(twin), torque(model), rtol=0, atol=1e-15)
+    window = {"start_s": 0.5, "end_s": 1.0}
+    model = EdgeModel(dict(plant), {"torque_bias": {"torque_bias": 3e-4, **window}}, 0.5 * DELTA)
+    twin = _level_twin_start(model, "torque_bias")
+    assert twin is not None and twin.overrides["coulomb_Nm"] == fc
+    assert {k: twin.effects["asymmetric_friction"][k] for k in window} == window
+    even = {"coulomb_extra_pos": 3e-4, "coulomb_extra_neg": 3e-4, "viscous_extra_pos": 0.0}
+    model = EdgeModel(dict(plant), {"asymmetric_friction": even}, 0.0)
+    assert _level_twin_start(model, "asymmetric_friction") is None
+
+
 def test_a_lag_is_fitted_from_the_delay_that_stood_in_for_it(tmp_path: Path) -> None:
     """A motor lag of 40 us (w tau = 0.11 at the 430 Hz line): a transport delay of the
     same time lags each line by the same phase to first order, so it explains part of

@@ -1157,24 +1157,16 @@ def _asymmetric_from_bias(
     bias = proposals.get("torque_bias")
     if bias is None or "start_s" in bias:
         return None
-    b = bias["torque_bias"]
-    fc = start.overrides["coulomb_Nm"]
-    if fc <= 0.0 or b == 0.0:
-        return None
-    plant = EdgeModel(
-        {**start.overrides, "coulomb_Nm": max(fc - abs(b), 0.1 * fc)},
-        dict(start.effects),
+    with_bias = EdgeModel(
+        dict(start.overrides),
+        {**start.effects, "torque_bias": {"torque_bias": bias["torque_bias"]}},
         start.offset_angle_rad,
         start.hysteresis_rad,
     )
-    fv = start.overrides["viscous_Nm_s_per_rad"]
-    block = {
-        "coulomb_extra_pos": 2.0 * b if b > 0 else 0.0,
-        "coulomb_extra_neg": -2.0 * b if b < 0 else 0.0,
-        # not 0: the edge fit moves no effect parameter that starts at 0 (the screen's default)
-        "viscous_extra_pos": 0.1 * (fv if fv > 0 else 1e3 * start.overrides["inertia_kg_m2"]),
-    }
-    return plant, block
+    twin = _level_twin_start(with_bias, "torque_bias")
+    if twin is None:
+        return None
+    return twin, twin.effects.pop("asymmetric_friction")
 
 
 def _merge_fresh(
@@ -1655,6 +1647,23 @@ def calibrate_encoder_only(result: CalibrationResult, fixed: dict[str, float] | 
     current, removed = _prune(prob, current, added, given, held, steps)
     current_model = current.model
     look_alike = [m for m in look_alike if m.split(" and ", 1)[0] not in removed]
+    level_twin, level_twin_tried, replaced = _level_twin(prob, current, added, held)
+    look_alike += level_twin
+    if replaced is not None:
+        swapped_out, swapped_in, swapped_fit = replaced
+        steps.append(
+            {
+                "effect": swapped_in,
+                "action": "swapped in",
+                "in_place_of": swapped_out,
+                "held_out_rms_counts": swapped_fit.rms_held_out_counts,
+                "held_out_rms_counts_before": current.rms_held_out_counts,
+                "relative_drop": 1.0 - swapped_fit.rms_held_out_counts / current.rms_held_out_counts,
+            }
+        )
+        added = [swapped_in if n == swapped_out else n for n in added]
+        look_alike = [m for m in look_alike if not m.startswith(f"{swapped_out} and ")]
+        current, current_model = swapped_fit, swapped_fit.model
     long_cogging, long_cogging_tried = _long_cogging(prob, ds, current, added, held, delta)
     look_alike += long_cogging
     # both from the same window states (each term's passes move them): the nominal
@@ -1689,6 +1698,7 @@ def calibrate_encoder_only(result: CalibrationResult, fixed: dict[str, float] | 
         "look_alike": look_alike,
         "idim_look_alike": idim_look_alike,
         "long_cogging": long_cogging_tried,
+        "level_twin": level_twin_tried,
         "candidates_held_out_rms_counts": tried,
         "screen_predicted_drop": screens,
         "before": enc_before,
@@ -1949,6 +1959,122 @@ def _long_cogging(
         )
     _restore(prob, current.states)
     return sentences, tried
+
+
+def _level_twin_start(model: EdgeModel, name: str) -> EdgeModel | None:
+    """The final model with the level ``name`` (a torque bias, an asymmetric friction)
+    swapped for its look-alike (`LEVEL_LOOKALIKES`) of the same torque while the drill
+    moves: p 1(v > 0) = p/2 + (p/2) sign(v), so a bias b is an excess 2|b| on b's side
+    over a Coulomb level |b| lower, and an asymmetric friction of excesses p+ and p- is a
+    bias (p+ - p-)/2 over a Coulomb level (p+ + p-)/2 higher. Over a window the Coulomb
+    level stays (it acts on the whole run). None where the swap is degenerate."""
+    blk = model.effects[name]
+    window = {k: float(blk[k]) for k in SPAN_KEYS if k in blk}
+    fc = model.overrides["coulomb_Nm"]
+    fv = model.overrides["viscous_Nm_s_per_rad"]
+    effects = {k: dict(v) for k, v in model.effects.items() if k != name}
+    overrides = dict(model.overrides)
+    if name == "torque_bias":
+        b = float(blk["torque_bias"])
+        if b == 0.0 or fc <= 0.0:
+            return None
+        if not window:
+            overrides["coulomb_Nm"] = max(fc - abs(b), 0.1 * fc)
+        effects["asymmetric_friction"] = {
+            "coulomb_extra_pos": 2.0 * b if b > 0 else 0.0,
+            "coulomb_extra_neg": -2.0 * b if b < 0 else 0.0,
+            # not 0: the edge fit moves no effect parameter that starts at 0
+            "viscous_extra_pos": 0.1 * (fv if fv > 0 else 1e3 * model.overrides["inertia_kg_m2"]),
+            **window,
+        }
+    else:
+        pos = float(blk.get("coulomb_extra_pos", 0.0))
+        neg = float(blk.get("coulomb_extra_neg", 0.0))
+        if pos == neg:
+            return None
+        if not window:
+            overrides["coulomb_Nm"] = fc + 0.5 * (pos + neg)
+        effects["torque_bias"] = {"torque_bias": 0.5 * (pos - neg), **window}
+    return EdgeModel(overrides, effects, model.offset_angle_rad, model.hysteresis_rad)
+
+
+#: the level twin's fit (`_level_twin`): evaluations from the swapped start
+LEVEL_TWIN_NFEV = 3 * POLISH_NFEV
+
+
+def _level_twin(
+    prob: EdgeProblem, current: EdgeFit, added: list[str], held: set[str]
+) -> tuple[list[str], list[dict[str, Any]], tuple[str, str, EdgeFit] | None]:
+    """Where the final model holds a torque bias it added and no asymmetric friction, or
+    the other way round: the look-alike fitted in its place (`_level_twin_start`,
+    `LEVEL_TWIN_NFEV` evaluations from the final fit's window states). While the drill
+    moves the two are one torque; they differ where it rests or reverses. Where the twin
+    passes the add rule against the final model (`_enters`), it replaces the level
+    (returned as (level, twin, its fit)); else the report names both where the twin
+    takes off the held-out rms of the model without either more than `LOOK_ALIKE` of
+    what the level takes, and the level would not pass the add rule against it, as for a
+    long cogging (`_long_cogging`). On the forty-fourth encoder family's step-and-hold
+    `asymmetric_friction-1` (seen) the bias, added afresh in a window (0.50 -> 0.31
+    counts), was kept and the asymmetric friction was never fitted; in the bias's place
+    it gives 0.048 counts. Returns the sentences, what was tried and the replacement; the
+    window states are left as the final fit (or the replacement's) has them."""
+    sentences: list[str] = []
+    tried: list[dict[str, Any]] = []
+    model = current.model
+    hysteresis = "encoder_hysteresis" in added
+    for name in ("torque_bias", "asymmetric_friction"):
+        twin = LEVEL_LOOKALIKES[name]
+        if name not in model.effects or twin in model.effects or name not in added:
+            continue
+        start = _level_twin_start(model, name)
+        if start is None:
+            continue
+        _restore(prob, current.states)
+        trial = fit_edges(
+            prob,
+            start,
+            fit_hysteresis=hysteresis,
+            fixed=held,
+            coarse=False,
+            staged=False,
+            max_nfev=LEVEL_TWIN_NFEV,
+        )
+        entry: dict[str, Any] = {
+            "in_place_of": name,
+            "twin": twin,
+            "held_out_rms_counts_with": current.rms_held_out_counts,
+            "held_out_rms_counts_twin": trial.rms_held_out_counts,
+        }
+        tried.append(entry)
+        if _enters(current.rms_held_out_counts, trial.rms_held_out_counts):
+            entry["replaced"] = True
+            _restore(prob, trial.states)
+            return sentences, tried, (name, twin, trial)
+        _restore(prob, current.states)
+        reduced = fit_edges(
+            prob,
+            _without(model, name),
+            fit_hysteresis=hysteresis,
+            fixed=held,
+            coarse=False,
+            staged=False,
+            max_nfev=POLISH_NFEV,
+        )
+        entry["held_out_rms_counts_without"] = reduced.rms_held_out_counts
+        gain = reduced.rms_held_out_counts - current.rms_held_out_counts
+        if gain <= 0 or reduced.rms_held_out_counts - trial.rms_held_out_counts <= LOOK_ALIKE * gain:
+            continue
+        if _enters(trial.rms_held_out_counts, current.rms_held_out_counts):
+            continue  # the level beats its twin by the add rule
+        sentences.append(
+            f"{name} and {twin} explain the edges about as well: {twin} in the {name}'s place gives a "
+            f"held-out rms of {trial.rms_held_out_counts:.4f} counts, against "
+            f"{current.rms_held_out_counts:.4f} with it and {reduced.rms_held_out_counts:.4f} with neither; "
+            "while the drill moves a constant torque and a friction excess on one side are one torque, "
+            "and where it rests or reverses this run's edges do not tell them apart"
+        )
+    _restore(prob, current.states)
+    return sentences, tried, None
 
 
 def _write_back(result: CalibrationResult, model: EdgeModel, added: list[str]) -> None:
