@@ -44,7 +44,7 @@ from rosdrill.analysis.exact import held_response_error, zoh_coulomb_response, z
 from rosdrill.sim.control import make_controller  # noqa: E402
 from rosdrill.sim.encoder import Encoder  # noqa: E402
 from rosdrill.sim.loop import run_closed_loop  # noqa: E402
-from rosdrill.sim.plant import DEFAULT_MODEL_PATH, MujocoPlant  # noqa: E402
+from rosdrill.sim.plant import MujocoPlant, physics_variant  # noqa: E402
 from rosdrill.sim.reference import SinusoidReference  # noqa: E402
 from tests.reference_models import coulomb_stick_peak, zoh_edge_times  # noqa: E402
 
@@ -55,12 +55,7 @@ INTEGRATORS = {"RK4": mujoco.mjtIntegrator.mjINT_RK4, "Euler": mujoco.mjtIntegra
 
 def variant(timestep_s: float, integrator: str) -> mujoco.MjSpec:
     """The asset with another timestep and integrator, friction solref 2 h (MjSpec)."""
-    spec = mujoco.MjSpec.from_file(str(DEFAULT_MODEL_PATH))
-    spec.option.timestep = timestep_s
-    spec.option.integrator = INTEGRATORS[integrator]
-    for joint in spec.joints:
-        joint.solref_friction = [2 * timestep_s, 1.0]
-    return spec
+    return physics_variant(timestep_s, INTEGRATORS[integrator])
 
 
 def plant_of(timestep_s: float, integrator: str, **overrides: float) -> MujocoPlant:

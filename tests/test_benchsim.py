@@ -286,3 +286,34 @@ def test_the_chains_decimation_is_scipys_with_the_filter_designed_once() -> None
     chain = SimpleNamespace(decimation=10, trim=7)
     ours = Processed.dec(chain, x)  # type: ignore[arg-type]
     assert np.array_equal(ours, signal.decimate(x, 10, ftype="iir", zero_phase=True)[7:-7])
+
+
+def test_a_bench_run_on_the_assets_own_physics_variant_is_the_same_run() -> None:
+    """`run_case(model=...)`: the asset as a `physics_variant` at its own step gives the
+    run of the asset bit for bit; a finer step gives another run; a case with a second
+    mode, which edits the asset itself, refuses a model of its own by name."""
+    from rosdrill.sim.plant import physics_variant
+
+    case = BenchCase(
+        "v",
+        5,
+        {
+            "kind": "ramped-sine",
+            "start_amplitude_rad": 1e-3,
+            "end_amplitude_rad": 3e-3,
+            "frequency_hz": 500.0,
+            "duration_s": 0.05,
+        },
+        duration_s=0.05,
+    )
+    plain = run_case(case)
+    same = run_case(case, model=physics_variant(2.5e-5))
+    np.testing.assert_array_equal(same.command_V, plain.command_V)
+    np.testing.assert_array_equal(same.angle_ref_rad, plain.angle_ref_rad)
+    fine = run_case(case, model=physics_variant(5e-6))
+    assert not np.array_equal(fine.command_V, plain.command_V)
+    with pytest.raises(InputError, match="^model"):
+        run_case(
+            BenchCase("m", 5, case.trajectory, outside="second_mode", duration_s=0.05),
+            model=physics_variant(2.5e-5),
+        )

@@ -187,3 +187,25 @@ def test_no_mujoco_warnings_under_pseudo_random_control(seed: int) -> None:
             plant.step()
     assert plant.warnings() == {}
     assert math.isfinite(plant.angle_rad[0])
+
+
+def test_a_physics_variant_at_the_assets_own_step_is_the_asset() -> None:
+    """`physics_variant` (MjSpec): at the asset's step it compiles to the asset's options
+    and friction solref; at another step h, the timestep and a friction time constant of
+    2 h, the integrator kept; a step that is not a positive number is refused by name."""
+    import mujoco
+
+    from rosdrill.io.errors import InputError
+    from rosdrill.sim.plant import physics_variant
+
+    asset = mujoco.MjModel.from_xml_path(str(DEFAULT_MODEL_PATH))
+    same = physics_variant(float(asset.opt.timestep)).compile()
+    assert same.opt.timestep == asset.opt.timestep and same.opt.integrator == asset.opt.integrator
+    np.testing.assert_array_equal(same.dof_solref, asset.dof_solref)
+    np.testing.assert_array_equal(same.dof_solimp, asset.dof_solimp)
+    fine = physics_variant(5e-6).compile()
+    assert fine.opt.timestep == 5e-6 and fine.opt.integrator == asset.opt.integrator
+    np.testing.assert_allclose(fine.dof_solref[:, 0], 1e-5, rtol=1e-12)
+    for bad in (0.0, -1e-5, math.nan, "5e-6"):
+        with pytest.raises(InputError, match="timestep_s"):
+            physics_variant(bad)  # type: ignore[arg-type]

@@ -26,6 +26,7 @@ from __future__ import annotations
 from dataclasses import asdict, dataclass, field
 from typing import Any
 
+import mujoco
 import numpy as np
 
 from rosdrill.identify.bench import DELTA, _second_mode_spec
@@ -179,8 +180,10 @@ def _controller(case: BenchCase) -> Any:
     return make_controller(name, **params)
 
 
-def _simulate(case: BenchCase, hidden: dict[str, dict[str, float]]) -> RunRecord:
-    spec = _second_mode_spec() if case.outside == "second_mode" else None
+def _simulate(
+    case: BenchCase, hidden: dict[str, dict[str, float]], model: mujoco.MjSpec | None = None
+) -> RunRecord:
+    spec = _second_mode_spec() if case.outside == "second_mode" else model
     plant = Plant(
         1,
         spec,
@@ -205,24 +208,28 @@ def _simulate(case: BenchCase, hidden: dict[str, dict[str, float]]) -> RunRecord
     )
 
 
-def run_case(case: BenchCase, *, truth: bool = False) -> RunRecord:
+def run_case(case: BenchCase, *, truth: bool = False, model: mujoco.MjSpec | None = None) -> RunRecord:
     """The case's run: the closed loop, the bench sensor's noise, the sidecar.
 
     Like a real bench's, the run holds the reference sensor's angle and not the true
     one (``truth=True`` keeps ``angle_true_rad``, for tests of the truth itself).
+    ``model``: the drill's MJCF as an MjSpec in place of the asset (another physics
+    step: ``scripts/friction_lead.py``); not with a second mode, which edits the asset.
     """
+    if model is not None and case.outside == "second_mode":
+        raise InputError("model", "the asset itself for a case with a second mode", "an MjSpec")
     for name in case.hidden:
         if name not in EFFECTS or name in ("inertia", "viscous_damping", "coulomb_friction"):
             raise InputError("case.hidden", "library effects beyond the nominal ones", name)
     hidden = {k: dict(v) for k, v in case.hidden.items()}
     if "command_saturation" in hidden and case.saturation_share is not None:
-        clean = _simulate(case, {k: v for k, v in hidden.items() if k != "command_saturation"})
+        clean = _simulate(case, {k: v for k, v in hidden.items() if k != "command_saturation"}, model)
         hidden["command_saturation"] = {
             "saturation": case.saturation_share * float(np.max(np.abs(clean.command_V)))
         }
     if case.sensor not in ("bench", "none"):
         raise InputError("case.sensor", "bench or none", case.sensor)
-    rec = _simulate(case, hidden)
+    rec = _simulate(case, hidden, model)
     rng = np.random.default_rng(case.seed)
     assert rec.angle_true_rad is not None
     noise = rng.normal(0.0, case.noise_rad, len(rec.time_s)) if case.noise_rad > 0 else 0.0

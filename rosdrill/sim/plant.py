@@ -73,6 +73,25 @@ PLANT_PARAMETERS: dict[str, tuple[str, float]] = {
 OVERRIDABLE = tuple(PLANT_PARAMETERS)
 
 
+def physics_variant(
+    timestep_s: float,
+    integrator: mujoco.mjtIntegrator | None = None,
+    source: str | Path = DEFAULT_MODEL_PATH,
+) -> mujoco.MjSpec:
+    """The drill's MJCF with another physics step (MjSpec): ``option.timestep``, the
+    integrator where given, and every joint's friction solref time constant 2 h, the
+    least MuJoCo allows (the asset's choice at its own step; `scripts/timestep_study.py`)."""
+    if not (isinstance(timestep_s, (int, float)) and math.isfinite(timestep_s) and timestep_s > 0):
+        raise InputError("timestep_s", "a number of seconds > 0", timestep_s)
+    spec = mujoco.MjSpec.from_file(str(source))
+    spec.option.timestep = float(timestep_s)
+    if integrator is not None:
+        spec.option.integrator = integrator
+    for joint in spec.joints:
+        joint.solref_friction = [2 * float(timestep_s), 1.0]
+    return spec
+
+
 def check_plant_parameters(
     values: Mapping[str, Any], n: int | None = None, section: str = "plant"
 ) -> dict[str, F64]:
