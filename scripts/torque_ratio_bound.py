@@ -1,7 +1,9 @@
 """The torque error of the true parameters: what issue 12's torque ratio can reach at all.
 
     python scripts/torque_ratio_bound.py --family heldout33 --cases asymmetric_friction-0
-    python scripts/torque_ratio_bound.py --family heldout36 --cases stribeck_friction-2 asymmetric_friction-0
+    python scripts/torque_ratio_bound.py --family heldout36 --cases stribeck_friction-1 asymmetric_friction-0
+    python scripts/torque_ratio_bound.py --family heldout33 --cases asymmetric_friction-0 \
+        --physics-step-s 5e-6
 
 Issue 12 asks for a held-out torque error after fitting of at most 1.5 times the error of
 the same plant without its effects (its "twin"). For each case (and its twin) this
@@ -42,6 +44,7 @@ from rosdrill.identify.library import NOMINAL, library  # noqa: E402
 from rosdrill.identify.problem import _design, _relerr  # noqa: E402
 from rosdrill.identify.signals import load_dataset  # noqa: E402
 from rosdrill.io.errors import InputError  # noqa: E402
+from rosdrill.sim.plant import physics_variant  # noqa: E402
 
 #: decimated samples from a reversal counted as "near" it (one: 0.5 ms at 20 kHz)
 NEAR = 1
@@ -58,12 +61,14 @@ TRUE_COLUMNS: dict[str, tuple[dict[str, str], str | None]] = {
 }
 
 
-def errors(case: BenchCase, root: Path, candidates: list[str] | None) -> tuple[float, float, float, float]:
+def errors(
+    case: BenchCase, root: Path, candidates: list[str] | None, step_s: float | None = None
+) -> tuple[float, float, float, float]:
     """Held-out errors (%): of the calibration, of the true structure at the true
     parameters, and of the latter away from reversals (decimated samples more than
     `NEAR` from a sign change of the filtered velocity); and the share of its squared
     residual near them."""
-    run_case(case).save(root / case.name)
+    run_case(case, model=None if step_s is None else physics_variant(step_s)).save(root / case.name)
     cal = Calibrator(candidates=candidates).fit(load_dataset(root / f"{case.name}.csv"))
     prob = cal.result_.problem
     assert prob is not None
@@ -103,6 +108,9 @@ def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--family", required=True)
     ap.add_argument("--cases", nargs="+", required=True)
+    ap.add_argument(
+        "--physics-step-s", type=float, help="the bench's physics step (default: the asset's, 2.5e-5 s)"
+    )
     args = ap.parse_args(argv)
     try:
         try:
@@ -119,6 +127,9 @@ def main(argv: list[str] | None = None) -> int:
                     name,
                 )
             cases.append(c)
+        step = args.physics_step_s
+        if step is not None and not (0 < step <= 5e-5):
+            raise InputError("--physics-step-s", "a physics step in (0, 5e-5] s", step)
     except InputError as exc:
         print(f"torque_ratio_bound: {exc}", file=sys.stderr)
         return 2
@@ -131,8 +142,8 @@ def main(argv: list[str] | None = None) -> int:
     with tempfile.TemporaryDirectory() as tmp:
         for case in cases:
             twin = dataclasses.replace(case, name=f"{case.name}.twin", hidden={}, windows_s={})
-            fit, true, away, near = errors(case, Path(tmp), None)
-            fit_t, true_t, away_t, near_t = errors(twin, Path(tmp), ["torque_bias"])
+            fit, true, away, near = errors(case, Path(tmp), None, step)
+            fit_t, true_t, away_t, near_t = errors(twin, Path(tmp), ["torque_bias"], step)
             row: list[Any] = [case.name, f"{case.trajectory['kind']}, {case.controller}"]
             row.append(f"{fit:.3f} % / {fit_t:.3f} % ({fit / fit_t:.2f})")
             row.append(f"{true:.3f} % / {true_t:.3f} % ({true / true_t:.2f})")
