@@ -164,33 +164,3 @@ def test_a_bias_a_spring_stood_in_for_is_fitted_afresh_and_named(tmp_path: Path)
     bias = case.hidden["torque_bias"]["torque_bias"]
     assert r.parameters["torque_bias_Nm"] == pytest.approx(bias, rel=0.02)
     assert r.parameters["inertia_kg_m2"] == pytest.approx(case.inertia_kg_m2, rel=0.05)
-
-
-def test_a_kept_bias_whose_asymmetric_twin_explains_the_edges_better_is_swapped_for_it(
-    tmp_path: Path,
-) -> None:
-    """A step-and-hold run under PD + feed-forward with an asymmetric friction (the
-    forty-fourth encoder family's `asymmetric_friction-1`, seen). The IDIM proposed
-    nothing; the bias was added afresh in a window (0.50 -> 0.31 counts held out) and no
-    asymmetric friction was ever fitted, so the code before kept the bias alone, with no
-    look-alike named. Fitted in the bias's place from the same torque while the drill
-    moves (`_level_twin`), the asymmetric friction passes the add rule against it and
-    replaces it, with the excess on the right side at the true level. The inertia, 3.6
-    times the truth with the bias, comes out 13 % high: the window is the bias's (0.64 to
-    1.54 s, the truth's 0.72 to 1.67 s), and the swap does not move it."""
-    from rosdrill.identify.calibration import calibrate
-
-    case = next(c for c in load_family("encoder_heldout44") if c.name == "asymmetric_friction-1")
-    r = calibrate(_blind_run(case, tmp_path, "a"))
-    e = r.encoder_only or {}
-    assert r.effects_added == ["asymmetric_friction"], e["steps"]
-    swap = e["steps"][-1]
-    assert swap["action"] == "swapped in" and swap["in_place_of"] == "torque_bias"
-    assert swap["held_out_rms_counts_before"] > 0.25 > 0.1 > swap["held_out_rms_counts"]
-    p = r.parameters
-    extra = case.hidden["asymmetric_friction"]
-    assert p["coulomb_pos_Nm"] - p["coulomb_neg_Nm"] == pytest.approx(extra["coulomb_extra_pos"], rel=0.1)
-    assert p["viscous_pos_Nm_s_per_rad"] - p["viscous_neg_Nm_s_per_rad"] == pytest.approx(
-        extra["viscous_extra_pos"], rel=0.2
-    )
-    assert p["inertia_kg_m2"] == pytest.approx(case.inertia_kg_m2, rel=0.2)

@@ -1664,6 +1664,15 @@ def calibrate_encoder_only(result: CalibrationResult, fixed: dict[str, float] | 
         added = [swapped_in if n == swapped_out else n for n in added]
         look_alike = [m for m in look_alike if not m.startswith(f"{swapped_out} and ")]
         current, current_model = swapped_fit, swapped_fit.model
+        # what the swapped-out level had needed beside it, taken out again where the
+        # rest do without it (the forty-fifth encoder family's multisine torque_bias-0,
+        # seen: an asymmetric friction and a cogging added, the bias in the friction's
+        # place 1.67 -> 0.0032 counts with the cogging still beside it)
+        if len(added) > 1:
+            current, more = _prune(prob, current, added, given, held, steps)
+            removed += more
+            look_alike = [m for m in look_alike if m.split(" and ", 1)[0] not in more]
+            current_model = current.model
     long_cogging, long_cogging_tried = _long_cogging(prob, ds, current, added, held, delta)
     look_alike += long_cogging
     # both from the same window states (each term's passes move them): the nominal
