@@ -1901,16 +1901,7 @@ def _long_cogging(
             sizes = [abs(float(blk["torque_bias"]))] * len(LONG_COGGING_STROKES)
         if not (stroke > 0 and min(sizes) > 0):
             continue
-        _restore(prob, current.states)
-        reduced = fit_edges(
-            prob,
-            _without(model, name),
-            fit_hysteresis=hysteresis,
-            fixed=held,
-            coarse=False,
-            staged=False,
-            max_nfev=POLISH_NFEV,
-        )
+        reduced = _reduced_fit(prob, current, name, hysteresis, held)
         gain = reduced.rms_held_out_counts - current.rms_held_out_counts
         entry: dict[str, Any] = {
             "in_place_of": name,
@@ -1968,6 +1959,21 @@ def _long_cogging(
         )
     _restore(prob, current.states)
     return sentences, tried
+
+
+def _reduced_fit(prob: EdgeProblem, current: EdgeFit, name: str, hysteresis: bool, held: set[str]) -> EdgeFit:
+    """The final model without ``name``, polished (`POLISH_NFEV`) from the final fit's
+    window states: what a look-alike in its place is judged against."""
+    _restore(prob, current.states)
+    return fit_edges(
+        prob,
+        _without(current.model, name),
+        fit_hysteresis=hysteresis,
+        fixed=held,
+        coarse=False,
+        staged=False,
+        max_nfev=POLISH_NFEV,
+    )
 
 
 def _level_twin_start(model: EdgeModel, name: str) -> EdgeModel | None:
@@ -2059,16 +2065,7 @@ def _level_twin(
             entry["replaced"] = True
             _restore(prob, trial.states)
             return sentences, tried, (name, twin, trial)
-        _restore(prob, current.states)
-        reduced = fit_edges(
-            prob,
-            _without(model, name),
-            fit_hysteresis=hysteresis,
-            fixed=held,
-            coarse=False,
-            staged=False,
-            max_nfev=POLISH_NFEV,
-        )
+        reduced = _reduced_fit(prob, current, name, hysteresis, held)
         entry["held_out_rms_counts_without"] = reduced.rms_held_out_counts
         gain = reduced.rms_held_out_counts - current.rms_held_out_counts
         if gain <= 0 or reduced.rms_held_out_counts - trial.rms_held_out_counts <= LOOK_ALIKE * gain:
