@@ -110,6 +110,7 @@ def run_with_truth() -> tuple[BenchCase, object]:
         ("encoder_heldout44", 20270161),
         ("encoder_heldout45", 20270163),
         ("encoder_heldout46", 20270165),
+        ("encoder_heldout47", 20270166),
     ],
 )
 def test_the_encoder_heldout_families_are_the_frozen_draws(name: str, seed: int) -> None:
