@@ -890,31 +890,58 @@ def _spring_fit(
     return prob, ds, fit_edges(prob, model, coarse=False, staged=False, max_nfev=8)
 
 
+def test_a_cogging_period_longer_than_the_stroke_is_fitted_where_it_is_also_fit(tmp_path: Path) -> None:
+    """The edge fit holds a cogging's period (`edge_fit.FIXED`) unless ``also_fit`` names it.
+    From the true cogging with its period 18 % long (0.0225 rad against 0.019, about 1.7
+    strokes of this multisine): held, the period stays where it started; freed, the fit
+    ends within 2 % of the true period and below the held fit's held-out rms."""
+    from rosdrill.identify.encoder_calibration import LONG_COGGING_FREE
+
+    period, amp = 0.019, 1.5 * _case().coulomb_Nm
+    cog = replace(_case(0.25), hidden={"cogging_torque": {"cogging": amp, "cogging_period": period}})
+    prob, _ = _problem(_blind_run(cog, tmp_path, "cog"))
+    start = _truth_model(cog)
+    start.effects = {
+        "cogging_torque": {"cogging": amp, "cogging_period": 0.0225, "cogging_phase": 2 * math.pi}
+    }
+    fits = {}
+    for way, also in (("held", frozenset()), ("free", LONG_COGGING_FREE)):
+        states = dict(prob.states)
+        fits[way] = fit_edges(prob, start, coarse=False, staged=False, max_nfev=12, also_fit=also)
+        prob.states.clear()
+        prob.states.update(states)
+    assert fits["held"].model.effects["cogging_torque"]["cogging_period"] == 0.0225
+    assert fits["free"].model.effects["cogging_torque"]["cogging_period"] == pytest.approx(period, rel=0.02)
+    assert fits["free"].rms_held_out_counts < fits["held"].rms_held_out_counts
+
+
 @pytest.mark.long
-def test_a_cogging_longer_than_the_stroke_is_named_beside_the_spring_that_stood_in(tmp_path: Path) -> None:
+def test_a_cogging_longer_than_the_stroke_replaces_the_spring_that_stood_in(tmp_path: Path) -> None:
     """A cogging of period 0.019 rad (about 1.7 strokes of this multisine) and 1.5 times the
     friction, fitted as a spring of the same slope at 0: `_long_cogging` screens a cogging
-    in the spring's place over periods of one to five strokes, fits the best, and names
-    the two as look-alikes; the cogging it fits explains the edges better than the spring
-    (it is the truth) and its period is within 30 % of the true one. On a run with a true
-    spring of the same slope, the spring beats the best cogging by the add rule, and
-    nothing is named."""
+    in the spring's place over periods of one to five strokes and fits the best with its
+    period free. The cogging (the truth) passes the add rule against the spring and
+    replaces it, with its period within 5 % of the true one. On a run with a true spring
+    of the same slope, the spring stays and the best cogging does not pass the add rule
+    against it."""
     from rosdrill.identify.encoder_calibration import _enters, _long_cogging
 
     period, amp = 0.019, 1.5 * _case().coulomb_Nm
     slope = amp * 2 * math.pi / period
     cog = replace(_case(0.25), hidden={"cogging_torque": {"cogging": amp, "cogging_period": period}})
     prob, ds, fit = _spring_fit(cog, tmp_path, "cog", slope)
-    sentences, tried = _long_cogging(prob, ds, fit, ["torsional_stiffness"], set(), DELTA)  # type: ignore[arg-type]
-    assert len(sentences) == 1 and "torsional_stiffness and cogging_torque" in sentences[0], tried
+    sentences, tried, replaced, _ = _long_cogging(prob, ds, fit, ["torsional_stiffness"], set(), DELTA)  # type: ignore[arg-type]
+    assert replaced is not None, tried
+    out, into, trial = replaced
+    assert (out, into) == ("torsional_stiffness", "cogging_torque") and sentences == []
+    assert trial.model.effects["cogging_torque"]["cogging_period"] == pytest.approx(period, rel=0.05)
     (entry,) = tried
-    best = min(entry["held_out_rms_counts_by_strokes"].items(), key=lambda kv: kv[1])
-    assert float(best[0]) * entry["stroke_rad"] == pytest.approx(period, rel=0.3)
-    assert best[1] < fit.rms_held_out_counts < entry["held_out_rms_counts_without"]
+    assert entry["replaced"] and trial.rms_held_out_counts == entry["held_out_rms_counts_cogging"]
+    assert _enters(fit.rms_held_out_counts, trial.rms_held_out_counts)
+    assert fit.rms_held_out_counts < entry["held_out_rms_counts_without"]
 
     spring = replace(_case(0.25), hidden={"torsional_stiffness": {"stiffness": slope, "neutral": 0.0}})
     prob, ds, fit = _spring_fit(spring, tmp_path, "spring", slope)
-    sentences, tried = _long_cogging(prob, ds, fit, ["torsional_stiffness"], set(), DELTA)  # type: ignore[arg-type]
-    assert sentences == [], tried
-    # the spring beats the best cogging by the add rule (the cogging within the grid)
-    assert _enters(min(tried[0]["held_out_rms_counts_by_strokes"].values()), fit.rms_held_out_counts)
+    sentences, tried, replaced, _ = _long_cogging(prob, ds, fit, ["torsional_stiffness"], set(), DELTA)  # type: ignore[arg-type]
+    assert replaced is None, tried
+    assert not _enters(fit.rms_held_out_counts, tried[0].get("held_out_rms_counts_cogging", math.inf))

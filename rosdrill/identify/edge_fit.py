@@ -516,7 +516,13 @@ class _Vector:
     x0: F64
 
 
-def _vector(model: EdgeModel, delta: float, fit_hysteresis: bool, fixed: set[str]) -> _Vector:
+def _vector(
+    model: EdgeModel,
+    delta: float,
+    fit_hysteresis: bool,
+    fixed: set[str],
+    also_fit: frozenset[str] = frozenset(),
+) -> _Vector:
     from rosdrill.identify.simmodel import EFFECT_PARAMETERS
 
     names, scale, lower, upper, x0 = [], [], [], [], []
@@ -536,7 +542,8 @@ def _vector(model: EdgeModel, delta: float, fit_hysteresis: bool, fixed: set[str
         x0.append(v / s)
     for eff, params in model.effects.items():
         for key, v in params.items():
-            if key in FIXED or key not in EFFECT_PARAMETERS.get(eff, {}) or f"{eff}.{key}" in fixed:
+            held = key in FIXED and f"{eff}.{key}" not in also_fit
+            if held or key not in EFFECT_PARAMETERS.get(eff, {}) or f"{eff}.{key}" in fixed:
                 continue
             rule = EFFECT_PARAMETERS[eff][key][1]
             s = abs(v) if v != 0 else (1.0 if key.endswith("phase") else 0.0)
@@ -627,15 +634,18 @@ def fit_edges(
     max_nfev: int = MAX_NFEV,
     coarse: bool = True,
     staged: bool = True,
+    also_fit: frozenset[str] = frozenset(),
 ) -> EdgeFit:
     """Least squares on the targets of the anchor and the estimation windows (see the module).
 
     ``coarse``: start from the best point of a batched grid over inertia and friction;
     ``staged``: fit the model with the offset angle held, then the offset angle on the
     anchor window, then all together (else all together from the start: a candidate
-    effect's fit from a fitted model)."""
+    effect's fit from a fitted model); ``also_fit``: parameters of `FIXED` fitted all the
+    same, as ``"effect.key"`` (a cogging's period where it is longer than the stroke:
+    over less than one period the minimum in period is as broad as the one in size)."""
     t0 = time.perf_counter()
-    vec = _vector(start, prob.delta_rad, fit_hysteresis, fixed or set())
+    vec = _vector(start, prob.delta_rad, fit_hysteresis, fixed or set(), also_fit)
     windows = [prob.anchor, *prob.estimation]
     evals = {"n": 0}
 

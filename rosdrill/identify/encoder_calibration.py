@@ -13,9 +13,11 @@ A Ros-Drill has the command and its encoder, nothing else. `calibrate` on such a
    the best is added where it lowers the held-out rms residual at the edges by
    `MIN_EDGE_DROP` of its value and `MIN_EDGE_DROP_COUNTS`; again with the rest, at
    most `MAX_ADDED` times; then each added effect taken out again where the rest do
-   without it (`_prune`), and a cogging longer than the stroke fitted in a spring's or a
-   bias's place, named beside it where it explains the edges about as well
-   (`_long_cogging`);
+   without it (`_prune`); a kept bias or asymmetric friction fitted again as its twin
+   in level (`_level_twin`), and a cogging longer than the stroke (its period fitted
+   too) in a spring's or a bias's place (`_long_cogging`): each replaces what it stands
+   in for where it passes the add rule against the final model (then the backward pass
+   again, `_swap`), and is named beside it where it explains the edges about as well;
 4. the report: the held-out errors before (nominal) and after, in encoder terms (rms
    residual at the edges in counts, rms edge-time error, counts agreement), and in
    simulation terms (the closed loop with the run's declared controller, where it has
@@ -1650,31 +1652,16 @@ def calibrate_encoder_only(result: CalibrationResult, fixed: dict[str, float] | 
     level_twin, level_twin_tried, replaced = _level_twin(prob, current, added, held)
     look_alike += level_twin
     if replaced is not None:
-        swapped_out, swapped_in, swapped_fit = replaced
-        steps.append(
-            {
-                "effect": swapped_in,
-                "action": "swapped in",
-                "in_place_of": swapped_out,
-                "held_out_rms_counts": swapped_fit.rms_held_out_counts,
-                "held_out_rms_counts_before": current.rms_held_out_counts,
-                "relative_drop": 1.0 - swapped_fit.rms_held_out_counts / current.rms_held_out_counts,
-            }
+        current, added, look_alike = _swap(
+            prob, current, replaced, added, given, held, steps, look_alike, removed
         )
-        added = [swapped_in if n == swapped_out else n for n in added]
-        look_alike = [m for m in look_alike if not m.startswith(f"{swapped_out} and ")]
-        current, current_model = swapped_fit, swapped_fit.model
-        # what the swapped-out level had needed beside it, taken out again where the
-        # rest do without it (the forty-fifth encoder family's multisine torque_bias-0,
-        # seen: an asymmetric friction and a cogging added, the bias in the friction's
-        # place 1.67 -> 0.0032 counts with the cogging still beside it)
-        if len(added) > 1:
-            current, more = _prune(prob, current, added, given, held, steps)
-            removed += more
-            look_alike = [m for m in look_alike if m.split(" and ", 1)[0] not in more]
-            current_model = current.model
-    long_cogging, long_cogging_tried = _long_cogging(prob, ds, current, added, held, delta)
+    long_cogging, long_cogging_tried, replaced, current = _long_cogging(prob, ds, current, added, held, delta)
     look_alike += long_cogging
+    if replaced is not None:
+        current, added, look_alike = _swap(
+            prob, current, replaced, added, given, held, steps, look_alike, removed
+        )
+    current_model = current.model
     # both from the same window states (each term's passes move them): the nominal
     # model's terms as the final model's where nothing was added (on the tenth encoder
     # family's clean-7, 0.0026 and 0.0032 counts from the states each found). Those of
@@ -1723,6 +1710,46 @@ def calibrate_encoder_only(result: CalibrationResult, fixed: dict[str, float] | 
         "notes": notes,
         "wall_s": time.perf_counter() - t0,
     }
+
+
+def _swap(
+    prob: EdgeProblem,
+    current: EdgeFit,
+    replaced: tuple[str, str, EdgeFit],
+    added: list[str],
+    given: Any,
+    held: set[str],
+    steps: list[dict[str, Any]],
+    look_alike: list[str],
+    removed: list[str],
+) -> tuple[EdgeFit, list[str], list[str]]:
+    """An added effect replaced by the look-alike that passed the add rule against the
+    final model (`_level_twin`, `_long_cogging`): the step recorded, the sentences that
+    began with the replaced one dropped, and the backward pass run again where more than
+    one effect is added, for what the replaced one had needed beside it (the forty-fifth
+    encoder family's multisine torque_bias-0, seen: an asymmetric friction and a cogging
+    added, the bias in the friction's place 1.67 -> 0.0032 counts with the cogging still
+    beside it). Returns the fit, the added effects and the sentences; ``steps`` and
+    ``removed`` grow in place."""
+    swapped_out, swapped_in, swapped_fit = replaced
+    steps.append(
+        {
+            "effect": swapped_in,
+            "action": "swapped in",
+            "in_place_of": swapped_out,
+            "held_out_rms_counts": swapped_fit.rms_held_out_counts,
+            "held_out_rms_counts_before": current.rms_held_out_counts,
+            "relative_drop": 1.0 - swapped_fit.rms_held_out_counts / current.rms_held_out_counts,
+        }
+    )
+    added = [swapped_in if n == swapped_out else n for n in added]
+    look_alike = [m for m in look_alike if not m.startswith(f"{swapped_out} and ")]
+    current = swapped_fit
+    if len(added) > 1:
+        current, more = _prune(prob, current, added, given, held, steps)
+        removed += more
+        look_alike = [m for m in look_alike if m.split(" and ", 1)[0] not in more]
+    return current, added, look_alike
 
 
 #: the reported parameter names of each effect begin with one of these
@@ -1822,6 +1849,26 @@ LONG_COGGING_STROKES = tuple(float(x) for x in np.geomspace(1.0, LONG_COGGING_MA
 LONG_COGGING_PHASES = tuple(math.pi * (2 * k + 1) / 8 for k in range(4))
 #: the screen's best periods fitted (side by side where there are workers)
 LONG_COGGING_FITS = 2
+#: each fit moves the period too (`edge_fit.FIXED` holds it elsewhere): over less than
+#: one period the minimum in period is broad. On the forty-sixth encoder family's
+#: ramped-sine `cogging_torque-0` (seen), the screen's best periods, 1.71 and 2.24
+#: strokes against a true 2.95, fitted with the period held, left 0.037 and 0.042 counts
+#: against the spring's 0.0074; with it free, 0.025 counts after `POLISH_NFEV`
+#: evaluations, and 0.0011 at 0.01077 rad (the truth 0.01079) after
+#: `LONG_COGGING_MORE_NFEV` more. Fitting the screen's periods held and only the best on
+#: with the period free was tried: on the forty-second's chirp `cogging_torque-0` (seen)
+#: that fit stopped at 0.089 counts, where the free fits from the screen's start reach
+#: 0.0007
+LONG_COGGING_FREE = frozenset({"cogging_torque.cogging_period"})
+LONG_COGGING_MORE_NFEV = 2 * POLISH_NFEV
+#: the share of the final model's held-out rms a cogging must take off to replace the
+#: spring or the bias (the add rule's `MIN_EDGE_DROP_COUNTS` too): a cogging has one
+#: parameter more than a spring, so where both fit badly it can pass the add rule's
+#: share. Seen runs (thirty-fourth to forty-sixth encoder families): four true coggings
+#: in a spring's or a bias's place took 85-98 %, two true springs lost 31 % and 33 %
+#: (the thirty-fourth's and the forty-second's chirp `torsional_stiffness-1`, springs
+#: at 0.081 and 0.40 counts); between, both are named
+LONG_COGGING_SWAP_DROP = 0.5
 
 
 def _cogging_trial(
@@ -1833,7 +1880,14 @@ def _cogging_trial(
 ) -> EdgeFit:
     _restore(prob, states)
     return fit_edges(
-        prob, start, fit_hysteresis=hysteresis, fixed=held, coarse=False, staged=False, max_nfev=POLISH_NFEV
+        prob,
+        start,
+        fit_hysteresis=hysteresis,
+        fixed=held,
+        coarse=False,
+        staged=False,
+        max_nfev=POLISH_NFEV,
+        also_fit=LONG_COGGING_FREE,
     )
 
 
@@ -1859,31 +1913,40 @@ def _cogging_in_place(
 
 def _long_cogging(
     prob: EdgeProblem, ds: Dataset, current: EdgeFit, added: list[str], held: set[str], delta: float
-) -> tuple[list[str], list[dict[str, Any]]]:
+) -> tuple[list[str], list[dict[str, Any]], tuple[str, str, EdgeFit] | None, EdgeFit]:
     """Where the final model holds a torsional stiffness or a torque bias and no cogging:
     a cogging of a period longer than the stroke fitted in its place (the bench IDIM's
     `_long_cogging`, for the edge fit). Over less than one period a position-periodic
     torque is a smooth function of position, so the run may not tell the two apart. The
-    model keeps what it added; the report names both where the cogging takes off the
-    held-out rms of the model without either more than `LOOK_ALIKE` of what the added
-    one takes (the rule of a round's candidates), and the added one would not pass the
-    add rule against the cogging (`_enters`: on a run with a true spring that moves the
-    run by a count, a cogging can take 80 % of the spring's drop and still leave a
-    hundred times its residual).
+    cogging replaces the added one where it passes the add rule against the final model
+    at `LONG_COGGING_SWAP_DROP` (the swap rule; `_enters`; returned as (effect, cogging,
+    its fit), as `_level_twin` does). Else the model keeps what it added, and the report
+    names both where the cogging takes off the held-out rms of the model without either
+    more than `LOOK_ALIKE` of what the added one takes (the rule of a round's
+    candidates), and the added one would not pass the add rule against the cogging
+    (`_enters`: on a run with a true spring that moves the run by a count, a cogging can
+    take 80 % of the spring's drop and still leave a hundred times its residual).
 
-    The edge fit holds a cogging's period (`edge_fit.FIXED`), so the period comes from a
-    screen: the model without the effect, refitted (`POLISH_NFEV`), screened in one batch
-    at each period of `LONG_COGGING_STROKES` and phase of `LONG_COGGING_PHASES` (a spring
-    replaced by the cogging of its slope); the `LONG_COGGING_FITS` best periods below the
-    last, fitted (`POLISH_NFEV`) in the effect's window. Returns the sentences and what was
-    tried. The problem's window states are left as ``current`` has them."""
+    The start's period comes from a screen: the model without the effect, refitted
+    (`POLISH_NFEV`), screened in one batch at each period of `LONG_COGGING_STROKES` and
+    phase of `LONG_COGGING_PHASES` (a spring replaced by the cogging of its slope); the
+    `LONG_COGGING_FITS` best periods below the last, fitted (`POLISH_NFEV`, the period
+    free: `LONG_COGGING_FREE`) in the effect's window. Where the best of them takes
+    `LOOK_ALIKE` of the added one's drop, it is fitted on (`LONG_COGGING_MORE_NFEV`
+    evaluations). A cogging whose period ends beyond the grid's last names nothing: it is
+    the spring or the bias itself (on the thirty-fourth encoder family's ramped-sine
+    `torsional_stiffness-0`, seen, a true spring, it went to 14.7 strokes). A cogging
+    that passes the swap rule is judged again against the final model fitted
+    `LONG_COGGING_MORE_NFEV` further evaluations (kept where it ends lower). Returns the
+    sentences, what was tried, the replacement and the final fit; the problem's window
+    states are left as that fit (or the replacement) has them."""
     from rosdrill.identify.calibration import LONG_COGGING_LOOKALIKES
 
     sentences: list[str] = []
     tried: list[dict[str, Any]] = []
     model = current.model
     if "cogging_torque" in model.effects:
-        return sentences, tried
+        return sentences, tried, None, current
     hysteresis = "encoder_hysteresis" in added
     for name, what in LONG_COGGING_LOOKALIKES.items():
         blk = model.effects.get(name)
@@ -1944,12 +2007,51 @@ def _long_cogging(
             f"{x[1]:.2f}": f.rms_held_out_counts for x, f in zip(picks, fits, strict=True)
         }
         i = int(np.argmin([f.rms_held_out_counts for f in fits]))
-        trial, k = fits[i], picks[i][1]
-        if reduced.rms_held_out_counts - trial.rms_held_out_counts <= LOOK_ALIKE * gain or _enters(
-            trial.rms_held_out_counts, current.rms_held_out_counts
-        ):
-            continue  # the cogging explains less, or the added one beats it by the add rule
-        period = k * stroke
+        trial = fits[i]
+        if reduced.rms_held_out_counts - trial.rms_held_out_counts <= LOOK_ALIKE * gain:
+            continue  # the cogging explains less
+        _restore(prob, trial.states)
+        more = fit_edges(
+            prob,
+            trial.model,
+            fit_hysteresis=hysteresis,
+            fixed=held,
+            coarse=False,
+            staged=False,
+            max_nfev=LONG_COGGING_MORE_NFEV,
+            also_fit=LONG_COGGING_FREE,
+        )
+        if more.rms_held_out_counts < trial.rms_held_out_counts:
+            trial = more
+        period = float(trial.model.effects["cogging_torque"]["cogging_period"])
+        k = period / stroke
+        entry["held_out_rms_counts_cogging"] = trial.rms_held_out_counts
+        entry["cogging_period_rad"] = period
+        if k > LONG_COGGING_STROKES[-1]:
+            continue  # flatter than the grid's flattest: the spring or the bias itself
+        if _enters(current.rms_held_out_counts, trial.rms_held_out_counts, LONG_COGGING_SWAP_DROP):
+            # judged against the final model given as many further evaluations (on the
+            # thirty-fourth encoder family's chirp `torsional_stiffness-1`, seen, a true
+            # spring left at 0.081 counts lost to a cogging of 1.22 strokes at 0.056)
+            _restore(prob, current.states)
+            again = fit_edges(
+                prob,
+                model,
+                fit_hysteresis=hysteresis,
+                fixed=held,
+                coarse=False,
+                staged=False,
+                max_nfev=LONG_COGGING_MORE_NFEV,
+            )
+            entry["held_out_rms_counts_with_more"] = again.rms_held_out_counts
+            if again.rms_held_out_counts < current.rms_held_out_counts:
+                current = again
+        if _enters(current.rms_held_out_counts, trial.rms_held_out_counts, LONG_COGGING_SWAP_DROP):
+            entry["replaced"] = True
+            _restore(prob, trial.states)
+            return sentences, tried, (name, "cogging_torque", trial), current
+        if _enters(trial.rms_held_out_counts, current.rms_held_out_counts):
+            continue  # the added one beats it by the add rule
         sentences.append(
             f"{name} and cogging_torque explain the edges about as well: a cogging of period "
             f"{period:.4g} rad ({k:.2f} strokes) in the {what}'s place gives a held-out rms of "
@@ -1958,7 +2060,7 @@ def _long_cogging(
             f"torque is a smooth function of position, which this run cannot tell from a {what}"
         )
     _restore(prob, current.states)
-    return sentences, tried
+    return sentences, tried, None, current
 
 
 def _reduced_fit(prob: EdgeProblem, current: EdgeFit, name: str, hysteresis: bool, held: set[str]) -> EdgeFit:
