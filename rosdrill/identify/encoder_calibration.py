@@ -1871,13 +1871,18 @@ LONG_COGGING_MORE_NFEV = 2 * POLISH_NFEV
 LONG_COGGING_SWAP_DROP = 0.5
 
 
-def _cogging_trial(
+def _refit(
     prob: EdgeProblem,
     states: dict[int, tuple[float, float]],
     start: EdgeModel,
     hysteresis: bool,
     held: set[str],
+    nfev: int,
+    also_fit: frozenset[str] = frozenset(),
 ) -> EdgeFit:
+    """``start`` fitted all together (no coarse grid, not staged) for ``nfev``
+    evaluations from the window states ``states``: the fit of a look-alike put in an
+    added effect's place, or of the final model without one."""
     _restore(prob, states)
     return fit_edges(
         prob,
@@ -1886,8 +1891,8 @@ def _cogging_trial(
         fixed=held,
         coarse=False,
         staged=False,
-        max_nfev=POLISH_NFEV,
-        also_fit=LONG_COGGING_FREE,
+        max_nfev=nfev,
+        also_fit=also_fit,
     )
 
 
@@ -2001,7 +2006,10 @@ def _long_cogging(
             )
             for _, k, b, step in picks
         ]
-        tasks = [partial(_cogging_trial, prob, reduced.states, m, hysteresis, held) for m in starts]
+        tasks = [
+            partial(_refit, prob, reduced.states, m, hysteresis, held, POLISH_NFEV, LONG_COGGING_FREE)
+            for m in starts
+        ]
         fits = fan_out(tasks)
         entry["held_out_rms_counts_by_strokes"] = {
             f"{x[1]:.2f}": f.rms_held_out_counts for x, f in zip(picks, fits, strict=True)
@@ -2010,16 +2018,8 @@ def _long_cogging(
         trial = fits[i]
         if reduced.rms_held_out_counts - trial.rms_held_out_counts <= LOOK_ALIKE * gain:
             continue  # the cogging explains less
-        _restore(prob, trial.states)
-        more = fit_edges(
-            prob,
-            trial.model,
-            fit_hysteresis=hysteresis,
-            fixed=held,
-            coarse=False,
-            staged=False,
-            max_nfev=LONG_COGGING_MORE_NFEV,
-            also_fit=LONG_COGGING_FREE,
+        more = _refit(
+            prob, trial.states, trial.model, hysteresis, held, LONG_COGGING_MORE_NFEV, LONG_COGGING_FREE
         )
         if more.rms_held_out_counts < trial.rms_held_out_counts:
             trial = more
@@ -2033,19 +2033,10 @@ def _long_cogging(
             # judged against the final model given as many further evaluations (on the
             # thirty-fourth encoder family's chirp `torsional_stiffness-1`, seen, a true
             # spring left at 0.081 counts lost to a cogging of 1.22 strokes at 0.056)
-            _restore(prob, current.states)
-            again = fit_edges(
-                prob,
-                model,
-                fit_hysteresis=hysteresis,
-                fixed=held,
-                coarse=False,
-                staged=False,
-                max_nfev=LONG_COGGING_MORE_NFEV,
-            )
+            again = _refit(prob, current.states, current.model, hysteresis, held, LONG_COGGING_MORE_NFEV)
             entry["held_out_rms_counts_with_more"] = again.rms_held_out_counts
             if again.rms_held_out_counts < current.rms_held_out_counts:
-                current = again
+                current, model = again, again.model
         if _enters(current.rms_held_out_counts, trial.rms_held_out_counts, LONG_COGGING_SWAP_DROP):
             entry["replaced"] = True
             _restore(prob, trial.states)
@@ -2066,16 +2057,7 @@ def _long_cogging(
 def _reduced_fit(prob: EdgeProblem, current: EdgeFit, name: str, hysteresis: bool, held: set[str]) -> EdgeFit:
     """The final model without ``name``, polished (`POLISH_NFEV`) from the final fit's
     window states: what a look-alike in its place is judged against."""
-    _restore(prob, current.states)
-    return fit_edges(
-        prob,
-        _without(current.model, name),
-        fit_hysteresis=hysteresis,
-        fixed=held,
-        coarse=False,
-        staged=False,
-        max_nfev=POLISH_NFEV,
-    )
+    return _refit(prob, current.states, _without(current.model, name), hysteresis, held, POLISH_NFEV)
 
 
 def _level_twin_start(model: EdgeModel, name: str) -> EdgeModel | None:
@@ -2146,16 +2128,7 @@ def _level_twin(
         start = _level_twin_start(model, name)
         if start is None:
             continue
-        _restore(prob, current.states)
-        trial = fit_edges(
-            prob,
-            start,
-            fit_hysteresis=hysteresis,
-            fixed=held,
-            coarse=False,
-            staged=False,
-            max_nfev=LEVEL_TWIN_NFEV,
-        )
+        trial = _refit(prob, current.states, start, hysteresis, held, LEVEL_TWIN_NFEV)
         entry: dict[str, Any] = {
             "in_place_of": name,
             "twin": twin,
