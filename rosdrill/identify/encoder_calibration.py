@@ -1717,13 +1717,13 @@ def _swap(
     current: EdgeFit,
     replaced: tuple[str, str, EdgeFit],
     added: list[str],
-    given: Any,
+    given: list[str],
     held: set[str],
     steps: list[dict[str, Any]],
     look_alike: list[str],
     removed: list[str],
 ) -> tuple[EdgeFit, list[str], list[str]]:
-    """An added effect replaced by the look-alike that passed the add rule against the
+    """An added effect replaced by the look-alike that passed its swap rule against the
     final model (`_level_twin`, `_long_cogging`): the step recorded, the sentences that
     began with the replaced one dropped, and the backward pass run again where more than
     one effect is added, for what the replaced one had needed beside it (the forty-fifth
@@ -1860,6 +1860,8 @@ LONG_COGGING_FITS = 2
 #: that fit stopped at 0.089 counts, where the free fits from the screen's start reach
 #: 0.0007
 LONG_COGGING_FREE = frozenset({"cogging_torque.cogging_period"})
+#: the further evaluations of the best of them, and of the final model a cogging that
+#: passes the swap rule is judged against
 LONG_COGGING_MORE_NFEV = 2 * POLISH_NFEV
 #: the share of the final model's held-out rms a cogging must take off to replace the
 #: spring or the bias (the add rule's `MIN_EDGE_DROP_COUNTS` too): a cogging has one
