@@ -712,7 +712,9 @@ def _print_simulation(report: dict[str, Any]) -> None:
     if ref:
         print(
             f"  refinement by output error: {ref['reason']} "
-            f"({ref['iterations']} iterations, {ref['wall_s']:.1f} s)"
+            f"({ref['iterations']} iterations, {ref['wall_s']:.1f} s"
+            + (", from the friction scan's start" if (ref.get("friction_scan") or {}).get("taken") else "")
+            + ")"
         )
 
 

@@ -59,6 +59,16 @@ def _one(args: tuple[dict[str, Any], str]) -> dict[str, Any]:
         "kept": bool(ref.get("kept")),
         "inertia_idim_pct": None if idim_j is None else 100 * (idim_j / case.inertia_kg_m2 - 1),
         "inertia_final_pct": None if final_j is None else 100 * (final_j / case.inertia_kg_m2 - 1),
+        "coulomb_final_pct": (
+            None
+            if r.parameters.get("coulomb_Nm") is None or not case.coulomb_Nm
+            else 100 * (r.parameters["coulomb_Nm"] / case.coulomb_Nm - 1)
+        ),
+        # the friction scan's start: None where it screened no lower than the IDIM fit
+        "scan": None
+        if not ref.get("friction_scan")
+        else ("taken" if ref["friction_scan"]["taken"] else "not taken"),
+        "trajectory": case.trajectory["kind"],
         "wall_s": wall,
         "refine_s": ref.get("wall_s"),
     }
@@ -73,12 +83,18 @@ def main() -> None:
     ap.add_argument("--family", default="heldout2")
     ap.add_argument("--jobs", type=int, default=2)
     ap.add_argument("--only")
+    ap.add_argument("--kind", help="cases of this trajectory kind only (chirp, multisine, step-hold, ...)")
     ap.add_argument("--out", help="directory for the runs (default: a temporary one)")
     ap.add_argument("--json", help="write the rows as JSON")
     args = ap.parse_args()
     from rosdrill.identify.families import load_family
 
-    cases = [c for c in load_family(args.family) if args.only is None or args.only in c.name]
+    cases = [
+        c
+        for c in load_family(args.family)
+        if (args.only is None or args.only in c.name)
+        and (args.kind is None or c.trajectory["kind"] == args.kind)
+    ]
     with tempfile.TemporaryDirectory() as tmp:
         root = Path(args.out or tmp)
         root.mkdir(parents=True, exist_ok=True)
@@ -92,9 +108,9 @@ def main() -> None:
         total = time.perf_counter() - t0
     print(
         "| case | added | shooting before -> after | closed loop before -> after | refined kept | "
-        "inertia IDIM -> final | time |"
+        "friction scan | inertia IDIM -> final | Coulomb final | time |"
     )
-    print("|---|---|---|---|---|---|---|")
+    print("|---|---|---|---|---|---|---|---|---|")
     ok = [r for r in rows if "refused" not in r]
     for r in rows:
         if "refused" in r:
@@ -103,8 +119,10 @@ def main() -> None:
         print(
             f"| {r['case']} | {', '.join(r['added']) or 'none'} | {_f(r['shoot_before'])} % -> "
             f"{_f(r['shoot_after'])} % | {_f(r['cl_before'])} % -> {_f(r['cl_after'])} % | "
-            f"{'yes' if r['kept'] else 'no'} | {_f(r['inertia_idim_pct'], '+.2f')} % -> "
-            f"{_f(r['inertia_final_pct'], '+.2f')} % | {r['wall_s']:.0f} s |"
+            f"{'yes' if r['kept'] else 'no'} | {r.get('scan') or '-'} | "
+            f"{_f(r['inertia_idim_pct'], '+.2f')} % -> "
+            f"{_f(r['inertia_final_pct'], '+.2f')} % | {_f(r.get('coulomb_final_pct'), '+.2f')} % | "
+            f"{r['wall_s']:.0f} s |"
         )
     lower = [r for r in ok if r["shoot_after"] is not None and r["shoot_before"] is not None]
     inside = [r for r in ok if "second_mode" not in r["effects"] and "quadratic_drag" not in r["effects"]]
@@ -122,6 +140,11 @@ def main() -> None:
     ratios = [r["shoot_after"] / r["shoot_before"] for r in lower if r["shoot_before"]]
     print(f"median after/before: {np.median(ratios):.3g}" if ratios else "no ratios")
     print(f"refinement kept: {sum(r['kept'] for r in ok)}/{len(ok)}")
+    print(
+        "friction scan fitted: "
+        f"{sum(r.get('scan') is not None for r in ok)}/{len(ok)}, "
+        f"taken {sum(r.get('scan') == 'taken' for r in ok)}"
+    )
     print(
         f"inertia within 5 % (library effects only): IDIM {within('inertia_idim_pct')}/{len(inside)}, "
         f"final {within('inertia_final_pct')}/{len(inside)}"

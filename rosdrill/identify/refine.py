@@ -8,9 +8,11 @@ and the closed loop where the run declares its controller). `refine` fits the
 parameters of the chosen structure by the multiple-shooting error on the estimation
 windows (output error), from the IDIM fit, with `scipy.optimize.least_squares`. Its
 Jacobian comes from one batched simulation: the p perturbed models are the p drills
-of one MuJoCo model (`rosdrill.identify.shooting.shoot`). The refined parameters are
-kept only where they lower the shooting error on the held-out windows and do not
-raise the closed-loop position error (where the run declares its controller).
+of one MuJoCo model (`rosdrill.identify.shooting.shoot`). Beside the IDIM start, a scan
+of the plant's Coulomb level (`FRICTION_SCAN_SHARES`, one batched simulation) gives a
+second start where it screens lower; the fit that ends lower is taken. The refined
+parameters are kept only where they lower the shooting error on the held-out windows
+and do not raise the closed-loop position error (where the run declares its controller).
 """
 
 from __future__ import annotations
@@ -48,6 +50,22 @@ REFINE_MAX_NFEV = 8
 #: block parameters the refinement leaves at their IDIM values: a period or a frequency
 #: has minima too narrow for a local fit, and window ends are not smooth parameters
 FIXED = {"cogging_period", "disturbance_frequency", "start_s", "end_s"}
+#: the friction scan beside the IDIM start (`_friction_starts`): the Coulomb level over
+#: these shares of the friction the IDIM fit gives at the run's rms speed (its Coulomb
+#: level plus its viscous torque there), `FRICTION_SCAN_POINTS` of them evenly in log
+#: (2 % apart), at these shares of the IDIM's viscous coefficient; the rest as the IDIM
+#: fit. Where a loop hunts between encoder counts (dither), the friction column cannot
+#: follow the switches inside a sample, and the IDIM fit puts the dry friction into the
+#: viscous term. On the thirty-ninth bench family's clean step-and-hold run under PD +
+#: feed-forward (seen), the IDIM fit's viscous coefficient was 47 times the truth and its
+#: Coulomb level half of it; the held-out shooting error was 58 % there and 0.02 % at
+#: the true parameters, and the refinement from the IDIM fit ended at 17 times the
+#: inertia. The shooting cost over the Coulomb level is a notch a few percent wide at the
+#: truth (0.0002 there, 0.016 at 1.1 times, 0.23 at 0.9 times, about 0.02 from 1.25 to 3
+#: times): a grid of factors of 2 missed it, the scan found it at 0.99 and 1.01 times
+FRICTION_SCAN_SHARES = (0.25, 4.0)
+FRICTION_SCAN_POINTS = 141
+FRICTION_SCAN_VISCOUS = (1.0, 0.01)
 
 
 def _asset_spec(joint: str, torque_per_volt: float) -> mujoco.MjSpec:
@@ -315,6 +333,11 @@ class Refinement:
     wall_s: float
     windows: int
     notes: list[str] = field(default_factory=list)
+    #: where the friction scan's best start (`FRICTION_SCAN_SHARES`) was below the IDIM
+    #: fit's cost: that start (SI, as ``before``), the rms of the scaled residual each
+    #: fit ended at (from the scan's start, from the IDIM fit), and whether the scan's
+    #: was taken; None where it was not fitted
+    friction_scan: dict[str, Any] | None = None
 
     def public(self) -> dict[str, Any]:
         return dict(self.__dict__)
@@ -380,15 +403,43 @@ def refine(
             time.perf_counter() - t0,
             len(bounds),
         )
-    sol = least_squares(
-        fun,
-        np.clip(vec.x0, vec.lower, vec.upper),
-        jac=jac,
-        bounds=(vec.lower, vec.upper),
-        method="trf",
-        x_scale="jac",
-        max_nfev=REFINE_MAX_NFEV,
-    )
+
+    def solve(x_start: F64) -> Any:
+        return least_squares(
+            fun,
+            np.clip(x_start, vec.lower, vec.upper),
+            jac=jac,
+            bounds=(vec.lower, vec.upper),
+            method="trf",
+            x_scale="jac",
+            max_nfev=REFINE_MAX_NFEV,
+        )
+
+    sol = solve(vec.x0)
+    notes: list[str] = []
+    scan: dict[str, Any] | None = None
+    grid = _friction_starts(vec, run.position[sel], run.dt)
+    if len(grid):  # one batched simulation of the whole scan
+        costs = np.sum(sim(grid) ** 2, axis=0)
+        best = int(np.argmin(costs))
+        if costs[best] < float(np.sum(r_start**2)):  # a friction start below the IDIM's: fitted too
+            other = solve(grid[best])
+            rms = {key: math.sqrt(2 * f.cost / len(r_start)) for key, f in (("scan", other), ("idim", sol))}
+            named = zip(vec.names, grid[best], vec.scale, strict=True)
+            scan = {
+                "start": {f"{o}.{k}": float(v * sc) for (o, k), v, sc in named},
+                "end_rms_from_scan": rms["scan"],
+                "end_rms_from_idim": rms["idim"],
+                "taken": bool(other.cost < sol.cost),
+            }
+            start_note = ", ".join(f"{k} {v:.4g}" for k, v in scan["start"].items())
+            notes.append(
+                f"the friction scan's best start ({start_note}) was below the IDIM fit's cost: fitted "
+                f"from it too, ending at {rms['scan']:.4g} against {rms['idim']:.4g} from the IDIM fit: "
+                + ("taken" if scan["taken"] else "not taken")
+            )
+            if scan["taken"]:
+                sol = other
     r_end = fun(sol.x)
     err_after = 100 * float(np.linalg.norm(r_end)) * scale_q / norm_q if norm_q else None
     after = {f"{o}.{k}": float(v * s) for (o, k), v, s in zip(vec.names, sol.x, vec.scale, strict=True)}
@@ -417,10 +468,41 @@ def refine(
         "",
         0.0,
         len(bounds),
-        [f"start cost (rms of the scaled residual) {cost0:.4g}, end {float(np.sqrt(np.mean(r_end**2))):.4g}"],
+        [
+            f"start cost (rms of the scaled residual) {cost0:.4g}, "
+            f"end {float(np.sqrt(np.mean(r_end**2))):.4g}",
+            *notes,
+        ],
     )
+    info.friction_scan = scan
     info.wall_s = time.perf_counter() - t0
     return refined, info
+
+
+def _friction_starts(vec: _Vector, position: F64, dt: float) -> F64:
+    """Rows of starts (the scan `FRICTION_SCAN_SHARES` x `FRICTION_SCAN_VISCOUS`) that
+    differ from the IDIM fit only in its friction; none where the vector lacks the plant's
+    viscous or Coulomb term (an asymmetric friction's lower level) or the IDIM fit has no
+    friction at the run's rms speed. The run's speed: the central difference of the
+    sensed position (its noise raises it a little)."""
+    names = list(vec.names)
+    if ("plant", "viscous_Nm_s_per_rad") not in names or ("plant", "coulomb_Nm") not in names:
+        return np.zeros((0, len(names)))
+    iv, ic = names.index(("plant", "viscous_Nm_s_per_rad")), names.index(("plant", "coulomb_Nm"))
+    viscous = max(float(vec.x0[iv] * vec.scale[iv]), 0.0)
+    coulomb = max(float(vec.x0[ic] * vec.scale[ic]), 0.0)
+    speed = float(np.sqrt(np.mean(np.gradient(position, dt) ** 2))) if len(position) > 1 else 0.0
+    level = coulomb + viscous * speed
+    if not (level > 0 and math.isfinite(level)):
+        return np.zeros((0, len(names)))
+    rows = []
+    for v in FRICTION_SCAN_VISCOUS:
+        for c in np.geomspace(*FRICTION_SCAN_SHARES, FRICTION_SCAN_POINTS):
+            x = vec.x0.copy()
+            x[ic] = float(c) * level / vec.scale[ic]
+            x[iv] = v * viscous / vec.scale[iv]
+            rows.append(x)
+    return np.clip(np.array(rows), vec.lower, vec.upper)
 
 
 def _intervals(sol: Any, vec: _Vector, m: int) -> dict[str, float]:

@@ -427,5 +427,6 @@ def _simulation_markdown(r: dict[str, Any]) -> list[str]:
                 f"| {k} | {v:.6g} | {'-' if after is None else f'{after:.6g}'} | "
                 f"{'-' if half is None else f'{half:.3g}'} |"
             )
+        lines += [f"- {n}" for n in ref.get("notes") or []]
     lines += [f"- {n}" for n in r.get("sim_notes") or []]
     return lines
