@@ -73,6 +73,7 @@ HELDOUT38_SEED = 20270164  # frozen 2026-12-24 (fourth session), before heldout3
 HELDOUT39_SEED = 20270167  # frozen 2026-12-24 (fifth session), before heldout38 was run
 HELDOUT40_SEED = 20270169  # frozen 2026-12-24 (fifth session), before heldout39 was run
 HELDOUT41_SEED = 20270171  # frozen 2026-12-24 (sixth session), before heldout40 was run
+HELDOUT42_SEED = 20270173  # frozen 2026-12-24 (seventh session), before heldout41 was run
 TUNING_SEED = 7
 
 
@@ -218,6 +219,7 @@ def test_heldout_family_is_frozen_and_has_the_composition_issue_12_asks() -> Non
         "heldout39": HELDOUT39_SEED,
         "heldout40": HELDOUT40_SEED,
         "heldout41": HELDOUT41_SEED,
+        "heldout42": HELDOUT42_SEED,
     }
     for name, seed in later.items():
         later_frozen = json.loads((FAMILY_DIR / f"{name}.json").read_text())
