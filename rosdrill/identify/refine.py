@@ -10,9 +10,10 @@ windows (output error), from the IDIM fit, with `scipy.optimize.least_squares`. 
 Jacobian comes from one batched simulation: the p perturbed models are the p drills
 of one MuJoCo model (`rosdrill.identify.shooting.shoot`). Beside the IDIM start, a scan
 of the plant's Coulomb level (`FRICTION_SCAN_SHARES`, one batched simulation) gives a
-second start where it screens lower; the fit that ends lower is taken. The refined
-parameters are kept only where they lower the shooting error on the held-out windows
-and do not raise the closed-loop position error (where the run declares its controller).
+second start where it screens below the IDIM fit's end; the fit that ends lower is
+taken. The refined parameters are kept only where they lower the shooting error on the
+held-out windows and do not raise the closed-loop position error (where the run
+declares its controller).
 """
 
 from __future__ import annotations
@@ -66,6 +67,17 @@ FIXED = {"cogging_period", "disturbance_frequency", "start_s", "end_s"}
 FRICTION_SCAN_SHARES = (0.25, 4.0)
 FRICTION_SCAN_POINTS = 141
 FRICTION_SCAN_VISCOUS = (1.0, 0.01)
+#: the scan is screened on every `FRICTION_SCAN_WINDOW_STEP`-th estimation window, with
+#: the IDIM fit's end beside it, and fitted from only where its best start screens below
+#: that end. Measured on the first 25 runs of the fortieth bench family (seen; screened
+#: then on all windows, against the IDIM start): the scan was fitted on 13. In 12 of
+#: them its best start screened above the IDIM fit's end, and the fit from it ended
+#: within 1 % of that end in 10 (4 % lower in a chirp asymmetric friction whose
+#: refinement was then not kept; 1.3 % and 6.5 % higher in two). In one, a clean
+#: step-and-hold run, it screened below that end and ended 74 % lower. Every second
+#: window gave the best start of all of them in 22 of the 25 runs (one a 2 % step off).
+#: The screen took a median 6.3 s there and the second fit 4.6 s
+FRICTION_SCAN_WINDOW_STEP = 2
 
 
 def _asset_spec(joint: str, torque_per_volt: float) -> mujoco.MjSpec:
@@ -333,10 +345,10 @@ class Refinement:
     wall_s: float
     windows: int
     notes: list[str] = field(default_factory=list)
-    #: where the friction scan's best start (`FRICTION_SCAN_SHARES`) was below the IDIM
-    #: fit's cost: that start (SI, as ``before``), the rms of the scaled residual each
-    #: fit ended at (from the scan's start, from the IDIM fit), and whether the scan's
-    #: was taken; None where it was not fitted
+    #: where the friction scan's best start (`FRICTION_SCAN_SHARES`) screened below the
+    #: IDIM fit's end (`FRICTION_SCAN_WINDOW_STEP`): that start (SI, as ``before``), the
+    #: rms of the scaled residual each fit ended at (from the scan's start, from the IDIM
+    #: fit), and whether the scan's was taken; None where it was not fitted
     friction_scan: dict[str, Any] | None = None
 
     def public(self) -> dict[str, Any]:
@@ -375,11 +387,12 @@ def refine(
 
     position = run.position
 
-    def sim(xs: F64) -> F64:
+    def sim(xs: F64, on: list[tuple[int, int]] = bounds) -> F64:
         overrides, effects = _models(model, vec, xs)
         evals["n"] += xs.shape[0]
-        q = shoot(model.spec, position, run.command_V, run.dt, bounds, overrides, effects, k=xs.shape[0])
-        return (q[sel] - position[sel, None]) / scale_q
+        q = shoot(model.spec, position, run.command_V, run.dt, on, overrides, effects, k=xs.shape[0])
+        idx = sel if on is bounds else np.concatenate([np.arange(a, b) for a, b in on])
+        return (q[idx] - position[idx, None]) / scale_q
 
     fun, jac, _ = batched_least_squares(sim, vec.upper)  # upper is inf: plain forward differences
 
@@ -419,10 +432,11 @@ def refine(
     notes: list[str] = []
     scan: dict[str, Any] | None = None
     grid = _friction_starts(vec, run.position[sel], run.dt)
-    if len(grid):  # one batched simulation of the whole scan
-        costs = np.sum(sim(grid) ** 2, axis=0)
-        best = int(np.argmin(costs))
-        if costs[best] < float(np.sum(r_start**2)):  # a friction start below the IDIM's: fitted too
+    if len(grid):  # one batched simulation of the whole scan and the IDIM fit's end
+        screen = bounds[::FRICTION_SCAN_WINDOW_STEP]
+        costs = np.sum(sim(np.vstack([grid, sol.x[None, :]]), screen) ** 2, axis=0)
+        best = int(np.argmin(costs[:-1]))
+        if costs[best] < costs[-1]:  # a friction start below the IDIM fit's end: fitted too
             other = solve(grid[best])
             rms = {key: math.sqrt(2 * f.cost / len(r_start)) for key, f in (("scan", other), ("idim", sol))}
             named = zip(vec.names, grid[best], vec.scale, strict=True)
@@ -434,7 +448,7 @@ def refine(
             }
             start_note = ", ".join(f"{k} {v:.4g}" for k, v in scan["start"].items())
             notes.append(
-                f"the friction scan's best start ({start_note}) was below the IDIM fit's cost: fitted "
+                f"the friction scan's best start ({start_note}) screened below the IDIM fit's end: fitted "
                 f"from it too, ending at {rms['scan']:.4g} against {rms['idim']:.4g} from the IDIM fit: "
                 + ("taken" if scan["taken"] else "not taken")
             )
