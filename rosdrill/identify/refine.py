@@ -76,7 +76,10 @@ FRICTION_SCAN_VISCOUS = (1.0, 0.01)
 #: refinement was then not kept; 1.3 % and 6.5 % higher in two). In one, a clean
 #: step-and-hold run, it screened below that end and ended 74 % lower. Every second
 #: window gave the best start of all of them in 22 of the 25 runs (one a 2 % step off).
-#: The screen took a median 6.3 s there and the second fit 4.6 s
+#: The screen took a median 6.3 s there and the second fit 4.6 s. Logged afterwards on
+#: all 50 (README, "The friction scan"): of the 31 fitted runs whose best start screened
+#: above the IDIM fit's end, the fit from it ended within 1 % of that end in 22, 4-18 %
+#: lower in 4; every second window gave the best start of all of them in 30 of 49
 FRICTION_SCAN_WINDOW_STEP = 2
 
 
