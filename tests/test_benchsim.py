@@ -74,6 +74,7 @@ HELDOUT39_SEED = 20270167  # frozen 2026-12-24 (fifth session), before heldout38
 HELDOUT40_SEED = 20270169  # frozen 2026-12-24 (fifth session), before heldout39 was run
 HELDOUT41_SEED = 20270171  # frozen 2026-12-24 (sixth session), before heldout40 was run
 HELDOUT42_SEED = 20270173  # frozen 2026-12-24 (seventh session), before heldout41 was run
+HELDOUT43_SEED = 20270175  # frozen 2026-12-24 (eighth session), before heldout42 was run
 TUNING_SEED = 7
 
 
@@ -220,6 +221,7 @@ def test_heldout_family_is_frozen_and_has_the_composition_issue_12_asks() -> Non
         "heldout40": HELDOUT40_SEED,
         "heldout41": HELDOUT41_SEED,
         "heldout42": HELDOUT42_SEED,
+        "heldout43": HELDOUT43_SEED,
     }
     for name, seed in later.items():
         later_frozen = json.loads((FAMILY_DIR / f"{name}.json").read_text())
