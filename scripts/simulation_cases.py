@@ -64,7 +64,7 @@ def _one(args: tuple[dict[str, Any], str]) -> dict[str, Any]:
             if r.parameters.get("coulomb_Nm") is None or not case.coulomb_Nm
             else 100 * (r.parameters["coulomb_Nm"] / case.coulomb_Nm - 1)
         ),
-        # the friction scan's start: None where it screened no lower than the IDIM fit's end
+        # the friction scan's start: None where it was not fitted from (see refine._scan_fit_reason)
         "scan": None
         if not ref.get("friction_scan")
         else ("taken" if ref["friction_scan"]["taken"] else "not taken"),

@@ -63,6 +63,22 @@ def test_the_friction_scan_leaves_a_structure_without_the_plant_friction_alone()
     assert R._friction_starts(no_friction, np.linspace(0, 1e-3, 100), 5e-5).shape == (0, 3)
 
 
+def test_the_scan_is_fitted_from_where_it_screens_lower_or_its_coulomb_level_differs() -> None:
+    """`_scan_fit_reason`: fitted again where the best start screens below the IDIM fit's
+    end, or where that end's Coulomb level is more than `FRICTION_SCAN_COULOMB_TOLERANCE`
+    (relative to the start's) away from the start's, whatever the costs' scale."""
+    tol = R.FRICTION_SCAN_COULOMB_TOLERANCE
+    assert 0 < tol < 0.1
+    level = 2.5e-4
+    assert R._scan_fit_reason(0.9, 1.0, level, level) == "screened below the IDIM fit's end"
+    assert R._scan_fit_reason(1.1, 1.0, level, level) is None
+    assert R._scan_fit_reason(1.1, 1.0, level, level * (1 + 0.9 * tol)) is None
+    assert R._scan_fit_reason(1.1, 1.0, level, level * (1 - 0.9 * tol)) is None
+    for factor in (1 + 1.1 * tol, 1 - 1.1 * tol, 1.16, 0.5):
+        why = R._scan_fit_reason(1e3, 1e-3, level, level * factor)
+        assert why is not None and "Coulomb level" in why and f"{100 * tol:g} %" in why
+
+
 def test_a_dithering_step_hold_run_is_refined_to_its_friction(tmp_path: Path) -> None:
     """The thirty-ninth bench family's clean step-and-hold run under PD + feed-forward
     (seen when the scan was built): the loop hunts between encoder counts on 99 % of

@@ -81,6 +81,18 @@ FRICTION_SCAN_VISCOUS = (1.0, 0.01)
 #: above the IDIM fit's end, the fit from it ended within 1 % of that end in 22, 4-18 %
 #: lower in 4; every second window gave the best start of all of them in 30 of 49
 FRICTION_SCAN_WINDOW_STEP = 2
+#: and fitted from it also where the IDIM fit's end has a Coulomb level more than this
+#: share away from the best start's (the two may then lie in different basins). Chosen on
+#: the logs of the fortieth family's 34 fitted runs and the forty-first's ramped-sine
+#: lag + hysteresis (all seen): where the fit from the best start met the IDIM fit's
+#: minimum, the IDIM end's level was 0.97-1.02 times the best start's; the run the screen
+#: alone lost (the fit from the scan ended twenty times lower) was at 1.16 times. On those
+#: logs the rule skips 17 of the 35 second fits and misses two lower ends (4 % and 18 %).
+#: Then measured once on the forty-second family (unseen; README, "The friction scan"):
+#: 21 more second fits, 8 of them ending lower; the final inertia within 5 % in 45 of 46
+#: runs (44 without), the closed loop lower after refinement in 43 of 50 (41), the held-out
+#: shooting error better in 3 runs and worse in 3, for 7 % more wall time (median)
+FRICTION_SCAN_COULOMB_TOLERANCE = 0.03
 
 
 def _asset_spec(joint: str, torque_per_volt: float) -> mujoco.MjSpec:
@@ -348,10 +360,13 @@ class Refinement:
     wall_s: float
     windows: int
     notes: list[str] = field(default_factory=list)
-    #: where the friction scan's best start (`FRICTION_SCAN_SHARES`) screened below the
-    #: IDIM fit's end (`FRICTION_SCAN_WINDOW_STEP`): that start (SI, as ``before``), the
-    #: rms of the scaled residual each fit ended at (from the scan's start, from the IDIM
-    #: fit), and whether the scan's was taken; None where it was not fitted
+    #: where the refinement was fitted from the friction scan's best start too
+    #: (`FRICTION_SCAN_SHARES`; it screened below the IDIM fit's end on every
+    #: `FRICTION_SCAN_WINDOW_STEP`-th window, or the end's Coulomb level is more than
+    #: `FRICTION_SCAN_COULOMB_TOLERANCE` from the start's): that start (SI, as
+    #: ``before``), the rms of the scaled residual each fit ended at (from the scan's
+    #: start, from the IDIM fit), whether the scan's was taken, and why it was fitted
+    #: (``why``); None where it was not fitted
     friction_scan: dict[str, Any] | None = None
 
     def public(self) -> dict[str, Any]:
@@ -439,7 +454,9 @@ def refine(
         screen = bounds[::FRICTION_SCAN_WINDOW_STEP]
         costs = np.sum(sim(np.vstack([grid, sol.x[None, :]]), screen) ** 2, axis=0)
         best = int(np.argmin(costs[:-1]))
-        if costs[best] < costs[-1]:  # a friction start below the IDIM fit's end: fitted too
+        ic = vec.names.index(("plant", "coulomb_Nm"))
+        why = _scan_fit_reason(float(costs[best]), float(costs[-1]), float(grid[best, ic]), float(sol.x[ic]))
+        if why is not None:  # fitted from the scan's best start too
             other = solve(grid[best])
             rms = {key: math.sqrt(2 * f.cost / len(r_start)) for key, f in (("scan", other), ("idim", sol))}
             named = zip(vec.names, grid[best], vec.scale, strict=True)
@@ -448,10 +465,11 @@ def refine(
                 "end_rms_from_scan": rms["scan"],
                 "end_rms_from_idim": rms["idim"],
                 "taken": bool(other.cost < sol.cost),
+                "why": why,
             }
             start_note = ", ".join(f"{k} {v:.4g}" for k, v in scan["start"].items())
             notes.append(
-                f"the friction scan's best start ({start_note}) screened below the IDIM fit's end: fitted "
+                f"the friction scan's best start ({start_note}) {scan['why']}: fitted "
                 f"from it too, ending at {rms['scan']:.4g} against {rms['idim']:.4g} from the IDIM fit: "
                 + ("taken" if scan["taken"] else "not taken")
             )
@@ -494,6 +512,21 @@ def refine(
     info.friction_scan = scan
     info.wall_s = time.perf_counter() - t0
     return refined, info
+
+
+def _scan_fit_reason(
+    cost_start: float, cost_idim_end: float, coulomb_start: float, coulomb_idim_end: float
+) -> str | None:
+    """Why the refinement is fitted again from the friction scan's best start (its
+    screened cost and Coulomb level against the IDIM fit's end), or None: where the start
+    screens below that end, or where the end's Coulomb level is more than
+    `FRICTION_SCAN_COULOMB_TOLERANCE` of the start's away from it."""
+    if cost_start < cost_idim_end:
+        return "screened below the IDIM fit's end"
+    if abs(coulomb_idim_end - coulomb_start) > FRICTION_SCAN_COULOMB_TOLERANCE * abs(coulomb_start):
+        tol = 100 * FRICTION_SCAN_COULOMB_TOLERANCE
+        return f"its Coulomb level more than {tol:g} % from the IDIM fit's end"
+    return None
 
 
 def _friction_starts(vec: _Vector, position: F64, dt: float) -> F64:
