@@ -8,7 +8,8 @@ fit) and, where two or more effects were added, the structure less each one (fro
 calibrated values less that effect's block), each with its held-out shooting error
 after `refine`. The full structure's refined held-out error is read from the
 refinement's reason (it is refined whether kept or not). One JSON row per run on
-stdout; the lead in README ("What falls short", issue 12) counts them.
+stdout; README ("What falls short", issue 12: "Tried and not kept: each effect added to
+a step-and-hold run checked by output error") counts them.
 
 Usage:
     python scripts/calibration_cases.py --family heldout42 --out runs42 --json h42.json
