@@ -116,6 +116,7 @@ def run_with_truth() -> tuple[BenchCase, object]:
         ("encoder_heldout50", 20270172),
         ("encoder_heldout51", 20270174),
         ("encoder_heldout52", 20270176),
+        ("encoder_heldout53", 20270178),
     ],
 )
 def test_the_encoder_heldout_families_are_the_frozen_draws(name: str, seed: int) -> None:
