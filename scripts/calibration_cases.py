@@ -18,6 +18,7 @@ import argparse
 import dataclasses
 import json
 import math
+import sys
 import tempfile
 import time
 from concurrent.futures import ProcessPoolExecutor
@@ -40,7 +41,7 @@ def _tune() -> None:
         setattr(module, name, value)
 
 
-def _one(args: tuple[dict[str, Any], str, bool]) -> dict[str, Any]:
+def _one(args: tuple[dict[str, Any], str, bool, float | None]) -> dict[str, Any]:
     _tune()
     from rosdrill.identify.benchsim import BenchCase, run_case
     from rosdrill.identify.calibration import calibrate
@@ -48,11 +49,11 @@ def _one(args: tuple[dict[str, Any], str, bool]) -> dict[str, Any]:
     from rosdrill.identify.scoring import score
     from rosdrill.io.errors import InputError
 
-    case_d, root, twins = args
+    case_d, root, twins, step = args
     case = BenchCase.from_dict(case_d)
     path = Path(root) / f"{case.name}.csv"
     if not path.exists():
-        run_case(case).save(Path(root) / case.name)
+        run_case(case, physics_step_s=step).save(Path(root) / case.name)
     clean_error = None
     if twins and case.outside is None:
         twin = dataclasses.replace(
@@ -60,7 +61,7 @@ def _one(args: tuple[dict[str, Any], str, bool]) -> dict[str, Any]:
         )
         tpath = Path(root) / f"{twin.name}.csv"
         if not tpath.exists():
-            run_case(twin).save(Path(root) / twin.name)
+            run_case(twin, physics_step_s=step).save(Path(root) / twin.name)
         try:
             clean_error = public_report(calibrate(tpath, candidates=["torque_bias"], simulate=False))[
                 "error_after"
@@ -88,12 +89,32 @@ def _one(args: tuple[dict[str, Any], str, bool]) -> dict[str, Any]:
     return row
 
 
+def _physics_step(value: float | None, prog: str) -> float | None:
+    """--physics-step-s checked before anything runs: one line and exit 2 where it is out of range."""
+    from rosdrill.identify.benchsim import check_physics_step
+    from rosdrill.io.errors import InputError
+
+    if value is None:
+        return None
+    try:
+        return check_physics_step(value, "--physics-step-s")
+    except InputError as exc:
+        print(f"{prog}: {exc}", file=sys.stderr)
+        raise SystemExit(2) from None
+
+
 def _fmt(x: float | None, spec: str) -> str:
     return "-" if x is None or (isinstance(x, float) and math.isnan(x)) else format(x, spec)
 
 
 def run_family(
-    name: str, out: Path, jobs: int, twins: bool, only: str | None, kind: str | None = None
+    name: str,
+    out: Path,
+    jobs: int,
+    twins: bool,
+    only: str | None,
+    kind: str | None = None,
+    physics_step_s: float | None = None,
 ) -> list[dict[str, Any]]:
     from rosdrill.identify.families import load_family
 
@@ -102,7 +123,7 @@ def run_family(
         for c in load_family(name)
         if (only is None or only in c.name) and (kind is None or c.trajectory["kind"] == kind)
     ]
-    work = [(c.as_dict(), str(out), twins) for c in cases]
+    work = [(c.as_dict(), str(out), twins, physics_step_s) for c in cases]
     if jobs > 1:
         with ProcessPoolExecutor(jobs) as pool:
             return list(pool.map(_one, work))
@@ -150,13 +171,21 @@ def main() -> None:
     ap.add_argument("--kind", help="cases of this trajectory kind only (chirp, multisine, step-hold, ...)")
     ap.add_argument("--json", help="write the rows here")
     ap.add_argument("--legacy", action="store_true", help="the single-multisine cases of the test suite")
+    ap.add_argument(
+        "--physics-step-s",
+        type=float,
+        default=None,
+        help="the bench plant's physics step (default: the asset's, 2.5e-5 s; "
+        "5e-6 s takes out the friction's early reversal, README: issue 12)",
+    )
     args = ap.parse_args()
+    step = _physics_step(args.physics_step_s, "calibration_cases")
     if args.legacy:
         return legacy(args.out)
     root = Path(args.out) if args.out else Path(tempfile.mkdtemp())
     root.mkdir(parents=True, exist_ok=True)
     t0 = time.perf_counter()
-    rows = run_family(args.family, root, args.jobs, not args.no_twins, args.only, args.kind)
+    rows = run_family(args.family, root, args.jobs, not args.no_twins, args.only, args.kind, step)
     print_family(rows)
     print(f"family {args.family}: {len(rows)} runs in {time.perf_counter() - t0:.0f} s ({args.jobs} jobs)")
     if args.json:

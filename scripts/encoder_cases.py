@@ -17,6 +17,7 @@ from __future__ import annotations
 import argparse
 import json
 import math
+import sys
 import tempfile
 import time
 from concurrent.futures import ProcessPoolExecutor
@@ -36,16 +37,16 @@ PARAMETER = {
 }
 
 
-def _one(args: tuple[dict[str, Any], str, bool]) -> dict[str, Any]:
+def _one(args: tuple[dict[str, Any], str, bool, float | None]) -> dict[str, Any]:
     from rosdrill.identify.benchsim import BenchCase, run_case
     from rosdrill.identify.calibration import calibrate
     from rosdrill.io.errors import InputError
 
-    case_d, root, counts_only = args
+    case_d, root, counts_only, step = args
     case = BenchCase.from_dict(case_d)
     stem = Path(root) / case.name
     if not stem.with_suffix(".csv").exists():
-        rec = run_case(case)
+        rec = run_case(case, physics_step_s=step)
         if counts_only:
             rec.edges = None
         rec.save(stem)
@@ -130,7 +131,26 @@ def main() -> None:
     ap.add_argument(
         "--summarize", default=None, help="print the table of an earlier run's output (its JSON lines)"
     )
+    ap.add_argument(
+        "--physics-step-s",
+        type=float,
+        default=None,
+        help="the bench plant's physics step (default: the asset's, 2.5e-5 s; "
+        "5e-6 s takes out the friction's early reversal, README: issue 12)",
+    )
     args = ap.parse_args()
+    from rosdrill.identify.benchsim import check_physics_step
+    from rosdrill.io.errors import InputError
+
+    try:
+        step = (
+            None
+            if args.physics_step_s is None
+            else check_physics_step(args.physics_step_s, "--physics-step-s")
+        )
+    except InputError as exc:
+        print(f"encoder_cases: {exc}", file=sys.stderr)
+        raise SystemExit(2) from None
     from rosdrill.identify.families import load_family
 
     cases = load_family(args.family)
@@ -149,7 +169,7 @@ def main() -> None:
         return
     with tempfile.TemporaryDirectory() as root, ProcessPoolExecutor(args.jobs) as pool:
         rows = []
-        for row in pool.map(_one, [(c.as_dict(), root, args.counts_only) for c in cases]):
+        for row in pool.map(_one, [(c.as_dict(), root, args.counts_only, step) for c in cases]):
             rows.append(row)
             print(json.dumps(row), flush=True)  # as they come: a long family is watched
     _report(rows, args, time.perf_counter() - t0)

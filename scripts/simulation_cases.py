@@ -15,6 +15,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import sys
 import tempfile
 import time
 from concurrent.futures import ProcessPoolExecutor
@@ -24,16 +25,16 @@ from typing import Any
 import numpy as np
 
 
-def _one(args: tuple[dict[str, Any], str]) -> dict[str, Any]:
+def _one(args: tuple[dict[str, Any], str, float | None]) -> dict[str, Any]:
     from rosdrill.identify.benchsim import BenchCase, run_case
     from rosdrill.identify.calibration import calibrate
     from rosdrill.io.errors import InputError
 
-    case_d, root = args
+    case_d, root, step = args
     case = BenchCase.from_dict(case_d)
     path = Path(root) / f"{case.name}.csv"
     if not path.exists():
-        run_case(case).save(Path(root) / case.name)
+        run_case(case, physics_step_s=step).save(Path(root) / case.name)
     t0 = time.perf_counter()
     try:
         r = calibrate(path)
@@ -86,7 +87,26 @@ def main() -> None:
     ap.add_argument("--kind", help="cases of this trajectory kind only (chirp, multisine, step-hold, ...)")
     ap.add_argument("--out", help="directory for the runs (default: a temporary one)")
     ap.add_argument("--json", help="write the rows as JSON")
+    ap.add_argument(
+        "--physics-step-s",
+        type=float,
+        default=None,
+        help="the bench plant's physics step (default: the asset's, 2.5e-5 s; "
+        "5e-6 s takes out the friction's early reversal, README: issue 12)",
+    )
     args = ap.parse_args()
+    from rosdrill.identify.benchsim import check_physics_step
+    from rosdrill.io.errors import InputError
+
+    try:
+        step = (
+            None
+            if args.physics_step_s is None
+            else check_physics_step(args.physics_step_s, "--physics-step-s")
+        )
+    except InputError as exc:
+        print(f"simulation_cases: {exc}", file=sys.stderr)
+        raise SystemExit(2) from None
     from rosdrill.identify.families import load_family
 
     cases = [
@@ -98,7 +118,7 @@ def main() -> None:
     with tempfile.TemporaryDirectory() as tmp:
         root = Path(args.out or tmp)
         root.mkdir(parents=True, exist_ok=True)
-        work = [(c.as_dict(), str(root)) for c in cases]
+        work = [(c.as_dict(), str(root), step) for c in cases]
         t0 = time.perf_counter()
         if args.jobs > 1:
             with ProcessPoolExecutor(args.jobs) as pool:

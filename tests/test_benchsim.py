@@ -329,3 +329,58 @@ def test_a_bench_run_on_the_assets_own_physics_variant_is_the_same_run() -> None
             BenchCase("m", 5, case.trajectory, outside="second_mode", duration_s=0.05),
             model=physics_variant(2.5e-5),
         )
+    # physics_step_s: the same physics_variant, by its step; a second mode takes it too
+    by_step = run_case(case, physics_step_s=5e-6)
+    np.testing.assert_array_equal(by_step.command_V, fine.command_V)
+    assert by_step.metadata["physics_step_s"] == 5e-6 and "physics_step_s" not in plain.metadata
+    mode = BenchCase("m", 5, case.trajectory, outside="second_mode", duration_s=0.05)
+    assert not np.array_equal(run_case(mode, physics_step_s=5e-6).command_V, run_case(mode).command_V)
+    for bad in (0.0, -1e-6, 1e-4, math.nan, "fast", True):
+        with pytest.raises(InputError, match=r"^physics_step_s: .*\(0, 5e-05\]"):
+            run_case(case, physics_step_s=bad)  # type: ignore[arg-type]
+    with pytest.raises(InputError, match="^physics_step_s: .*left out where a model is given"):
+        run_case(case, model=physics_variant(5e-6), physics_step_s=5e-6)
+
+
+@pytest.mark.parametrize("controller, seeds", [("pid", (1,)), ("pd-ff", (1, 2, 3, 4, 5))])
+def test_a_finer_bench_step_follows_the_exact_coulomb_plant_closer(
+    controller: str, seeds: tuple[int, ...]
+) -> None:
+    """MuJoCo's friction reverses about one physics step early (the asset's README), and
+    over 20 cycles of the 500 Hz ramped sine the early reversals add up: replayed on the
+    exact held-input solution of J q'' + b q' + Fc sgn(q') = kt u with true stick
+    (`zoh_coulomb_response`, closed form per interval, for the run's own command), the
+    bench run at the asset's 2.5e-5 s is 5-19 % of the angle's rms off (measured on these
+    seeds), at 5e-6 s (`physics_step_s`) 1.3-4.7 %: at least 2 times closer on each."""
+    from tests.reference_models import zoh_coulomb_response
+
+    for seed in seeds:
+        case = BenchCase(
+            "lead",
+            seed,
+            {
+                "kind": "ramped-sine",
+                "start_amplitude_rad": 1e-3,
+                "end_amplitude_rad": 3e-3,
+                "frequency_hz": 500.0,
+                "duration_s": 0.04,
+            },
+            duration_s=0.04,
+            noise_rad=0.0,
+            controller=controller,
+        )
+        off = []
+        for step in (None, 5e-6):
+            rec = run_case(case, truth=True, physics_step_s=step)
+            assert rec.angle_true_rad is not None
+            exact = zoh_coulomb_response(
+                rec.command_V,
+                rec.sample_period_s,
+                case.inertia_kg_m2,
+                case.viscous_Nm_s_per_rad,
+                case.coulomb_Nm,
+                case.torque_per_volt_Nm_per_V,
+            )[:-1]
+            off.append(float(np.sqrt(np.mean((rec.angle_true_rad - exact) ** 2) / np.mean(exact**2))))
+        assert off[1] < 0.06, (seed, off)
+        assert off[0] > 2 * off[1], (seed, off)

@@ -28,7 +28,7 @@ from rosdrill.sim.blocks import EffectHook
 from rosdrill.sim.control import make_controller
 from rosdrill.sim.encoder import Encoder
 from rosdrill.sim.loop import run_closed_loop
-from rosdrill.sim.plant import DEFAULT_MODEL_PATH, Plant
+from rosdrill.sim.plant import DEFAULT_MODEL_PATH, Plant, physics_variant
 from rosdrill.sim.reference import MultisineReference
 
 __all__ = ["HIDDEN_RANGES", "bench_run", "draw_hidden", "effect_hook"]
@@ -72,8 +72,14 @@ def _set3(joint: Any, name: str, value: float) -> None:
         setattr(joint, name, value)
 
 
-def _second_mode_spec() -> mujoco.MjSpec:
-    spec = mujoco.MjSpec.from_file(str(DEFAULT_MODEL_PATH))
+def _second_mode_spec(timestep_s: float | None = None) -> mujoco.MjSpec:
+    """The asset with the pipette as a second body on a torsional spring; at another
+    physics step where given (`rosdrill.sim.plant.physics_variant`)."""
+    spec = (
+        mujoco.MjSpec.from_file(str(DEFAULT_MODEL_PATH))
+        if timestep_s is None
+        else physics_variant(timestep_s)
+    )
     spec.compiler.fusestatic = False
     pip = spec.body("pipette")
     # A heavy tip on a torsional spring: J2 = 0.25 J1, mode near 310 Hz.

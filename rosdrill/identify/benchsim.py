@@ -23,6 +23,7 @@ carries the plant's nominal parameters as the model and the whole case as metada
 
 from __future__ import annotations
 
+import math
 from dataclasses import asdict, dataclass, field
 from typing import Any
 
@@ -38,7 +39,7 @@ from rosdrill.sim.blocks import EffectHook
 from rosdrill.sim.control import make_controller
 from rosdrill.sim.encoder import Encoder
 from rosdrill.sim.loop import run_closed_loop
-from rosdrill.sim.plant import Plant
+from rosdrill.sim.plant import Plant, physics_variant
 from rosdrill.sim.reference import (
     ChirpReference,
     MultisineReference,
@@ -47,12 +48,14 @@ from rosdrill.sim.reference import (
     StepHoldReference,
 )
 
-__all__ = ["OUTSIDE", "BenchCase", "make_reference", "run_case"]
+__all__ = ["OUTSIDE", "BenchCase", "check_physics_step", "make_reference", "run_case"]
 
 #: The nominal Ros-Drill (the asset): what the gains and the effect scales refer to.
 NOMINAL_INERTIA = 1.2e-6
 NOMINAL_KT = 0.012
 OUTSIDE = ("second_mode", "quadratic_drag")
+# The coarsest physics step a bench run takes (`run_case`): twice the asset's.
+MAX_PHYSICS_STEP_S = 5e-5
 CONTROLLERS = ("pd-ff", "pid", "pid-chatter")
 
 
@@ -181,9 +184,12 @@ def _controller(case: BenchCase) -> Any:
 
 
 def _simulate(
-    case: BenchCase, hidden: dict[str, dict[str, float]], model: mujoco.MjSpec | None = None
+    case: BenchCase,
+    hidden: dict[str, dict[str, float]],
+    model: mujoco.MjSpec | None = None,
+    physics_step_s: float | None = None,
 ) -> RunRecord:
-    spec = _second_mode_spec() if case.outside == "second_mode" else model
+    spec = _second_mode_spec(physics_step_s) if case.outside == "second_mode" else model
     plant = Plant(
         1,
         spec,
@@ -208,28 +214,56 @@ def _simulate(
     )
 
 
-def run_case(case: BenchCase, *, truth: bool = False, model: mujoco.MjSpec | None = None) -> RunRecord:
+def check_physics_step(value: Any, field: str = "physics_step_s") -> float:
+    """A bench run's physics step in seconds, in (0, MAX_PHYSICS_STEP_S]; `InputError`
+    naming ``field`` otherwise (a string is read as a number, for a script's option)."""
+    try:
+        step = float(value)
+    except (TypeError, ValueError):
+        step = math.nan
+    if isinstance(value, bool) or not (0 < step <= MAX_PHYSICS_STEP_S):
+        raise InputError(field, f"a number of seconds in (0, {MAX_PHYSICS_STEP_S:g}]", value)
+    return step
+
+
+def run_case(
+    case: BenchCase,
+    *,
+    truth: bool = False,
+    model: mujoco.MjSpec | None = None,
+    physics_step_s: float | None = None,
+) -> RunRecord:
     """The case's run: the closed loop, the bench sensor's noise, the sidecar.
 
     Like a real bench's, the run holds the reference sensor's angle and not the true
     one (``truth=True`` keeps ``angle_true_rad``, for tests of the truth itself).
-    ``model``: the drill's MJCF as an MjSpec in place of the asset (another physics
-    step: ``scripts/friction_lead.py``); not with a second mode, which edits the asset.
+    ``model``: the drill's MJCF as an MjSpec in place of the asset; not with a second
+    mode, which edits the asset. ``physics_step_s``: the asset at another physics step
+    (`rosdrill.sim.plant.physics_variant`, with a second mode too). MuJoCo's friction
+    reverses about one step early; at the asset's 2.5e-5 s an IDIM reads that as a
+    delay on some 500 Hz runs, at 5e-6 s it does not (`scripts/friction_lead.py`).
     """
     if model is not None and case.outside == "second_mode":
         raise InputError("model", "the asset itself for a case with a second mode", "an MjSpec")
+    if physics_step_s is not None:
+        if model is not None:
+            raise InputError("physics_step_s", "left out where a model is given", physics_step_s)
+        physics_step_s = check_physics_step(physics_step_s)
+        model = None if case.outside == "second_mode" else physics_variant(physics_step_s)
     for name in case.hidden:
         if name not in EFFECTS or name in ("inertia", "viscous_damping", "coulomb_friction"):
             raise InputError("case.hidden", "library effects beyond the nominal ones", name)
     hidden = {k: dict(v) for k, v in case.hidden.items()}
     if "command_saturation" in hidden and case.saturation_share is not None:
-        clean = _simulate(case, {k: v for k, v in hidden.items() if k != "command_saturation"}, model)
+        clean = _simulate(
+            case, {k: v for k, v in hidden.items() if k != "command_saturation"}, model, physics_step_s
+        )
         hidden["command_saturation"] = {
             "saturation": case.saturation_share * float(np.max(np.abs(clean.command_V)))
         }
     if case.sensor not in ("bench", "none"):
         raise InputError("case.sensor", "bench or none", case.sensor)
-    rec = _simulate(case, hidden, model)
+    rec = _simulate(case, hidden, model, physics_step_s)
     rng = np.random.default_rng(case.seed)
     assert rec.angle_true_rad is not None
     noise = rng.normal(0.0, case.noise_rad, len(rec.time_s)) if case.noise_rad > 0 else 0.0
@@ -253,4 +287,6 @@ def run_case(case: BenchCase, *, truth: bool = False, model: mujoco.MjSpec | Non
         "controller_params": params,
         "reference": rec.metadata.get("reference", {}),
     }
+    if physics_step_s is not None:
+        rec.metadata["physics_step_s"] = float(physics_step_s)
     return rec
