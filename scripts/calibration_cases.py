@@ -18,7 +18,6 @@ import argparse
 import dataclasses
 import json
 import math
-import sys
 import tempfile
 import time
 from concurrent.futures import ProcessPoolExecutor
@@ -89,20 +88,6 @@ def _one(args: tuple[dict[str, Any], str, bool, float | None]) -> dict[str, Any]
     return row
 
 
-def _physics_step(value: float | None, prog: str) -> float | None:
-    """--physics-step-s checked before anything runs: one line and exit 2 where it is out of range."""
-    from rosdrill.identify.benchsim import check_physics_step
-    from rosdrill.io.errors import InputError
-
-    if value is None:
-        return None
-    try:
-        return check_physics_step(value, "--physics-step-s")
-    except InputError as exc:
-        print(f"{prog}: {exc}", file=sys.stderr)
-        raise SystemExit(2) from None
-
-
 def _fmt(x: float | None, spec: str) -> str:
     return "-" if x is None or (isinstance(x, float) and math.isnan(x)) else format(x, spec)
 
@@ -162,6 +147,8 @@ def print_family(rows: list[dict[str, Any]]) -> None:
 
 
 def main() -> None:
+    from rosdrill.identify.benchsim import PHYSICS_STEP_HELP, physics_step_from_cli
+
     ap = argparse.ArgumentParser()
     ap.add_argument("--family", default="heldout", help="heldout, tuning, or a family JSON file")
     ap.add_argument("--out", help="keep the runs here (default: a temporary directory); reused when present")
@@ -175,11 +162,10 @@ def main() -> None:
         "--physics-step-s",
         type=float,
         default=None,
-        help="the bench plant's physics step (default: the asset's, 2.5e-5 s; "
-        "5e-6 s takes out the friction's early reversal, README: issue 12)",
+        help=PHYSICS_STEP_HELP,
     )
     args = ap.parse_args()
-    step = _physics_step(args.physics_step_s, "calibration_cases")
+    step = physics_step_from_cli(args.physics_step_s, "calibration_cases")
     if args.legacy:
         return legacy(args.out)
     root = Path(args.out) if args.out else Path(tempfile.mkdtemp())

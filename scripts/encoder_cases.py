@@ -17,7 +17,6 @@ from __future__ import annotations
 import argparse
 import json
 import math
-import sys
 import tempfile
 import time
 from concurrent.futures import ProcessPoolExecutor
@@ -122,6 +121,8 @@ def _fmt(x: float | None, pct: bool = True) -> str:
 
 
 def main() -> None:
+    from rosdrill.identify.benchsim import PHYSICS_STEP_HELP, physics_step_from_cli
+
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--family", default="encoder_tuning")
     ap.add_argument("--jobs", type=int, default=2)
@@ -135,22 +136,10 @@ def main() -> None:
         "--physics-step-s",
         type=float,
         default=None,
-        help="the bench plant's physics step (default: the asset's, 2.5e-5 s; "
-        "5e-6 s takes out the friction's early reversal, README: issue 12)",
+        help=PHYSICS_STEP_HELP,
     )
     args = ap.parse_args()
-    from rosdrill.identify.benchsim import check_physics_step
-    from rosdrill.io.errors import InputError
-
-    try:
-        step = (
-            None
-            if args.physics_step_s is None
-            else check_physics_step(args.physics_step_s, "--physics-step-s")
-        )
-    except InputError as exc:
-        print(f"encoder_cases: {exc}", file=sys.stderr)
-        raise SystemExit(2) from None
+    step = physics_step_from_cli(args.physics_step_s, "encoder_cases")
     from rosdrill.identify.families import load_family
 
     cases = load_family(args.family)

@@ -15,7 +15,6 @@ from __future__ import annotations
 
 import argparse
 import json
-import sys
 import tempfile
 import time
 from concurrent.futures import ProcessPoolExecutor
@@ -80,6 +79,8 @@ def _f(x: float | None, spec: str = ".3g") -> str:
 
 
 def main() -> None:
+    from rosdrill.identify.benchsim import PHYSICS_STEP_HELP, physics_step_from_cli
+
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--family", default="heldout2")
     ap.add_argument("--jobs", type=int, default=2)
@@ -91,22 +92,10 @@ def main() -> None:
         "--physics-step-s",
         type=float,
         default=None,
-        help="the bench plant's physics step (default: the asset's, 2.5e-5 s; "
-        "5e-6 s takes out the friction's early reversal, README: issue 12)",
+        help=PHYSICS_STEP_HELP,
     )
     args = ap.parse_args()
-    from rosdrill.identify.benchsim import check_physics_step
-    from rosdrill.io.errors import InputError
-
-    try:
-        step = (
-            None
-            if args.physics_step_s is None
-            else check_physics_step(args.physics_step_s, "--physics-step-s")
-        )
-    except InputError as exc:
-        print(f"simulation_cases: {exc}", file=sys.stderr)
-        raise SystemExit(2) from None
+    step = physics_step_from_cli(args.physics_step_s, "simulation_cases")
     from rosdrill.identify.families import load_family
 
     cases = [

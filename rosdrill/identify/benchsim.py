@@ -24,6 +24,7 @@ carries the plant's nominal parameters as the model and the whole case as metada
 from __future__ import annotations
 
 import math
+import sys
 from dataclasses import asdict, dataclass, field
 from typing import Any
 
@@ -48,7 +49,14 @@ from rosdrill.sim.reference import (
     StepHoldReference,
 )
 
-__all__ = ["OUTSIDE", "BenchCase", "check_physics_step", "make_reference", "run_case"]
+__all__ = [
+    "OUTSIDE",
+    "BenchCase",
+    "check_physics_step",
+    "make_reference",
+    "physics_step_from_cli",
+    "run_case",
+]
 
 #: The nominal Ros-Drill (the asset): what the gains and the effect scales refer to.
 NOMINAL_INERTIA = 1.2e-6
@@ -224,6 +232,25 @@ def check_physics_step(value: Any, field: str = "physics_step_s") -> float:
     if isinstance(value, bool) or not (0 < step <= MAX_PHYSICS_STEP_S):
         raise InputError(field, f"a number of seconds in (0, {MAX_PHYSICS_STEP_S:g}]", value)
     return step
+
+
+#: The help of a bench script's ``--physics-step-s`` (`physics_step_from_cli`).
+PHYSICS_STEP_HELP = (
+    "the bench plant's physics step (default: the asset's, 2.5e-5 s; "
+    "5e-6 s takes out the friction's early reversal, README: issue 12)"
+)
+
+
+def physics_step_from_cli(value: float | None, prog: str) -> float | None:
+    """A bench script's ``--physics-step-s``, checked before anything runs: None stays
+    None (the asset's step); out of range, one line on stderr and exit status 2."""
+    if value is None:
+        return None
+    try:
+        return check_physics_step(value, "--physics-step-s")
+    except InputError as exc:
+        print(f"{prog}: {exc}", file=sys.stderr)
+        raise SystemExit(2) from None
 
 
 def run_case(
