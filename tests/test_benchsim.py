@@ -384,3 +384,26 @@ def test_a_finer_bench_step_follows_the_exact_coulomb_plant_closer(
             off.append(float(np.sqrt(np.mean((rec.angle_true_rad - exact) ** 2) / np.mean(exact**2))))
         assert off[1] < 0.06, (seed, off)
         assert off[0] > 2 * off[1], (seed, off)
+
+
+def test_the_summary_leaves_out_a_torque_ratio_it_did_not_measure() -> None:
+    """Without clean twins (``--no-twins``) no row has a torque ratio, and the summary
+    does not print a 0 of N for it; among rows with ratios, one without counts as a
+    miss (its twin refused)."""
+    from rosdrill.identify.scoring import summarise
+
+    def row(ratio: float) -> dict[str, object]:
+        return {
+            "group": "one",
+            "added": ["torque_bias"],
+            "all_named": True,
+            "spurious": [],
+            "unexplained": False,
+            "inertia_error_pct": 1.0,
+            "error_ratio": ratio,
+        }
+
+    labels = [t[0] for t in summarise([row(math.nan), row(math.nan)])]
+    assert "torque error <= 1.5 x clean twin" not in labels and "inertia within 5 %" in labels
+    ratio = {t[0]: t[1:3] for t in summarise([row(1.2), row(math.nan), row(2.0)])}
+    assert ratio["torque error <= 1.5 x clean twin"] == (1, 3)

@@ -65,7 +65,11 @@ def _share(rows: list[dict[str, Any]], test: Any) -> tuple[int, int]:
 
 
 def summarise(rows: list[dict[str, Any]]) -> list[tuple[str, int, int, str]]:
-    """(target, passed, of, the target's threshold) for each of issue 12's targets."""
+    """(target, passed, of, the target's threshold) for each of issue 12's targets.
+
+    The torque ratio is left out where no row has one (runs without clean twins,
+    ``--no-twins``): not measured is not a miss. A row without one among rows with one
+    (its twin refused) counts as a miss."""
     g = {k: [r for r in rows if r["group"] == k] for k in ("clean", "one", "two", "outside")}
     lib = [r for r in rows if r["group"] != "outside"]
     out = [
@@ -86,4 +90,6 @@ def summarise(rows: list[dict[str, Any]]) -> list[tuple[str, int, int, str]]:
             "100 %",
         ),
     ]
+    if not any(not math.isnan(r["error_ratio"]) for r in lib):
+        out = out[:-1]
     return out
