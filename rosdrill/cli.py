@@ -512,6 +512,7 @@ def cmd_calibrate(args: argparse.Namespace) -> int:
         simulate=not args.no_simulate,
         refine=not args.no_refine,
         fixed=fixed or None,
+        physics_step_s=args.physics_step_s,
     )
     wall = time.perf_counter() - t0
     write_report(result, out)  # every file made first; out created only then
@@ -909,6 +910,14 @@ def build_parser() -> argparse.ArgumentParser:
         metavar="NAME=VALUE",
         help="an encoder-only run: hold a known parameter (SI): inertia_kg_m2, viscous_Nm_s_per_rad, "
         "coulomb_Nm, offset_angle, or EFFECT.KEY (e.g. torsional_stiffness.stiffness); repeatable",
+    )
+    cal.add_argument(
+        "--physics-step-s",
+        default=None,
+        metavar="H",
+        help="the physics step of the model's simulations (edge fit, replays, refinement, calibrated.xml), "
+        "in [1e-6, 5e-5] s dividing the run's sample period (default: the asset's, 2.5e-5 s; "
+        "README: issue 14, the replay's step)",
     )
     cal.set_defaults(func=cmd_calibrate)
 

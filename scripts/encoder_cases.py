@@ -36,12 +36,12 @@ PARAMETER = {
 }
 
 
-def _one(args: tuple[dict[str, Any], str, bool, float | None]) -> dict[str, Any]:
+def _one(args: tuple[dict[str, Any], str, bool, float | None, float | None]) -> dict[str, Any]:
     from rosdrill.identify.benchsim import BenchCase, run_case
     from rosdrill.identify.calibration import calibrate
     from rosdrill.io.errors import InputError
 
-    case_d, root, counts_only, step = args
+    case_d, root, counts_only, step, replay_step = args
     case = BenchCase.from_dict(case_d)
     stem = Path(root) / case.name
     if not stem.with_suffix(".csv").exists():
@@ -51,7 +51,7 @@ def _one(args: tuple[dict[str, Any], str, bool, float | None]) -> dict[str, Any]
         rec.save(stem)
     t0 = time.perf_counter()
     try:
-        r = calibrate(stem.with_suffix(".csv"))
+        r = calibrate(stem.with_suffix(".csv"), physics_step_s=replay_step)
     except InputError as exc:
         return {"case": case.name, "refused": str(exc)}
     except Exception as exc:  # a failure is a row of the table, not the end of the family
@@ -104,6 +104,23 @@ def _one(args: tuple[dict[str, Any], str, bool, float | None]) -> dict[str, Any]
     }
 
 
+def _replay_step_from_cli(value: str | None) -> float | None:
+    """``--replay-step-s`` checked before anything runs (a family's runs are 20 kHz):
+    one line on stderr and exit status 2 where it is not a calibration's step."""
+    import sys
+
+    from rosdrill.identify.calibration import check_replay_step
+    from rosdrill.io.errors import InputError
+
+    if value is None:
+        return None
+    try:
+        return check_replay_step(value, 5e-5, "--replay-step-s")
+    except InputError as exc:
+        print(f"encoder_cases: {exc}", file=sys.stderr)
+        raise SystemExit(2) from None
+
+
 def _named(row: dict[str, Any]) -> bool:
     e = row["effects"][0]
     sentences = row.get("look_alike", [])
@@ -138,8 +155,14 @@ def main() -> None:
         default=None,
         help=PHYSICS_STEP_HELP,
     )
+    ap.add_argument(
+        "--replay-step-s",
+        default=None,
+        help="the calibration's physics step (rosdrill calibrate --physics-step-s; default the asset's)",
+    )
     args = ap.parse_args()
     step = physics_step_from_cli(args.physics_step_s, "encoder_cases")
+    replay_step = _replay_step_from_cli(args.replay_step_s)
     from rosdrill.identify.families import load_family
 
     cases = load_family(args.family)
@@ -158,7 +181,7 @@ def main() -> None:
         return
     with tempfile.TemporaryDirectory() as root, ProcessPoolExecutor(args.jobs) as pool:
         rows = []
-        for row in pool.map(_one, [(c.as_dict(), root, args.counts_only, step) for c in cases]):
+        for row in pool.map(_one, [(c.as_dict(), root, args.counts_only, step, replay_step) for c in cases]):
             rows.append(row)
             print(json.dumps(row), flush=True)  # as they come: a long family is watched
     _report(rows, args, time.perf_counter() - t0)

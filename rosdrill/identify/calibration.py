@@ -62,7 +62,7 @@ from rosdrill.identify.residual import structure_test
 from rosdrill.identify.signals import REST_NOISE_SIGMAS, REVERSAL_RATE_MAX, Dataset, Processed, load_dataset
 from rosdrill.io.errors import InputError
 
-__all__ = ["CalibrationResult", "Calibrator", "calibrate"]
+__all__ = ["REPLAY_STEP_RANGE_S", "CalibrationResult", "Calibrator", "calibrate", "check_replay_step"]
 
 MIN_RELATIVE_DROP = 0.15
 #: Practical significance, percentage points of the relative torque error: an effect
@@ -195,6 +195,9 @@ class CalibrationResult:
     sim_effects: dict[str, dict[str, float]] | None = None
     sim_controller: list[Any] | None = None
     sim_wall_s: float | None = None
+    #: the physics step the model's simulations ran at (the edge fit, the replays, the
+    #: calibrated MJCF), seconds; None: the asset's (`calibrate`'s ``physics_step_s``)
+    physics_step_s: float | None = None
     #: the fits in order (nominal first), the problem and the data set, for the report
     history: list[Fit] = field(repr=False, default_factory=list)
     problem: Problem | None = field(repr=False, default=None)
@@ -1211,6 +1214,32 @@ def _residual_verdict(prob: Problem, fit: Fit, validated: bool, units: dict[str,
     return {"white": white, "tests": st, "unexplained": unexplained, "note": note}
 
 
+#: the range of `calibrate`'s ``physics_step_s``, seconds: at most twice the drill
+#: asset's step; at least 1 us (a 2 s run's replays then take 2 million steps each)
+REPLAY_STEP_RANGE_S = (1e-6, 5e-5)
+
+
+def check_replay_step(value: Any, sample_period_s: float, field: str = "--physics-step-s") -> float:
+    """A calibration's physics step: a number of seconds in `REPLAY_STEP_RANGE_S` that
+    divides the run's sample period (the replays step it a whole number of times a
+    sample); `InputError` naming ``field`` otherwise."""
+    lo, hi = REPLAY_STEP_RANGE_S
+    try:
+        step = float(value)
+    except (TypeError, ValueError):
+        step = math.nan
+    if isinstance(value, bool) or not (lo <= step <= hi):
+        raise InputError(field, f"a number of seconds in [{lo:g}, {hi:g}]", value)
+    ratio = sample_period_s / step
+    if abs(ratio - round(ratio)) > 1e-6 * ratio:
+        raise InputError(
+            field,
+            f"a step that divides the run's sample period {sample_period_s:g} s a whole number of times",
+            value,
+        )
+    return step
+
+
 def calibrate(
     run: str | Path,
     validate: str | Path | None = None,
@@ -1220,6 +1249,7 @@ def calibrate(
     simulate: bool = True,
     refine: bool = True,
     fixed: dict[str, float] | None = None,
+    physics_step_s: float | None = None,
 ) -> CalibrationResult:
     """Load the run (and the validation run) and calibrate: `Calibrator(...).fit(...).result_`.
 
@@ -1229,10 +1259,18 @@ def calibrate(
 
     An encoder-only run (no ``angle_ref_rad``) is calibrated from its edges
     (`rosdrill.identify.encoder_calibration`); ``fixed`` holds parameters a user knows
-    there (names as that module lists). ``simulate`` then replays the closed loop."""
+    there (names as that module lists). ``simulate`` then replays the closed loop.
+
+    ``physics_step_s``: the physics step every simulation of the model runs at (the edge
+    fit, the replays, the refinement, the calibrated MJCF); default the asset's, 2.5e-5 s
+    for the drill. It must divide the run's sample period (`check_replay_step`). The
+    edge fit's accuracy rests on it: a run made at 5e-6 s and fitted at 2.5e-5 s misses
+    the viscous damping by up to 60 % (README, issue 14)."""
     calibrator = Calibrator(nominal, candidates, holdout_fraction)
     ds = load_dataset(run)
     ds.meta["path"] = str(run)
+    if physics_step_s is not None:
+        physics_step_s = check_replay_step(physics_step_s, float(np.median(np.diff(ds.time_s))))
     vds = None
     if validate is not None:
         try:
@@ -1252,6 +1290,7 @@ def calibrate(
         # an encoder-only run: the IDIM only starts the edge fit (`_start_model` notes it)
         relaxed = Calibrator(nominal, candidates, holdout_fraction, ENCODER_START_MIN_MOVING_SAMPLES)
         result = relaxed.fit(ds, vds).result_
+    result.physics_step_s = physics_step_s
     if ds.targets is not None:
         from rosdrill.identify.encoder_calibration import calibrate_encoder_only, closed_loop_terms
 

@@ -1365,7 +1365,7 @@ def calibrate_encoder_only(result: CalibrationResult, fixed: dict[str, float] | 
     ds = result.dataset
     assert ds is not None and ds.targets is not None and ds.counts_per_rev is not None
     delta = 2 * math.pi / ds.counts_per_rev
-    spec = _asset_spec(result.joint, ds.torque_per_volt)
+    spec = _asset_spec(result.joint, ds.torque_per_volt, result.physics_step_s)
     prob = EdgeProblem.build(spec, ds.time_s, ds.command_V, ds.targets, delta, ds.position)
     prob.counts = ds.counts
     start, notes = _start_model(result, ds, delta)

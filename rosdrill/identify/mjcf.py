@@ -21,7 +21,7 @@ import mujoco
 from rosdrill.identify.effects import describe_units
 from rosdrill.identify.library import EFFECTS
 from rosdrill.io.errors import InputError
-from rosdrill.sim.plant import DEFAULT_MODEL_PATH, asset_path
+from rosdrill.sim.plant import DEFAULT_MODEL_PATH, asset_path, physics_variant
 
 if TYPE_CHECKING:
     from rosdrill.identify.calibration import CalibrationResult
@@ -29,9 +29,13 @@ if TYPE_CHECKING:
 __all__ = ["IN_MJCF", "calibrated_mjcf", "calibrated_spec", "calibrated_toml"]
 
 
-def _asset(joint: str) -> mujoco.MjSpec:
+def _asset(joint: str, physics_step_s: float | None = None) -> mujoco.MjSpec:
+    """The joint's asset, at its own physics step or at ``physics_step_s``
+    (`rosdrill.sim.plant.physics_variant`: the friction's time constant follows the step)."""
     path = DEFAULT_MODEL_PATH if joint == "hinge" else asset_path("emps/emps.xml")
-    return mujoco.MjSpec.from_file(str(path))
+    if physics_step_s is None:
+        return mujoco.MjSpec.from_file(str(path))
+    return physics_variant(physics_step_s, source=path)
 
 
 #: effects the MJCF holds (the rest are loop blocks in calibrated.toml). A clip is a block,
@@ -51,7 +55,7 @@ def calibrated_spec(result: CalibrationResult, parameters: dict[str, float] | No
     values = dict(result.parameters if parameters is None else parameters)
     held = held_at_zero(values, result.joint)
     values.update(dict.fromkeys(held, 0.0))
-    spec = _asset(result.joint)
+    spec = _asset(result.joint, result.physics_step_s)
     amplifier = spec.actuator("amplifier")
     joint = spec.joint(amplifier.target)
     units = describe_units(result.joint)

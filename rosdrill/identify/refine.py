@@ -95,12 +95,13 @@ FRICTION_SCAN_WINDOW_STEP = 2
 FRICTION_SCAN_COULOMB_TOLERANCE = 0.03
 
 
-def _asset_spec(joint: str, torque_per_volt: float) -> mujoco.MjSpec:
+def _asset_spec(joint: str, torque_per_volt: float, physics_step_s: float | None = None) -> mujoco.MjSpec:
     """The asset for the joint, without its own offset (the fitted model has its own:
-    simulated as a block), with the run's drive gain."""
+    simulated as a block), with the run's drive gain, at the asset's physics step or at
+    ``physics_step_s`` (`CalibrationResult.physics_step_s`)."""
     from rosdrill.identify.mjcf import _asset
 
-    spec = _asset(joint)
+    spec = _asset(joint, physics_step_s)
     for a in list(spec.actuators):
         if a.name in ("torque_bias", "force_offset"):
             spec.delete(a)
@@ -164,7 +165,11 @@ def simulation_model(
     if "encoder_hysteresis_rad" in p:
         effects["encoder_hysteresis"] = {"hysteresis": p["encoder_hysteresis_rad"]}
     return SimModel(
-        _asset_spec(result.joint, ds.torque_per_volt), source, overrides, effects, p.get("offset_angle_rad")
+        _asset_spec(result.joint, ds.torque_per_volt, result.physics_step_s),
+        source,
+        overrides,
+        effects,
+        p.get("offset_angle_rad"),
     )
 
 

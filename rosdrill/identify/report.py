@@ -293,6 +293,11 @@ def _markdown(r: dict[str, Any]) -> str:
     return "\n".join(lines) + "\n"
 
 
+def _physics_step_words(r: dict[str, Any]) -> str:
+    h = r.get("physics_step_s")
+    return "simulated at the asset's physics step" if h is None else f"simulated at a physics step of {h:g} s"
+
+
 def _encoder_markdown(r: dict[str, Any]) -> list[str]:
     """An encoder-only run's edge fit: what decided, the errors in encoder terms, what the
     run does not determine."""
@@ -313,7 +318,9 @@ def _encoder_markdown(r: dict[str, Any]) -> list[str]:
         f"{', '.join(e['proposed_by_idim']) or 'nothing'}; the parameters, the offset angle and the "
         "effects added are the edge fit's (multiple shooting on the edge instants: "
         f"anchor window {e['windows']['anchor_s'][0]:.3g}-{e['windows']['anchor_s'][1]:.3g} s from rest, "
-        f"{e['windows']['estimation']} estimation and {e['windows']['held_out']} held-out windows).",
+        f"{e['windows']['estimation']} estimation and {e['windows']['held_out']} held-out windows), "
+        + _physics_step_words(r)
+        + ".",
         "",
         "| model | edge residual (held out, counts rms) | edge time error (rms) | edges unmatched | "
         "counts agree |",
@@ -385,7 +392,8 @@ def _simulation_markdown(r: dict[str, Any]) -> list[str]:
         "",
         "## Simulation error (the model simulated against the run)",
         "",
-        f"Mode: {r['sim_mode']}. Selection of the effects used the IDIM torque error above; the "
+        f"Mode: {r['sim_mode']}, {_physics_step_words(r)}. Selection of the effects used the IDIM "
+        "torque error above; the "
         "simulation error is reported, and refines the chosen structure's parameters.",
         "",
         "| model | data | position | velocity | acceleration | command | counts agree |",
