@@ -107,18 +107,12 @@ def _one(args: tuple[dict[str, Any], str, bool, float | None, float | None]) -> 
 def _replay_step_from_cli(value: str | None) -> float | None:
     """``--replay-step-s`` checked before anything runs (a family's runs are 20 kHz):
     one line on stderr and exit status 2 where it is not a calibration's step."""
-    import sys
-
     from rosdrill.identify.calibration import check_replay_step
-    from rosdrill.io.errors import InputError
+    from rosdrill.io.errors import exit_on_input_error
 
     if value is None:
         return None
-    try:
-        return check_replay_step(value, 5e-5, "--replay-step-s")
-    except InputError as exc:
-        print(f"encoder_cases: {exc}", file=sys.stderr)
-        raise SystemExit(2) from None
+    return exit_on_input_error("encoder_cases", check_replay_step, value, 5e-5, "--replay-step-s")
 
 
 def _named(row: dict[str, Any]) -> bool:

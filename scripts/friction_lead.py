@@ -36,7 +36,7 @@ ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
 from rosdrill.analysis.exact import zoh_coulomb_response  # noqa: E402
-from rosdrill.identify.benchsim import BenchCase, run_case  # noqa: E402
+from rosdrill.identify.benchsim import BenchCase, check_physics_step, run_case  # noqa: E402
 from rosdrill.identify.calibration import Calibrator  # noqa: E402
 from rosdrill.identify.families import load_family  # noqa: E402
 from rosdrill.identify.signals import load_dataset  # noqa: E402
@@ -92,8 +92,7 @@ def main(argv: list[str] | None = None) -> int:
         if not cases:
             raise InputError("--cases", "names of the family's cases without an outside effect", args.cases)
         for s in args.steps:
-            if not (0 < s <= 5e-5):
-                raise InputError("--steps", "physics steps in (0, 5e-5] s", s)
+            check_physics_step(s, "--steps")
     except InputError as exc:
         print(f"friction_lead: {exc}", file=sys.stderr)
         return 2

@@ -37,7 +37,7 @@ import numpy as np
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
-from rosdrill.identify.benchsim import BenchCase, run_case  # noqa: E402
+from rosdrill.identify.benchsim import BenchCase, check_physics_step, run_case  # noqa: E402
 from rosdrill.identify.calibration import Calibrator  # noqa: E402
 from rosdrill.identify.families import load_family  # noqa: E402
 from rosdrill.identify.library import NOMINAL, library  # noqa: E402
@@ -113,6 +113,9 @@ def main(argv: list[str] | None = None) -> int:
     )
     args = ap.parse_args(argv)
     try:
+        step = args.physics_step_s
+        if step is not None:
+            check_physics_step(step, "--physics-step-s")
         try:
             family = {c.name: c for c in load_family(args.family)}
         except OSError:
@@ -127,9 +130,6 @@ def main(argv: list[str] | None = None) -> int:
                     name,
                 )
             cases.append(c)
-        step = args.physics_step_s
-        if step is not None and not (0 < step <= 5e-5):
-            raise InputError("--physics-step-s", "a physics step in (0, 5e-5] s", step)
     except InputError as exc:
         print(f"torque_ratio_bound: {exc}", file=sys.stderr)
         return 2

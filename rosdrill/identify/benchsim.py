@@ -23,8 +23,6 @@ carries the plant's nominal parameters as the model and the whole case as metada
 
 from __future__ import annotations
 
-import math
-import sys
 from dataclasses import asdict, dataclass, field
 from typing import Any
 
@@ -34,7 +32,7 @@ import numpy as np
 from rosdrill.identify.bench import DELTA, _second_mode_spec
 from rosdrill.identify.library import EFFECTS
 from rosdrill.identify.simmodel import effect_hook
-from rosdrill.io.errors import InputError
+from rosdrill.io.errors import InputError, check_seconds, exit_on_input_error
 from rosdrill.io.record import RunRecord, quantise_edges
 from rosdrill.sim.blocks import EffectHook
 from rosdrill.sim.control import make_controller
@@ -225,13 +223,7 @@ def _simulate(
 def check_physics_step(value: Any, field: str = "physics_step_s") -> float:
     """A bench run's physics step in seconds, in (0, MAX_PHYSICS_STEP_S]; `InputError`
     naming ``field`` otherwise (a string is read as a number, for a script's option)."""
-    try:
-        step = float(value)
-    except (TypeError, ValueError):
-        step = math.nan
-    if isinstance(value, bool) or not (0 < step <= MAX_PHYSICS_STEP_S):
-        raise InputError(field, f"a number of seconds in (0, {MAX_PHYSICS_STEP_S:g}]", value)
-    return step
+    return check_seconds(value, 0.0, MAX_PHYSICS_STEP_S, field, lo_open=True)
 
 
 #: The help of a bench script's ``--physics-step-s`` (`physics_step_from_cli`).
@@ -241,16 +233,13 @@ PHYSICS_STEP_HELP = (
 )
 
 
-def physics_step_from_cli(value: float | None, prog: str) -> float | None:
-    """A bench script's ``--physics-step-s``, checked before anything runs: None stays
-    None (the asset's step); out of range, one line on stderr and exit status 2."""
+def physics_step_from_cli(value: float | None, prog: str, option: str = "--physics-step-s") -> float | None:
+    """A bench script's ``--physics-step-s`` (or ``option``), checked before anything
+    runs: None stays None (the asset's step); out of range, one line on stderr and exit
+    status 2 (`exit_on_input_error`)."""
     if value is None:
         return None
-    try:
-        return check_physics_step(value, "--physics-step-s")
-    except InputError as exc:
-        print(f"{prog}: {exc}", file=sys.stderr)
-        raise SystemExit(2) from None
+    return exit_on_input_error(prog, check_physics_step, value, option)
 
 
 def run_case(

@@ -60,7 +60,7 @@ from rosdrill.identify.library import EFFECTS, NOMINAL, TIME_LOOKALIKES, LongCog
 from rosdrill.identify.problem import Fit, Problem
 from rosdrill.identify.residual import structure_test
 from rosdrill.identify.signals import REST_NOISE_SIGMAS, REVERSAL_RATE_MAX, Dataset, Processed, load_dataset
-from rosdrill.io.errors import InputError
+from rosdrill.io.errors import InputError, check_seconds
 
 __all__ = ["REPLAY_STEP_RANGE_S", "CalibrationResult", "Calibrator", "calibrate", "check_replay_step"]
 
@@ -1223,13 +1223,7 @@ def check_replay_step(value: Any, sample_period_s: float, field: str = "--physic
     """A calibration's physics step: a number of seconds in `REPLAY_STEP_RANGE_S` that
     divides the run's sample period (the replays step it a whole number of times a
     sample); `InputError` naming ``field`` otherwise."""
-    lo, hi = REPLAY_STEP_RANGE_S
-    try:
-        step = float(value)
-    except (TypeError, ValueError):
-        step = math.nan
-    if isinstance(value, bool) or not (lo <= step <= hi):
-        raise InputError(field, f"a number of seconds in [{lo:g}, {hi:g}]", value)
+    step = check_seconds(value, *REPLAY_STEP_RANGE_S, field)
     ratio = sample_period_s / step
     if abs(ratio - round(ratio)) > 1e-6 * ratio:
         raise InputError(

@@ -5,9 +5,14 @@ The CLI turns it into one line on stderr and exit status 2.
 
 from __future__ import annotations
 
-from typing import Any
+import math
+import sys
+from collections.abc import Callable
+from typing import Any, TypeVar
 
-__all__ = ["InputError"]
+__all__ = ["InputError", "check_seconds", "exit_on_input_error"]
+
+T = TypeVar("T")
 
 
 class InputError(ValueError):
@@ -23,3 +28,27 @@ class InputError(ValueError):
     def __reduce__(self) -> tuple[type[InputError], tuple[str, str, Any]]:
         """Pickled whole, so an error raised in a worker process reaches the parent intact."""
         return (type(self), (self.field, self.allowed, self.got))
+
+
+def check_seconds(value: Any, lo: float, hi: float, field: str, *, lo_open: bool = False) -> float:
+    """A number of seconds in [lo, hi] (in (lo, hi] with ``lo_open``); `InputError`
+    naming ``field`` otherwise. A string is read as a number (a script's option); a bool
+    and anything that is not a number are refused."""
+    try:
+        x = float(value)
+    except (TypeError, ValueError):
+        x = math.nan
+    above = lo < x if lo_open else lo <= x
+    if isinstance(value, bool) or not (above and x <= hi):
+        raise InputError(field, f"a number of seconds in {'(' if lo_open else '['}{lo:g}, {hi:g}]", value)
+    return x
+
+
+def exit_on_input_error(prog: str, check: Callable[..., T], *args: Any) -> T:
+    """``check(*args)``, or, where it raises `InputError`, one line ``prog: field: must
+    be ...`` on stderr and exit status 2 (a script's options, checked before it runs)."""
+    try:
+        return check(*args)
+    except InputError as exc:
+        print(f"{prog}: {exc}", file=sys.stderr)
+        raise SystemExit(2) from None
