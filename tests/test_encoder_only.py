@@ -4,12 +4,14 @@ bench-like runs from the CLI, the excitation design, bad input."""
 from __future__ import annotations
 
 import json
+import logging
 import math
 import subprocess
 import sys
 from dataclasses import replace
 from pathlib import Path
 
+import mujoco
 import numpy as np
 import pytest
 
@@ -718,13 +720,16 @@ def test_the_papers_operating_case_gives_the_inertia_where_friction_is_known(tmp
     assert rep["encoder_only"]["fixed"]["coulomb_Nm"] == truth["coulomb_Nm"]
 
 
-def test_a_model_mujoco_cannot_integrate_does_not_move_the_models_batched_with_it(saved: Path) -> None:
+def test_a_model_mujoco_cannot_integrate_does_not_move_the_models_batched_with_it(
+    saved: Path, capfd: pytest.CaptureFixture[str], caplog: pytest.LogCaptureFixture
+) -> None:
     """MuJoCo resets the whole mjData where one drill's state goes NaN or huge, and every
     drill batched with it then runs on from rest: the true model came out 1.7 counts rms
     off beside one with a millionth of its inertia, against 0.06 alone. `residuals` splits
     such a call in halves down to the models that go unstable alone: the others' residuals
     are their own bit for bit, the unstable one's `UNSTABLE_COUNTS`, and the window states
-    are as a call of several models leaves them."""
+    are as a call of several models leaves them. MuJoCo's warning goes to the log at
+    DEBUG, not to its own line on stderr, and its handler is back after the call."""
     from rosdrill.identify.edge_fit import UNSTABLE_COUNTS, _Shooter
 
     prob, _ = _problem(saved)
@@ -751,7 +756,12 @@ def test_a_model_mujoco_cannot_integrate_does_not_move_the_models_batched_with_i
     finally:
         sh.close()
     prob.states.clear()
-    got = residuals(prob, [good, bad, good], windows)
+    assert "WARNING: Nan, Inf or huge value" in capfd.readouterr().err  # the direct call: MuJoCo's line
+    with caplog.at_level(logging.DEBUG, logger="rosdrill.identify.edge_fit"):
+        got = residuals(prob, [good, bad, good], windows)
+    assert "WARNING" not in "".join(capfd.readouterr())
+    assert any("MuJoCo: Nan, Inf or huge value" in r.getMessage() for r in caplog.records)
+    assert mujoco.get_mju_user_warning() is None
     assert prob.states == {}
     assert np.array_equal(got[:, 0], alone[:, 0]) and np.array_equal(got[:, 2], alone[:, 0])
     assert np.all(got[:, 1] == UNSTABLE_COUNTS)

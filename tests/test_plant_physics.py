@@ -209,3 +209,46 @@ def test_a_physics_variant_at_the_assets_own_step_is_the_asset() -> None:
     for bad in (0.0, -1e-5, math.nan, "5e-6"):
         with pytest.raises(InputError, match="timestep_s"):
             physics_variant(bad)  # type: ignore[arg-type]
+
+
+def test_mujoco_warnings_logged_sends_each_threads_warning_to_the_log_and_restores_the_handler(
+    capfd: pytest.CaptureFixture[str], caplog: pytest.LogCaptureFixture
+) -> None:
+    """A model MuJoCo cannot integrate (negative damping, a nanogram): inside
+    `mujoco_warnings_logged` its warning is a log record from any thread, nested blocks
+    keep it so, and the handler before the outer block (here a user's own) is back."""
+    import logging
+    from concurrent.futures import ThreadPoolExecutor
+
+    import mujoco
+
+    from rosdrill.sim.plant import mujoco_warnings_logged
+
+    m = mujoco.MjModel.from_xml_string(
+        '<mujoco><worldbody><body><joint type="hinge" damping="-1e9"/>'
+        '<geom size=".1" mass="1e-9"/></body></worldbody></mujoco>'
+    )
+
+    def unstable(_: int) -> int:
+        d = mujoco.MjData(m)
+        d.qvel[0] = 1.0
+        for _ in range(50):
+            mujoco.mj_step(m, d)
+        return int(d.warning[mujoco.mjtWarning.mjWARN_BADQACC].number)
+
+    users: list[str] = []
+    mujoco.set_mju_user_warning(users.append)
+    try:
+        log = logging.getLogger("rosdrill.test")
+        with caplog.at_level(logging.DEBUG, logger="rosdrill.test"):
+            with mujoco_warnings_logged(log):
+                with mujoco_warnings_logged(log), ThreadPoolExecutor(3) as pool:
+                    assert list(pool.map(unstable, range(6))) == [1] * 6
+                assert unstable(0) == 1  # the inner block closed: still logged
+        assert sum("huge value in QACC" in r.getMessage() for r in caplog.records) == 7
+        assert users == [] and "WARNING" not in "".join(capfd.readouterr())
+        assert unstable(0) == 1 and len(users) == 1  # the user's handler is back
+    finally:
+        mujoco.set_mju_user_warning(None)
+    unstable(0)
+    assert "WARNING: Nan, Inf or huge value in QACC" in capfd.readouterr().err  # and MuJoCo's own

@@ -27,6 +27,7 @@ the identifiability of the fitted parameters (`identifiability`).
 
 from __future__ import annotations
 
+import logging
 import math
 import time
 from collections.abc import Mapping
@@ -40,7 +41,9 @@ from scipy.optimize import least_squares
 
 from rosdrill.identify.encoder_targets import EdgeTargets
 from rosdrill.identify.shooting import Batch, batched_least_squares
-from rosdrill.sim.plant import available_threads
+from rosdrill.sim.plant import available_threads, mujoco_warnings_logged
+
+_log = logging.getLogger(__name__)
 
 __all__ = [
     "ANCHOR_TARGETS",
@@ -471,9 +474,12 @@ def residuals(
     states = dict(prob.states)
     sh = _Shooter(prob, models)
     try:
-        out = sh.residuals(windows)
-        for _ in range(passes - 1):
+        # MuJoCo's warning of a model it cannot integrate is read off its mjData and
+        # handled below: logged at DEBUG (logger rosdrill.identify.edge_fit), not printed
+        with mujoco_warnings_logged(_log):
             out = sh.residuals(windows)
+            for _ in range(passes - 1):
+                out = sh.residuals(windows)
         unstable = sh.unstable
     finally:
         sh.close()

@@ -18,11 +18,14 @@ Arrays are (time, drill): time on axis 0, one column per drill.
 from __future__ import annotations
 
 import copy
+import logging
 import math
 import os
+import threading
 import xml.etree.ElementTree as ET
-from collections.abc import Mapping
+from collections.abc import Iterator, Mapping
 from concurrent.futures import ThreadPoolExecutor
+from contextlib import contextmanager
 from dataclasses import asdict, dataclass
 from pathlib import Path
 from typing import Any, Protocol
@@ -45,6 +48,7 @@ __all__ = [
     "available_threads",
     "build_batched_model",
     "check_plant_parameters",
+    "mujoco_warnings_logged",
 ]
 
 F64 = NDArray[np.float64]
@@ -225,6 +229,35 @@ def available_threads() -> int:
     if threads < 1:
         raise InputError("ROSDRILL_THREADS", "an integer >= 1", raw)
     return threads
+
+
+_WARNING_LOCK = threading.Lock()
+#: open `mujoco_warnings_logged` blocks, and the warning handler before the first
+_warning_blocks: list[Any] = []
+
+
+@contextmanager
+def mujoco_warnings_logged(logger: logging.Logger, level: int = logging.DEBUG) -> Iterator[None]:
+    """Within the block, MuJoCo's warnings go to ``logger`` at ``level`` instead of its
+    own line on stderr ("WARNING: Nan, Inf or huge value in QACC ..."). For code that
+    reads the warnings off ``mjData.warning`` and handles them: the edge fit scores a
+    trial model MuJoCo cannot integrate, and an encoder-only calibration printed 1501
+    such lines on one family. The handler is process-wide (MuJoCo's is a global): while
+    any block is open, every thread's warnings go to the first block's logger; the
+    handler before it returns when the last block closes."""
+    with _WARNING_LOCK:
+        if not _warning_blocks:
+            _warning_blocks.append(mujoco.get_mju_user_warning())
+            mujoco.set_mju_user_warning(lambda msg: logger.log(level, "MuJoCo: %s", msg))
+        else:
+            _warning_blocks.append(None)
+    try:
+        yield
+    finally:
+        with _WARNING_LOCK:
+            before = _warning_blocks.pop()
+            if not _warning_blocks:
+                mujoco.set_mju_user_warning(before)
 
 
 #: batched models compiled so far, by the single model's MJCF and the number of copies
