@@ -159,6 +159,12 @@ def cmd_simulate(args: argparse.Namespace) -> int:
 
     start0 = time.perf_counter()
     config = load_config(args.config) if args.config else ExperimentConfig()
+    if args.physics_step_s is not None:  # over the configuration's [plant] physics_step_s
+        from rosdrill.config import check_physics_step
+
+        config.physics_step_s = check_physics_step(
+            args.physics_step_s, config.control_rate_hz, "--physics-step-s"
+        )
     out = Path(args.out)
     if args.name in ("", ".", "..") or "/" in args.name:
         raise InputError("--name", "a plain file name without '/'", args.name)
@@ -820,6 +826,14 @@ def build_parser() -> argparse.ArgumentParser:
         type=_positive_float("--edge-resolution-s"),
         metavar="S",
         help="edge times latched by a capture timer of this resolution (default: exact)",
+    )
+    sim.add_argument(
+        "--physics-step-s",
+        default=None,
+        metavar="H",
+        help="the physics step, in (0, 5e-5] s dividing the control period (default: the configuration's "
+        "[plant] physics_step_s, else the model's, 2.5e-5 s for the asset; the friction's time constant "
+        "becomes 2 H)",
     )
     sim.set_defaults(func=cmd_simulate)
 

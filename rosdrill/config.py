@@ -30,6 +30,9 @@ Every key, its unit and default (the Ros-Drill case)::
 
     [plant]
     model = "path/to/model.xml"   # optional, relative to this file
+    physics_step_s = 5e-6         # optional: the physics step, in (0, 5e-5] s, dividing the
+                                  # control period; the friction's time constant becomes
+                                  # 2 x the step (plant.physics_variant; default the model's)
     inertia_kg_m2 = 1.2e-6        # optional overrides of the model's values
     viscous_Nm_s_per_rad = 2e-5
     coulomb_Nm = 1.5e-3
@@ -57,10 +60,10 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-from rosdrill.io.errors import InputError
-from rosdrill.sim.plant import OVERRIDABLE, check_plant_parameters
+from rosdrill.io.errors import InputError, check_seconds
+from rosdrill.sim.plant import MAX_PHYSICS_STEP_S, OVERRIDABLE, check_plant_parameters
 
-__all__ = ["ExperimentConfig", "load_config", "parse_config"]
+__all__ = ["ExperimentConfig", "check_physics_step", "load_config", "parse_config"]
 
 
 @dataclass
@@ -75,6 +78,8 @@ class ExperimentConfig:
     control_rate_hz: float = 20_000.0
     duration_s: float = 0.2
     model: Path | None = None
+    #: the physics step (s) the model is simulated at; None: the model's own
+    physics_step_s: float | None = None
     plant_overrides: dict[str, float] = field(default_factory=dict)
     controller: str = "pid"
     controller_params: dict[str, Any] = field(default_factory=dict)
@@ -122,7 +127,11 @@ class ExperimentConfig:
                 "quantizer": self.quantizer,
             },
             "loop": {"control_rate_hz": self.control_rate_hz, "duration_s": self.duration_s},
-            "plant": {"model": str(self.model) if self.model else None, **self.plant_overrides},
+            "plant": {
+                "model": str(self.model) if self.model else None,
+                **({"physics_step_s": self.physics_step_s} if self.physics_step_s is not None else {}),
+                **self.plant_overrides,
+            },
             "controller": {"name": self.controller, "params": dict(self.controller_params)},
             "effects": {k: dict(v) for k, v in self.effects.items()},
         }
@@ -158,7 +167,7 @@ SCHEMA: dict[tuple[str, str], tuple[str, str]] = {
 _SECTIONS: dict[str, set[str]] = {}
 for _section, _key in SCHEMA:
     _SECTIONS.setdefault(_section, set()).add(_key)
-_SECTIONS["plant"] |= set(OVERRIDABLE)
+_SECTIONS["plant"] |= {*OVERRIDABLE, "physics_step_s"}  # the step: `check_physics_step`
 #: reference kinds and the keys each takes beyond amplitude_deg and frequency_hz
 #: (required, optional)
 REFERENCE_KINDS: dict[str, tuple[tuple[str, ...], tuple[str, ...]]] = {
@@ -213,6 +222,13 @@ def parse_config(raw: dict[str, Any], base_dir: Path | None = None) -> Experimen
             )
         if cfg.quantizer:
             raise InputError("encoder.offset_angle_deg", "absent when encoder.quantizer = true")
+    if "physics_step_s" in raw.get("plant", {}):
+        step = raw["plant"]["physics_step_s"]
+        if not _is_number(step):  # a number (TOML's), not text read as one
+            raise InputError(
+                "plant.physics_step_s", f"a number of seconds in (0, {MAX_PHYSICS_STEP_S:g}]", step
+            )
+        cfg.physics_step_s = check_physics_step(step, cfg.control_rate_hz)
     if cfg.model is not None:
         path = Path(cfg.model)
         cfg.model = base_dir / path if not path.is_absolute() and base_dir is not None else path
@@ -226,6 +242,20 @@ def parse_config(raw: dict[str, Any], base_dir: Path | None = None) -> Experimen
 
     cfg.effects = check_effects(raw.get("effects", {}))
     return cfg
+
+
+def check_physics_step(step_s: Any, control_rate_hz: float, field: str = "plant.physics_step_s") -> float:
+    """A run's physics step: seconds in (0, `MAX_PHYSICS_STEP_S`] that divide the control
+    period a whole number of times; `InputError` naming ``field`` otherwise."""
+    step = check_seconds(step_s, 0.0, MAX_PHYSICS_STEP_S, field, lo_open=True)
+    ratio = 1.0 / (control_rate_hz * step)
+    if abs(ratio - round(ratio)) > 1e-9 * ratio:
+        raise InputError(
+            field,
+            f"a step that divides the control period {1.0 / control_rate_hz:g} s a whole number of times",
+            step_s,
+        )
+    return step
 
 
 def _number_list(field: str, value: Any, min_len: int = 1) -> list[float]:

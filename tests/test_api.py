@@ -36,6 +36,36 @@ def test_overrides_are_the_toml_keys_and_bad_ones_name_the_key() -> None:
         rosdrill.run_many([0.5 * DELTA, DELTA])
 
 
+def test_a_run_at_another_physics_step_is_the_physics_variant_in_the_same_loop() -> None:
+    """``plant.physics_step_s``: the same blocks around `physics_variant` (the step, and the
+    friction's time constant 2 h), bit for bit; the step is in the run file's model and
+    configuration, and one that does not divide the control period names the key."""
+    from rosdrill.sim.control import make_controller
+    from rosdrill.sim.encoder import Encoder
+    from rosdrill.sim.loop import run_closed_loop
+    from rosdrill.sim.plant import MujocoPlant, physics_variant
+    from rosdrill.sim.reference import SinusoidReference
+
+    r = rosdrill.run(**{"plant.physics_step_s": 5e-6, "encoder.offset_angle_deg": 0.03, **SHORT})
+    by_hand = run_closed_loop(
+        MujocoPlant(physics_variant(5e-6)),
+        Encoder(4000, math.radians(0.03)),
+        make_controller("pid"),
+        SinusoidReference(math.radians(0.2), 500.0),
+        duration_s=0.1,
+    )
+    np.testing.assert_array_equal(r.record.angle_true_rad, by_hand.angle_true_rad)
+    np.testing.assert_array_equal(r.record.command_V, by_hand.command_V)
+    assert r.record.model["timestep_s"] == 5e-6 and r.record.metadata["physics_substeps"] == 10
+    assert r.record.metadata["config"]["plant"]["physics_step_s"] == 5e-6
+    coarse = rosdrill.run(**{"encoder.offset_angle_deg": 0.03, **SHORT})
+    assert coarse.record.model["timestep_s"] == 2.5e-5
+    assert not np.array_equal(coarse.record.angle_true_rad, r.record.angle_true_rad)
+    for bad, words in ((3e-5, "divides the control period 5e-05 s"), (0.0, r"in \(0, 5e-05\]"), (True, "")):
+        with pytest.raises(rosdrill.InputError, match=rf"^plant\.physics_step_s: must be .*{words}"):
+            rosdrill.run(**{"plant.physics_step_s": bad, **SHORT})
+
+
 def test_run_many_equals_one_run_per_offset_bit_for_bit() -> None:
     a = offsets(3, seed=4)
     many = rosdrill.run_many(a, **SHORT)

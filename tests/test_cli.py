@@ -55,6 +55,10 @@ BAD_CONFIGS = {
     "unknown controller": ('[controller]\nname = "lqg"\n', "controller.name"),
     "bad controller param": ("[controller.params]\nkp = 1.0\n", "controller.params.kp"),
     "not toml": ("[loop\n", "--config"),
+    "physics step zero": ("[plant]\nphysics_step_s = 0.0\n", "plant.physics_step_s"),
+    "physics step coarse": ("[plant]\nphysics_step_s = 1e-4\n", "plant.physics_step_s"),
+    "physics step not dividing": ("[plant]\nphysics_step_s = 3e-5\n", "plant.physics_step_s"),
+    "physics step not a number": ('[plant]\nphysics_step_s = "fine"\n', "plant.physics_step_s"),
 }
 
 
@@ -83,7 +87,13 @@ def test_unwritable_output_path_is_refused(tmp_path: Path, out: str) -> None:
 
 
 def test_bad_flags_get_one_line_and_exit_2(tmp_path: Path) -> None:
-    for args in (["simulate", "--seed", "-1"], ["simulate", "--rerun", "show"], ["simulate", "--bogus"]):
+    for args in (
+        ["simulate", "--seed", "-1"],
+        ["simulate", "--rerun", "show"],
+        ["simulate", "--bogus"],
+        ["simulate", "--physics-step-s", "7e-6"],
+        ["simulate", "--physics-step-s", "fine"],
+    ):
         res = rosdrill(*args, cwd=tmp_path)
         assert res.returncode == 2, args
         assert len(res.stderr.strip().splitlines()) == 1, res.stderr

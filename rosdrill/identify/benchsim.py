@@ -38,7 +38,7 @@ from rosdrill.sim.blocks import EffectHook
 from rosdrill.sim.control import make_controller
 from rosdrill.sim.encoder import Encoder
 from rosdrill.sim.loop import run_closed_loop
-from rosdrill.sim.plant import Plant, physics_variant
+from rosdrill.sim.plant import MAX_PHYSICS_STEP_S, Plant, physics_variant
 from rosdrill.sim.reference import (
     ChirpReference,
     MultisineReference,
@@ -60,8 +60,6 @@ __all__ = [
 NOMINAL_INERTIA = 1.2e-6
 NOMINAL_KT = 0.012
 OUTSIDE = ("second_mode", "quadratic_drag")
-# The coarsest physics step a bench run takes (`run_case`): twice the asset's.
-MAX_PHYSICS_STEP_S = 5e-5
 CONTROLLERS = ("pd-ff", "pid", "pid-chatter")
 
 

@@ -38,6 +38,7 @@ from rosdrill.io.errors import InputError
 
 __all__ = [
     "DEFAULT_MODEL_PATH",
+    "MAX_PHYSICS_STEP_S",
     "OVERRIDABLE",
     "PLANT_PARAMETERS",
     "MujocoPlant",
@@ -75,6 +76,9 @@ PLANT_PARAMETERS: dict[str, tuple[str, float]] = {
     "torque_per_volt_Nm_per_V": (">", 0.0),
 }
 OVERRIDABLE = tuple(PLANT_PARAMETERS)
+#: The coarsest physics step a run may take (a bench run, a configuration's
+#: ``[plant] physics_step_s``): twice the asset's 2.5e-5 s.
+MAX_PHYSICS_STEP_S = 5e-5
 
 
 def physics_variant(
