@@ -60,7 +60,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-from rosdrill.io.errors import InputError, check_seconds
+from rosdrill.io.errors import InputError, check_divides, check_seconds
 from rosdrill.sim.plant import MAX_PHYSICS_STEP_S, OVERRIDABLE, check_plant_parameters
 
 __all__ = ["ExperimentConfig", "check_physics_step", "load_config", "parse_config"]
@@ -248,14 +248,7 @@ def check_physics_step(step_s: Any, control_rate_hz: float, field: str = "plant.
     """A run's physics step: seconds in (0, `MAX_PHYSICS_STEP_S`] that divide the control
     period a whole number of times; `InputError` naming ``field`` otherwise."""
     step = check_seconds(step_s, 0.0, MAX_PHYSICS_STEP_S, field, lo_open=True)
-    ratio = 1.0 / (control_rate_hz * step)
-    if abs(ratio - round(ratio)) > 1e-9 * ratio:
-        raise InputError(
-            field,
-            f"a step that divides the control period {1.0 / control_rate_hz:g} s a whole number of times",
-            step_s,
-        )
-    return step
+    return check_divides(step, 1.0 / control_rate_hz, field, "the control period", step_s)
 
 
 def _number_list(field: str, value: Any, min_len: int = 1) -> list[float]:

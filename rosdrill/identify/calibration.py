@@ -60,7 +60,7 @@ from rosdrill.identify.library import EFFECTS, NOMINAL, TIME_LOOKALIKES, LongCog
 from rosdrill.identify.problem import Fit, Problem
 from rosdrill.identify.residual import structure_test
 from rosdrill.identify.signals import REST_NOISE_SIGMAS, REVERSAL_RATE_MAX, Dataset, Processed, load_dataset
-from rosdrill.io.errors import InputError, check_seconds
+from rosdrill.io.errors import InputError, check_divides, check_seconds
 
 __all__ = ["REPLAY_STEP_RANGE_S", "CalibrationResult", "Calibrator", "calibrate", "check_replay_step"]
 
@@ -1224,14 +1224,7 @@ def check_replay_step(value: Any, sample_period_s: float, field: str = "--physic
     divides the run's sample period (the replays step it a whole number of times a
     sample); `InputError` naming ``field`` otherwise."""
     step = check_seconds(value, *REPLAY_STEP_RANGE_S, field)
-    ratio = sample_period_s / step
-    if abs(ratio - round(ratio)) > 1e-6 * ratio:
-        raise InputError(
-            field,
-            f"a step that divides the run's sample period {sample_period_s:g} s a whole number of times",
-            value,
-        )
-    return step
+    return check_divides(step, sample_period_s, field, "the run's sample period", value)
 
 
 def calibrate(

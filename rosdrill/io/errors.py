@@ -10,7 +10,7 @@ import sys
 from collections.abc import Callable
 from typing import Any, TypeVar
 
-__all__ = ["InputError", "check_seconds", "exit_on_input_error"]
+__all__ = ["InputError", "check_divides", "check_seconds", "exit_on_input_error"]
 
 T = TypeVar("T")
 
@@ -42,6 +42,15 @@ def check_seconds(value: Any, lo: float, hi: float, field: str, *, lo_open: bool
     if isinstance(value, bool) or not (above and x <= hi):
         raise InputError(field, f"a number of seconds in {'(' if lo_open else '['}{lo:g}, {hi:g}]", value)
     return x
+
+
+def check_divides(step_s: float, period_s: float, field: str, period: str, got: Any) -> float:
+    """``step_s``, where it divides ``period_s`` a whole number of times (to 1e-6 of the
+    ratio); `InputError` naming ``field`` and the period (``period``: its name) otherwise."""
+    ratio = period_s / step_s
+    if abs(ratio - round(ratio)) > 1e-6 * ratio:
+        raise InputError(field, f"a step that divides {period} {period_s:g} s a whole number of times", got)
+    return step_s
 
 
 def exit_on_input_error(prog: str, check: Callable[..., T], *args: Any) -> T:
