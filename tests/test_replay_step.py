@@ -19,7 +19,7 @@ import mujoco
 import pytest
 
 from rosdrill.identify.benchsim import BenchCase, run_case
-from rosdrill.identify.calibration import REPLAY_STEP_RANGE_S, check_replay_step
+from rosdrill.identify.calibration import REPLAY_STEP_RANGE_S, check_replay_step, step_caution
 from rosdrill.identify.edge_fit import EdgeProblem, fit_edges
 from rosdrill.identify.refine import _asset_spec
 from rosdrill.identify.signals import load_dataset
@@ -76,6 +76,44 @@ def test_the_edge_fit_at_the_runs_own_step_recovers_the_plant_where_the_assets_s
     assert abs(coarse.model.offset_angle_rad - a_true) > 0.02 * DELTA
     assert abs(coarse.model.overrides["viscous_Nm_s_per_rad"] / case.viscous_Nm_s_per_rad - 1) > 0.2
     assert coarse.rms_held_out_counts > 10 * fits[FINE_S].rms_held_out_counts
+
+
+def test_a_run_simulated_at_another_step_than_the_models_gets_a_caution(tmp_path: Path) -> None:
+    """`rosdrill simulate --physics-step-s 5e-6` writes the step in the run file's model;
+    calibrated at the asset's step, the report cautions that the steps differ (naming both
+    and the option that makes them agree), printed and in report.json; at the run's own
+    step, no caution. A bench run's file says no step (a real bench has none): no caution."""
+    res = _cli(
+        "simulate",
+        "--physics-step-s",
+        "5e-6",
+        "--sensor",
+        "bench:0",
+        "--rerun",
+        "none",
+        "--out",
+        "sim",
+        cwd=tmp_path,
+    )
+    assert res.returncode == 0, res.stderr
+    ds = load_dataset(tmp_path / "sim" / "run.csv")
+    assert ds.meta["simulated_step_s"] == FINE_S
+    assert step_caution(ds, FINE_S) is None
+    assert "the model here at 1e-05 s" in str(step_caution(ds, 1e-5))
+    for step, report in ((None, "asset"), ("5e-6", "own")):
+        extra = ["--physics-step-s", step] if step else []
+        res = _cli("calibrate", "sim/run.csv", "--no-refine", *extra, "--report", report, cwd=tmp_path)
+        assert res.returncode == 0, res.stderr
+        cautions = json.loads((tmp_path / report / "report.json").read_text())["cautions"]
+        mine = [c for c in cautions if "physics step of" in c]
+        if step:
+            assert mine == [] and "physics step of" not in res.stdout
+        else:
+            assert len(mine) == 1 and "--physics-step-s 5e-06" in mine[0]
+            assert "simulated at a physics step of 5e-06 s and the model here at 2.5e-05 s" in mine[0]
+            assert "caution: the run was simulated at a physics step of 5e-06 s" in res.stdout
+    bench = load_dataset(_saved(_case(sensor="bench", edge_resolution_s=None), tmp_path, FINE_S, blind=False))
+    assert bench.meta["simulated_step_s"] is None and step_caution(bench, None) is None
 
 
 def _cli(*args: str, cwd: Path) -> subprocess.CompletedProcess[str]:

@@ -62,7 +62,14 @@ from rosdrill.identify.residual import structure_test
 from rosdrill.identify.signals import REST_NOISE_SIGMAS, REVERSAL_RATE_MAX, Dataset, Processed, load_dataset
 from rosdrill.io.errors import InputError, check_divides, check_seconds
 
-__all__ = ["REPLAY_STEP_RANGE_S", "CalibrationResult", "Calibrator", "calibrate", "check_replay_step"]
+__all__ = [
+    "REPLAY_STEP_RANGE_S",
+    "CalibrationResult",
+    "Calibrator",
+    "calibrate",
+    "check_replay_step",
+    "step_caution",
+]
 
 MIN_RELATIVE_DROP = 0.15
 #: Practical significance, percentage points of the relative torque error: an effect
@@ -1227,6 +1234,29 @@ def check_replay_step(value: Any, sample_period_s: float, field: str = "--physic
     return check_divides(step, sample_period_s, field, "the run's sample period", value)
 
 
+def step_caution(dataset: Dataset, physics_step_s: float | None) -> str | None:
+    """The caution where a simulated run's physics step (its file's ``model.timestep_s``)
+    is not the one the calibration simulates the model at (``physics_step_s``, else the
+    joint's asset's): MuJoCo's friction reverses about a step early, and a fit by
+    simulation error makes up for the difference with the damping and the offset angle
+    (viscous +49 %, a -0.11 Delta on a run made at 5e-6 s and fitted at 2.5e-5 s:
+    tests/test_replay_step.py). None where the steps agree or the run says none."""
+    made = dataset.meta.get("simulated_step_s")
+    if made is None:
+        return None
+    from rosdrill.identify.mjcf import _asset
+
+    model = physics_step_s if physics_step_s is not None else float(_asset(dataset.joint).option.timestep)
+    if abs(made - model) <= 1e-9 * model:
+        return None
+    return (
+        f"the run was simulated at a physics step of {made:g} s and the model here at {model:g} s: "
+        "the fit makes up for MuJoCo's friction reversing about a step early with the damping "
+        f"and the offset angle (README, the replay's physics step); --physics-step-s {made:g} "
+        "simulates the model at the run's step"
+    )
+
+
 def calibrate(
     run: str | Path,
     validate: str | Path | None = None,
@@ -1278,6 +1308,9 @@ def calibrate(
         relaxed = Calibrator(nominal, candidates, holdout_fraction, ENCODER_START_MIN_MOVING_SAMPLES)
         result = relaxed.fit(ds, vds).result_
     result.physics_step_s = physics_step_s
+    caution = step_caution(ds, physics_step_s) if simulate or ds.targets is not None else None
+    if caution is not None:
+        result.cautions.append(caution)
     if ds.targets is not None:
         from rosdrill.identify.encoder_calibration import calibrate_encoder_only, closed_loop_terms
 

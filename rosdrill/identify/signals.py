@@ -141,7 +141,12 @@ def load_dataset(path: str | Path) -> Dataset:
             counts=rec.encoder_counts,
             counts_per_rev=rec.counts_per_rev,
             reference=rec.reference_rad,
-            meta={"source": "rosdrill run", "description": rec.description},
+            meta={
+                "source": "rosdrill run",
+                "description": rec.description,
+                # the physics step a simulated run was made at (a bench's file has none)
+                "simulated_step_s": (rec.model or {}).get("timestep_s"),
+            },
             targets=targets,
         )
     _check_dataset(ds)
