@@ -62,6 +62,36 @@ def test_replaying_a_simulated_run_through_its_own_model_reproduces_it(simulated
         assert rep[key] <= 1e-4
 
 
+def test_a_run_simulated_at_another_physics_step_replays_at_that_step(tmp_path: Path) -> None:
+    """`rosdrill simulate --physics-step-s 5e-6`: the sidecar's configuration carries the
+    step, and the replay through it reproduces the run as at the asset's step; the same
+    model at the asset's step does not."""
+    (tmp_path / "c.toml").write_text("[loop]\nduration_s = 0.05\n[run]\nseed = 3\n")
+    res = rosdrill(
+        "simulate",
+        "--config",
+        "c.toml",
+        "--physics-step-s",
+        "5e-6",
+        "--out",
+        "runs",
+        "--rerun",
+        "none",
+        cwd=tmp_path,
+    )
+    assert res.returncode == 0, res.stderr
+    run = load_replay_run(tmp_path / "runs" / "run.csv")
+    model = model_from_run(run)
+    assert model.spec.option.timestep == 5e-6
+    r = replay(run, model, "closed-loop").errors
+    assert r["position_error_pct"] is not None and r["position_error_pct"] <= 1e-4
+    assert r["counts_agreement"] == 1.0
+    assert run.config is not None
+    run.config.physics_step_s = None
+    coarse = replay(run, model_from_run(run), "closed-loop").errors
+    assert coarse["position_error_pct"] is not None and coarse["position_error_pct"] > 1e-2
+
+
 def test_multiple_shooting_of_a_simulated_run_reproduces_it(simulated: Path) -> None:
     """Each window from the true position, its speed fitted to the first samples: the
     windows' simulation is the run's own, to rounding."""

@@ -46,7 +46,7 @@ from rosdrill.sim.blocks import EffectHook
 from rosdrill.sim.control import LoopContext, make_controller
 from rosdrill.sim.encoder import Encoder
 from rosdrill.sim.loop import control_substeps, run_closed_loop
-from rosdrill.sim.plant import DEFAULT_MODEL_PATH, Plant, asset_path
+from rosdrill.sim.plant import DEFAULT_MODEL_PATH, Plant, asset_path, physics_variant
 from rosdrill.sim.reference import SampledReference
 
 __all__ = [
@@ -252,9 +252,13 @@ def _spec(path: Path | None) -> mujoco.MjSpec:
 
 
 def model_from_config(cfg: ExperimentConfig, source: str) -> SimModel:
-    """The model an experiment config describes (its MJCF, overrides and effects)."""
+    """The model an experiment config describes (its MJCF at its physics step, overrides
+    and effects)."""
     offset = None if cfg.offset_angle_deg is None else math.radians(cfg.offset_angle_deg)
-    return SimModel(_spec(cfg.model), source, dict(cfg.plant_overrides), dict(cfg.effects), offset)
+    spec = _spec(cfg.model)
+    if cfg.physics_step_s is not None:  # as `Experiment` builds it
+        spec = physics_variant(cfg.physics_step_s, source=cfg.model or DEFAULT_MODEL_PATH)
+    return SimModel(spec, source, dict(cfg.plant_overrides), dict(cfg.effects), offset)
 
 
 def model_from_run(run: ReplayRun) -> SimModel:
