@@ -122,6 +122,7 @@ def run_with_truth() -> tuple[BenchCase, object]:
         ("encoder_heldout54", 20270180),
         ("encoder_heldout55", 20270182),
         ("encoder_heldout56", 20270184),
+        ("encoder_heldout57", 20270186),
     ],
 )
 def test_the_encoder_heldout_families_are_the_frozen_draws(name: str, seed: int) -> None:
