@@ -112,6 +112,16 @@ class ExperimentConfig:
             return StepHoldReference(levels, float(p["hold_s"]), float(p.get("ramp_s", 0.0)))
         return SinusoidReference(rad(self.amplitude_deg), self.frequency_hz)
 
+    def model_spec(self) -> Any:
+        """The model as an `mujoco.MjSpec`: the file (None: the drill's asset) at its own
+        physics step, or at ``physics_step_s`` (`rosdrill.sim.plant.physics_variant`: the
+        friction's time constant follows the step); `InputError` naming ``plant.model``
+        where the file is missing or does not parse."""
+        from rosdrill.sim.plant import load_spec, physics_variant
+
+        spec = load_spec(self.model)
+        return spec if self.physics_step_s is None else physics_variant(self.physics_step_s, source=spec)
+
     def as_dict(self) -> dict[str, Any]:
         return {
             "run": {"seed": self.seed, "description": self.description},

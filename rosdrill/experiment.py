@@ -17,7 +17,7 @@ from rosdrill.io.units import deg_to_rad, rad_to_deg
 from rosdrill.sim.control import make_controller
 from rosdrill.sim.encoder import Encoder
 from rosdrill.sim.loop import BlockSink, control_substeps, run_closed_loop
-from rosdrill.sim.plant import DEFAULT_MODEL_PATH, MujocoPlant, physics_variant
+from rosdrill.sim.plant import MujocoPlant
 
 __all__ = ["Experiment"]
 
@@ -32,9 +32,8 @@ class Experiment:
     def __init__(self, config: ExperimentConfig, seed: int | None = None) -> None:
         self.config = config
         self.seed = seed if seed is not None else (config.seed if config.seed is not None else 0)
-        model: Any = config.model
-        if config.physics_step_s is not None:  # the model at another step (MjSpec)
-            model = physics_variant(config.physics_step_s, source=config.model or DEFAULT_MODEL_PATH)
+        # the model file as it is (its path in the run file), or at another physics step
+        model = config.model if config.physics_step_s is None else config.model_spec()
         self.plant = MujocoPlant(model, overrides=config.plant_overrides or None)
         if self.plant.joint_type != "hinge":
             self.plant.close()

@@ -55,6 +55,14 @@ BAD_CONFIGS = {
     "unknown controller": ('[controller]\nname = "lqg"\n', "controller.name"),
     "bad controller param": ("[controller.params]\nkp = 1.0\n", "controller.params.kp"),
     "not toml": ("[loop\n", "--config"),
+    "model missing, at another step": (
+        '[plant]\nmodel = "nowhere.xml"\nphysics_step_s = 5e-6\n',
+        "plant.model",
+    ),
+    "model broken, at another step": (
+        '[plant]\nmodel = "broken.xml"\nphysics_step_s = 5e-6\n',
+        "plant.model",
+    ),
     "physics step zero": ("[plant]\nphysics_step_s = 0.0\n", "plant.physics_step_s"),
     "physics step coarse": ("[plant]\nphysics_step_s = 1e-4\n", "plant.physics_step_s"),
     "physics step not dividing": ("[plant]\nphysics_step_s = 3e-5\n", "plant.physics_step_s"),

@@ -271,6 +271,22 @@ def test_bad_effects_in_a_config_get_one_line_exit_2(tmp_path: Path, case: str) 
     assert not (tmp_path / "out").exists()
 
 
+def test_replay_refuses_a_model_that_is_missing_or_does_not_parse_in_one_line(
+    simulated: Path, tmp_path: Path
+) -> None:
+    (tmp_path / "broken.xml").write_text("<mujoco><worldbody><body></wrldbody></mujoco>")
+    for model, words in (
+        ("nowhere.xml", "an existing MJCF file"),
+        ("broken.xml", "an MJCF file that parses"),
+    ):
+        (tmp_path / "m.toml").write_text(f'[plant]\nmodel = "{model}"\nphysics_step_s = 5e-6\n')
+        res = rosdrill("replay", str(simulated), "--config", "m.toml", "--json", "r.json", cwd=tmp_path)
+        assert res.returncode == 2, res.stdout + res.stderr
+        lines = res.stderr.strip().splitlines()
+        assert len(lines) == 1 and "plant.model" in lines[0] and words in lines[0], res.stderr
+        assert not (tmp_path / "r.json").exists()
+
+
 def test_a_config_with_effects_simulates_them(tmp_path: Path) -> None:
     (tmp_path / "a.toml").write_text("[loop]\nduration_s = 0.05\n[encoder]\noffset_angle_deg = 0.03\n")
     (tmp_path / "b.toml").write_text(

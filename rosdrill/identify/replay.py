@@ -46,7 +46,7 @@ from rosdrill.sim.blocks import EffectHook
 from rosdrill.sim.control import LoopContext, make_controller
 from rosdrill.sim.encoder import Encoder
 from rosdrill.sim.loop import control_substeps, run_closed_loop
-from rosdrill.sim.plant import DEFAULT_MODEL_PATH, Plant, asset_path, physics_variant
+from rosdrill.sim.plant import Plant, asset_path, load_spec
 from rosdrill.sim.reference import SampledReference
 
 __all__ = [
@@ -239,26 +239,11 @@ def _load_emps(path: Path) -> ReplayRun:
     )
 
 
-def _spec(path: Path | None) -> mujoco.MjSpec:
-    p = DEFAULT_MODEL_PATH if path is None else Path(path)
-    if not p.is_file():
-        raise InputError("plant.model", "an existing MJCF file", str(p))
-    try:
-        return mujoco.MjSpec.from_file(str(p))
-    except ValueError as exc:
-        raise InputError(
-            "plant.model", f"an MJCF file that parses ({str(exc).strip()[:80]})", str(p)
-        ) from None
-
-
 def model_from_config(cfg: ExperimentConfig, source: str) -> SimModel:
     """The model an experiment config describes (its MJCF at its physics step, overrides
     and effects)."""
     offset = None if cfg.offset_angle_deg is None else math.radians(cfg.offset_angle_deg)
-    spec = _spec(cfg.model)
-    if cfg.physics_step_s is not None:  # as `Experiment` builds it
-        spec = physics_variant(cfg.physics_step_s, source=cfg.model or DEFAULT_MODEL_PATH)
-    return SimModel(spec, source, dict(cfg.plant_overrides), dict(cfg.effects), offset)
+    return SimModel(cfg.model_spec(), source, dict(cfg.plant_overrides), dict(cfg.effects), offset)
 
 
 def model_from_run(run: ReplayRun) -> SimModel:
@@ -275,7 +260,7 @@ def model_from_run(run: ReplayRun) -> SimModel:
         if isinstance(m.get(k), (int, float))
     }
     overrides["torque_per_volt_Nm_per_V"] = run.torque_per_volt
-    return SimModel(_spec(None), f"{run.name} (sidecar model)", overrides)
+    return SimModel(load_spec(None), f"{run.name} (sidecar model)", overrides)
 
 
 def _check_model(run: ReplayRun, plant: Plant) -> None:

@@ -49,6 +49,7 @@ __all__ = [
     "available_threads",
     "build_batched_model",
     "check_plant_parameters",
+    "load_spec",
     "mujoco_warnings_logged",
 ]
 
@@ -81,17 +82,31 @@ OVERRIDABLE = tuple(PLANT_PARAMETERS)
 MAX_PHYSICS_STEP_S = 5e-5
 
 
+def load_spec(path: str | Path | None = None) -> mujoco.MjSpec:
+    """The MJCF at ``path`` (None: the drill's asset) as an MjSpec; `InputError` naming
+    ``plant.model`` where the file is missing or does not parse."""
+    p = DEFAULT_MODEL_PATH if path is None else Path(path)
+    if not p.is_file():
+        raise InputError("plant.model", "an existing MJCF file", str(p))
+    try:
+        return mujoco.MjSpec.from_file(str(p))
+    except ValueError as exc:  # in one line: MuJoCo's message runs over several
+        first = " ".join(str(exc).split())[:80] or "parse error"
+        raise InputError("plant.model", f"an MJCF file that parses ({first})", str(p)) from None
+
+
 def physics_variant(
     timestep_s: float,
     integrator: mujoco.mjtIntegrator | None = None,
-    source: str | Path = DEFAULT_MODEL_PATH,
+    source: str | Path | mujoco.MjSpec = DEFAULT_MODEL_PATH,
 ) -> mujoco.MjSpec:
-    """The drill's MJCF with another physics step (MjSpec): ``option.timestep``, the
-    integrator where given, and every joint's friction solref time constant 2 h, the
-    least MuJoCo allows (the asset's choice at its own step; `scripts/timestep_study.py`)."""
+    """The drill's MJCF (or ``source``: a file, or a spec, copied) with another physics
+    step (MjSpec): ``option.timestep``, the integrator where given, and every joint's
+    friction solref time constant 2 h, the least MuJoCo allows (the asset's choice at its
+    own step; `scripts/timestep_study.py`)."""
     if not (isinstance(timestep_s, (int, float)) and math.isfinite(timestep_s) and timestep_s > 0):
         raise InputError("timestep_s", "a number of seconds > 0", timestep_s)
-    spec = mujoco.MjSpec.from_file(str(source))
+    spec = source.copy() if isinstance(source, mujoco.MjSpec) else mujoco.MjSpec.from_file(str(source))
     spec.option.timestep = float(timestep_s)
     if integrator is not None:
         spec.option.integrator = integrator
