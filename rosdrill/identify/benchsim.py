@@ -231,13 +231,13 @@ PHYSICS_STEP_HELP = (
 )
 
 
-def physics_step_from_cli(value: float | None, prog: str, option: str = "--physics-step-s") -> float | None:
-    """A bench script's ``--physics-step-s`` (or ``option``), checked before anything
-    runs: None stays None (the asset's step); out of range, one line on stderr and exit
-    status 2 (`exit_on_input_error`)."""
+def physics_step_from_cli(value: float | None, prog: str) -> float | None:
+    """A bench script's ``--physics-step-s``, checked before anything runs: None stays
+    None (the asset's step); out of range, one line on stderr and exit status 2
+    (`exit_on_input_error`)."""
     if value is None:
         return None
-    return exit_on_input_error(prog, check_physics_step, value, option)
+    return exit_on_input_error(prog, check_physics_step, value, "--physics-step-s")
 
 
 def run_case(
