@@ -79,6 +79,7 @@ HELDOUT44_SEED = 20270177  # frozen 2026-12-24 (ninth session), before heldout43
 HELDOUT45_SEED = 20270181  # frozen 2026-12-25 (eleventh session), before heldout44 was run
 HELDOUT46_SEED = 20270183  # frozen 2026-12-25 (twelfth session), before heldout45 was run
 HELDOUT47_SEED = 20270185  # frozen 2026-12-25 (twelfth session), before heldout46 was run
+HELDOUT48_SEED = 20270187  # frozen 2026-12-25 (thirteenth session), before heldout47 was run
 TUNING_SEED = 7
 
 
@@ -230,6 +231,7 @@ def test_heldout_family_is_frozen_and_has_the_composition_issue_12_asks() -> Non
         "heldout45": HELDOUT45_SEED,
         "heldout46": HELDOUT46_SEED,
         "heldout47": HELDOUT47_SEED,
+        "heldout48": HELDOUT48_SEED,
     }
     for name, seed in later.items():
         later_frozen = json.loads((FAMILY_DIR / f"{name}.json").read_text())

@@ -123,6 +123,7 @@ def run_with_truth() -> tuple[BenchCase, object]:
         ("encoder_heldout55", 20270182),
         ("encoder_heldout56", 20270184),
         ("encoder_heldout57", 20270186),
+        ("encoder_heldout58", 20270188),
     ],
 )
 def test_the_encoder_heldout_families_are_the_frozen_draws(name: str, seed: int) -> None:
