@@ -80,6 +80,7 @@ HELDOUT45_SEED = 20270181  # frozen 2026-12-25 (eleventh session), before heldou
 HELDOUT46_SEED = 20270183  # frozen 2026-12-25 (twelfth session), before heldout45 was run
 HELDOUT47_SEED = 20270185  # frozen 2026-12-25 (twelfth session), before heldout46 was run
 HELDOUT48_SEED = 20270187  # frozen 2026-12-25 (thirteenth session), before heldout47 was run
+HELDOUT49_SEED = 20270189  # frozen 2026-12-25 (thirteenth session), after heldout48 was run, before anything was changed
 TUNING_SEED = 7
 
 
@@ -232,6 +233,7 @@ def test_heldout_family_is_frozen_and_has_the_composition_issue_12_asks() -> Non
         "heldout46": HELDOUT46_SEED,
         "heldout47": HELDOUT47_SEED,
         "heldout48": HELDOUT48_SEED,
+        "heldout49": HELDOUT49_SEED,
     }
     for name, seed in later.items():
         later_frozen = json.loads((FAMILY_DIR / f"{name}.json").read_text())
