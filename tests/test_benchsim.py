@@ -80,7 +80,7 @@ HELDOUT45_SEED = 20270181  # frozen 2026-12-25 (eleventh session), before heldou
 HELDOUT46_SEED = 20270183  # frozen 2026-12-25 (twelfth session), before heldout45 was run
 HELDOUT47_SEED = 20270185  # frozen 2026-12-25 (twelfth session), before heldout46 was run
 HELDOUT48_SEED = 20270187  # frozen 2026-12-25 (thirteenth session), before heldout47 was run
-HELDOUT49_SEED = 20270189  # frozen 2026-12-25 (thirteenth session), after heldout48 was run, before anything was changed
+HELDOUT49_SEED = 20270189  # frozen 2026-12-25 (thirteenth session), after heldout48 was run
 TUNING_SEED = 7
 
 
