@@ -410,6 +410,28 @@ def test_a_hysteresis_band_of_a_few_noise_deviations_is_not_added(tmp_path: Path
     assert "encoder_hysteresis_rad" not in r["parameters"]
 
 
+@pytest.mark.slow
+def test_a_bias_in_part_of_the_run_is_not_taken_by_a_clip_that_passes_over_the_whole_run(
+    tmp_path: Path,
+) -> None:
+    """`heldout48`'s multisine torque_bias-2 (seen): a bias of 1.3 times the Coulomb
+    level in 0.18-0.98 s under the PID. Over the whole run a clip passed first (46.4 %
+    -> 28.7 %, the inertia -35 %, the twin's error 1.40 %) and nothing windowed was
+    tried; the windowed candidates are now tried beside a passing one."""
+    from rosdrill.identify.families import load_family
+
+    case = next(c for c in load_family("heldout48") if c.name == "torque_bias-2")
+    r = _calibrated(tmp_path, case)
+    assert r["effects_added"] == ["torque_bias"]
+    p = r["parameters"]
+    t0, t1 = case.windows_s["torque_bias"]
+    assert p["torque_bias_start_s"] == pytest.approx(t0, abs=2e-3)
+    assert p["torque_bias_end_s"] == pytest.approx(t1, abs=2e-3)
+    assert p["torque_bias_Nm"] == pytest.approx(case.hidden["torque_bias"]["torque_bias"], rel=0.02)
+    assert p["inertia_kg_m2"] == pytest.approx(case.inertia_kg_m2, rel=0.05)
+    assert r["error_after"] < 1.5 * 1.40  # the clean twin's error (scripts/calibration_cases.py)
+
+
 def test_the_hold_out_over_the_moving_samples_spans_the_run_and_follows_the_nearest_one() -> None:
     """`moving_holdout`: the blocks of `holdout_blocks` over the sequence of samples not
     at rest; a rest sample takes the side of the moving sample nearest in time, so a

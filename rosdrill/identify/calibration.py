@@ -370,6 +370,19 @@ class Calibrator:
                 if lib[n].refines_from_residual:
                     state.locate(lib[n], trial, fit.error_held)
             best = _choose(fit, trials, lib)
+            if best is not None and not state.steps:
+                # an effect in part of the run shows a fraction of its drop over the
+                # whole run, and another effect can pass there before it: at the first
+                # step the windowed candidates are tried too, and the best of them
+                # replaces the whole-run choice where it takes the choice's held-out
+                # error down to `WINDOWED_OVER_WHOLE` of it or below
+                windowed = dict(trials)
+                found = self._gated_candidate(prob, state, windowed)
+                if found is not None and windowed[found[0]].error_held <= WINDOWED_OVER_WHOLE * (
+                    trials[best].error_held
+                ):
+                    trials = windowed
+                    best, lib[best] = found
             if best is None:
                 found = self._gated_candidate(prob, state, trials)
                 if found is None:
@@ -876,6 +889,16 @@ def _window_rank_grid(effect: Effect, sig: Any) -> list[float]:
 #: the drop a candidate in a window must give: twice the plain margin, as the best of
 #: some 200 windows is chosen after seeing the data
 GATED_MIN_RELATIVE_DROP = 0.3
+#: the share of the first step's whole-run choice's held-out error at or under which
+#: the best windowed candidate replaces it (`Calibrator._forward`). Set on the tuning
+#: family: of its five runs whose windowed best came in under the whole-run choice,
+#: the shares were 0.11 (a bias; the same bias in the end either way), 0.32 (a delay,
+#: exact in its window, 2.10 % -> 1.68 % against the twin's 1.72 %), 0.67 (a cogging
+#: in a window over the outside-library quadratic drag, where a lag over the whole
+#: run had left the residual "unexplained"), 0.73 and 0.75. Where seen: `heldout48`'s
+#: multisine torque_bias-2, a bias in 0.18-0.98 s that a clip over the whole run had
+#: taken (46.4 % -> 28.7 %, the inertia -35 %, the twin's 1.40 %): 0.043 (1.22 %)
+WINDOWED_OVER_WHOLE = 0.5
 #: where no candidate passes alone, the best this many are tried in pairs (`_pair_candidate`)
 PAIR_CANDIDATES = 3
 MIN_BLOCK = 20
