@@ -90,7 +90,10 @@ def test_a_bias_present_in_part_of_the_run_is_found_with_its_window(
     assert p["torque_bias_end_s"] == pytest.approx(1.35, abs=0.03)
     assert p["torque_bias_Nm"] == pytest.approx(2.5e-3, rel=0.05)
     assert p["inertia_kg_m2"] == pytest.approx(case.inertia_kg_m2, rel=0.05)
-    assert any(s["action"] == "gated" for s in r["steps"])
+    # added in its window at the first step (`WINDOWED_OVER_WHOLE`; before 89f0f98 it
+    # was added over the whole run and gated afterwards)
+    first = r["steps"][0]
+    assert first["action"] == "added" and "torque_bias_start_s" in first["parameters"]
     # 80 % of its samples in dither (measured), under the caution's share: none
     assert r["processing"]["dither_share"] < DITHER_CAUTION_SHARE and r["cautions"] == []
     md = _markdown(r)
@@ -567,17 +570,19 @@ def test_a_quadratic_drag_is_not_named_a_stribeck_curve_whose_fall_the_viscous_s
 
 @pytest.mark.slow
 def test_a_delay_removed_after_a_windowed_lag_is_named_its_look_alike_in_the_lags_window(
-    tmp_path: Path,
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
 ) -> None:
-    """The tuning family's input_delay-2 (a delay in 0.48-1.36 s of a multisine under the
-    chattering PID): the delay was added over the whole run, the lag then in the
-    delay's window, and the backward pass removed the delay. The pair was never fitted
-    in the same window, so the report named the lag alone. The delay fitted in the
-    lag's place and window is now compared, and named where it explains the residual
-    about as well."""
+    """The tuning family's input_delay-2 (a delay in 0.46-1.36 s of a multisine under the
+    chattering PID), with the windowed first step of 89f0f98 off: the delay was added
+    over the whole run, the lag then in the delay's window, and the backward pass
+    removed the delay. The pair was never fitted in the same window, so the report
+    named the lag alone. The delay fitted in the lag's place and window is now
+    compared, and named where it explains the residual about as well."""
+    from rosdrill.identify import calibration as cal
     from rosdrill.identify.calibration import LOOKALIKE_SHARE
     from rosdrill.identify.families import load_family
 
+    monkeypatch.setattr(cal, "WINDOWED_OVER_WHOLE", 0.0)  # the path before 89f0f98
     case = next(c for c in load_family("tuning") if c.name == "input_delay-2")
     r = _calibrated(tmp_path, case)
     assert r["effects_added"] == ["motor_inductance"]
@@ -590,6 +595,24 @@ def test_a_delay_removed_after_a_windowed_lag_is_named_its_look_alike_in_the_lag
     with_other, with_kept, neither = (float(x) for x in re.findall(r"([0-9.]+) %", sentence))
     assert with_kept == pytest.approx(r["error_after"], abs=1e-3)
     assert neither - with_other > LOOKALIKE_SHARE * (neither - with_kept)
+
+
+@pytest.mark.slow
+def test_a_windowed_delay_is_added_in_its_window_at_the_first_step(tmp_path: Path) -> None:
+    """The same run at the default: at the first step the delay in its window takes the
+    whole-run delay's place (1.68 % held out against 5.29 %; `WINDOWED_OVER_WHOLE`),
+    and the lag tried in the same window is named as its look-alike."""
+    from rosdrill.identify.families import load_family
+
+    case = next(c for c in load_family("tuning") if c.name == "input_delay-2")
+    r = _calibrated(tmp_path, case)
+    assert r["effects_added"] == ["input_delay"] and r["effects_removed"] == []
+    t0, t1 = case.windows_s["input_delay"]
+    p = r["parameters"]
+    assert p["input_delay_start_s"] == pytest.approx(t0, abs=5e-3)
+    assert p["input_delay_end_s"] == pytest.approx(t1, abs=5e-3)
+    assert p["input_delay_s"] == pytest.approx(case.hidden["input_delay"]["delay"], rel=0.05)
+    assert any(s.startswith("input_delay and motor_inductance") for s in r["look_alike"])
 
 
 @pytest.mark.slow
@@ -637,7 +660,7 @@ def test_a_clip_in_part_of_a_ramped_sine_is_ranked_in_its_window_at_a_level_of_i
 
 @pytest.mark.slow
 def test_a_clip_added_over_the_whole_run_is_gated_in_a_window_placed_at_a_level_of_its_own(
-    tmp_path: Path,
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
 ) -> None:
     """`heldout25`'s command_saturation-2 (measured once, then seen): a clip in
     0.32-1.30 s of a multisine under the chattering PID passed its margin over the whole
@@ -645,14 +668,35 @@ def test_a_clip_added_over_the_whole_run_is_gated_in_a_window_placed_at_a_level_
     afterwards was placed at that whole-run level, so gating it did not pass. Placed at
     the best level of `_window_rank_grid` too (`_window_value`), the window is the
     clip's own and gating passes."""
+    from rosdrill.identify import calibration as cal
     from rosdrill.identify.families import load_family
 
     case = next(c for c in load_family("heldout25") if c.name == "command_saturation-2")
+    # the windowed first step of 89f0f98 off: the path this test is about
+    monkeypatch.setattr(cal, "WINDOWED_OVER_WHOLE", 0.0)
     r = _calibrated(tmp_path, case)
     assert r["effects_added"] == ["command_saturation"]
     assert [s["action"] for s in r["steps"]] == ["added", "gated"]
     whole_run = r["steps"][0]["held_out_error"]
     assert whole_run > 0.5 * r["error_before"]  # over the whole run the clip explains little
+    t0, t1 = case.windows_s["command_saturation"]
+    p = r["parameters"]
+    assert p["command_saturation_start_s"] == pytest.approx(t0, abs=5e-3)
+    assert p["command_saturation_end_s"] == pytest.approx(t1, abs=5e-3)
+    assert p["inertia_kg_m2"] == pytest.approx(case.inertia_kg_m2, rel=0.01)
+    assert r["error_after"] < 0.1 * r["error_before"]
+
+
+@pytest.mark.slow
+def test_a_windowed_clip_is_added_in_its_window_at_the_first_step(tmp_path: Path) -> None:
+    """The same run at the default: the clip is added in its own window at the first
+    step (`WINDOWED_OVER_WHOLE`), nothing gated afterwards."""
+    from rosdrill.identify.families import load_family
+
+    case = next(c for c in load_family("heldout25") if c.name == "command_saturation-2")
+    r = _calibrated(tmp_path, case)
+    assert r["effects_added"] == ["command_saturation"]
+    assert [s["action"] for s in r["steps"]] == ["added"]
     t0, t1 = case.windows_s["command_saturation"]
     p = r["parameters"]
     assert p["command_saturation_start_s"] == pytest.approx(t0, abs=5e-3)
