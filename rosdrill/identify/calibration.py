@@ -891,13 +891,14 @@ def _window_rank_grid(effect: Effect, sig: Any) -> list[float]:
 GATED_MIN_RELATIVE_DROP = 0.3
 #: the share of the first step's whole-run choice's held-out error at or under which
 #: the best windowed candidate replaces it (`Calibrator._forward`). Set on the tuning
-#: family: of its five runs whose windowed best came in under the whole-run choice,
-#: the shares were 0.11 (a bias; the same bias in the end either way), 0.32 (a delay,
-#: exact in its window, 2.10 % -> 1.68 % against the twin's 1.72 %), 0.67 (a cogging
-#: in a window over the outside-library quadratic drag, where a lag over the whole
-#: run had left the residual "unexplained"), 0.73 and 0.75. Where seen: `heldout48`'s
-#: multisine torque_bias-2, a bias in 0.18-0.98 s that a clip over the whole run had
-#: taken (46.4 % -> 28.7 %, the inertia -35 %, the twin's 1.40 %): 0.043 (1.22 %)
+#: family: of its 27 first steps where a candidate passed and a windowed one was found,
+#: the windowed best came in under the choice in six, at shares of 0.11 (a bias; the
+#: same bias in the end either way), 0.32 (a delay, exact in its window: 2.10 % ->
+#: 1.68 % held out against the twin's 1.72 %), 0.67 (a cogging in a window over the
+#: outside-library quadratic drag, where a lag over the whole run had left the residual
+#: "unexplained"), 0.73, 0.75 and 1.00. Where seen: `heldout48`'s multisine
+#: torque_bias-2, a bias in 0.18-0.98 s that a clip over the whole run had taken
+#: (46.4 % -> 28.7 %, the inertia -35 %, the twin's 1.40 %): 0.043 (1.22 %)
 WINDOWED_OVER_WHOLE = 0.5
 #: where no candidate passes alone, the best this many are tried in pairs (`_pair_candidate`)
 PAIR_CANDIDATES = 3
