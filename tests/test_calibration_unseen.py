@@ -659,44 +659,31 @@ def test_a_clip_in_part_of_a_ramped_sine_is_ranked_in_its_window_at_a_level_of_i
 
 
 @pytest.mark.slow
+@pytest.mark.parametrize("windowed_first_step", [False, True])
 def test_a_clip_added_over_the_whole_run_is_gated_in_a_window_placed_at_a_level_of_its_own(
-    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch, windowed_first_step: bool
 ) -> None:
     """`heldout25`'s command_saturation-2 (measured once, then seen): a clip in
     0.32-1.30 s of a multisine under the chattering PID passed its margin over the whole
     run (33.5 % -> 27.0 % held out, the inertia -26.5 %), and the window tried for it
     afterwards was placed at that whole-run level, so gating it did not pass. Placed at
     the best level of `_window_rank_grid` too (`_window_value`), the window is the
-    clip's own and gating passes."""
+    clip's own and gating passes. With the windowed first step of 89f0f98 (the
+    default), the clip is added in that window at the first step, nothing gated after."""
     from rosdrill.identify import calibration as cal
     from rosdrill.identify.families import load_family
 
     case = next(c for c in load_family("heldout25") if c.name == "command_saturation-2")
-    # the windowed first step of 89f0f98 off: the path this test is about
-    monkeypatch.setattr(cal, "WINDOWED_OVER_WHOLE", 0.0)
+    if not windowed_first_step:  # the path before 89f0f98
+        monkeypatch.setattr(cal, "WINDOWED_OVER_WHOLE", 0.0)
     r = _calibrated(tmp_path, case)
     assert r["effects_added"] == ["command_saturation"]
-    assert [s["action"] for s in r["steps"]] == ["added", "gated"]
-    whole_run = r["steps"][0]["held_out_error"]
-    assert whole_run > 0.5 * r["error_before"]  # over the whole run the clip explains little
-    t0, t1 = case.windows_s["command_saturation"]
-    p = r["parameters"]
-    assert p["command_saturation_start_s"] == pytest.approx(t0, abs=5e-3)
-    assert p["command_saturation_end_s"] == pytest.approx(t1, abs=5e-3)
-    assert p["inertia_kg_m2"] == pytest.approx(case.inertia_kg_m2, rel=0.01)
-    assert r["error_after"] < 0.1 * r["error_before"]
-
-
-@pytest.mark.slow
-def test_a_windowed_clip_is_added_in_its_window_at_the_first_step(tmp_path: Path) -> None:
-    """The same run at the default: the clip is added in its own window at the first
-    step (`WINDOWED_OVER_WHOLE`), nothing gated afterwards."""
-    from rosdrill.identify.families import load_family
-
-    case = next(c for c in load_family("heldout25") if c.name == "command_saturation-2")
-    r = _calibrated(tmp_path, case)
-    assert r["effects_added"] == ["command_saturation"]
-    assert [s["action"] for s in r["steps"]] == ["added"]
+    if windowed_first_step:
+        assert [s["action"] for s in r["steps"]] == ["added"]
+    else:
+        assert [s["action"] for s in r["steps"]] == ["added", "gated"]
+        whole_run = r["steps"][0]["held_out_error"]
+        assert whole_run > 0.5 * r["error_before"]  # over the whole run the clip explains little
     t0, t1 = case.windows_s["command_saturation"]
     p = r["parameters"]
     assert p["command_saturation_start_s"] == pytest.approx(t0, abs=5e-3)
