@@ -967,32 +967,3 @@ def test_a_cogging_longer_than_the_stroke_replaces_the_spring_that_stood_in(tmp_
     sentences, tried, replaced, _ = _long_cogging(prob, ds, fit, ["torsional_stiffness"], set(), DELTA)  # type: ignore[arg-type]
     assert replaced is None, tried
     assert not _enters(fit.rms_held_out_counts, tried[0].get("held_out_rms_counts_cogging", math.inf))
-
-
-def test_the_edge_fits_fallback_inertia_is_not_inflated_by_a_command_that_moves_nothing() -> None:
-    """`_inertia_scale`, the edge fit's start where the IDIM's inertia is not physical:
-    half a run moving as a pure inertia (J q'' = kt u, q in closed form), half stuck with
-    the command still moving (the friction holds it, as in a step-and-hold run's holds).
-    The projection of the command on the acceleration is J; a ratio of spreads would
-    count the stuck half's command as inertia."""
-    from rosdrill.identify.encoder_calibration import _inertia_scale
-    from rosdrill.identify.signals import Dataset
-
-    fs, n, j, kt = 20_000.0, 40_000, 4.0e-7, 5.0e-3
-    t = np.arange(n) / fs
-    rng = np.random.default_rng(20261225)
-    w = 2 * np.pi * np.array([110.0, 170.0, 260.0, 390.0, 530.0])
-    amp = rng.uniform(0.5, 1.5, w.size)
-    phase = rng.uniform(0, 2 * np.pi, w.size)
-    u_move = (amp * np.sin(np.outer(t, w) + phase)).sum(axis=1)
-    q_move = -(kt / j) * (amp / w**2 * np.sin(np.outer(t, w) + phase)).sum(axis=1)
-    half = n // 2
-    q = np.where(t < t[half], q_move, q_move[half])
-    u_stuck = 2.0 * (amp * np.sin(np.outer(t, w[::-1]) + phase)).sum(axis=1)
-    u = np.where(t < t[half], u_move, u_stuck)
-    ds = Dataset("synthetic", t, u, q, kt, "hinge", zoh=False)
-    assert _inertia_scale(ds) == pytest.approx(j, rel=0.03)
-    # the stuck half's command, four times larger, moves the estimate by less than 1 %
-    # (a ratio of spreads grows 3.6-fold here, from 2.3 J to 8.1 J)
-    louder = Dataset("synthetic", t, np.where(t < t[half], u_move, 4 * u_stuck), q, kt, "hinge", zoh=False)
-    assert _inertia_scale(louder) == pytest.approx(_inertia_scale(ds), rel=0.01)

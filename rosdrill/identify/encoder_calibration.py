@@ -111,19 +111,8 @@ PAIRS: dict[str, tuple[str, Any]] = {n: (TIME_LOOKALIKES[n], f) for n, f in _EQU
 
 
 def _inertia_scale(ds: Dataset) -> float:
-    """A rough inertia from the reconstruction, the edge fit's start (its coarse grid's
-    centre) where the IDIM's is not physical: the least-squares projection of the torque
-    the command applies on the acceleration, both above the friction's band (50 Hz),
-    ``J = kt <u, a> / <a, a>``.
-
-    A projection, not a ratio of spreads: on a step-and-hold run the drill sticks
-    through most of each hold while the controller's command keeps moving, and a
-    command that moves no acceleration adds to ``std(u)`` but not to ``<u, a>``. On the
-    30 runs of the tuning family `encoder_tuning2` the ratio of spreads put the inertia
-    at 1.2-86 times the plant's and the projection at 0.44-2.9 times; on its one run
-    whose IDIM inertia is negative (a clean step-and-hold run) at 27.8 and 1.15 times
-    (README: issue 14, the edge fit's start). Where the projection is not positive (an
-    acceleration that is noise only), the ratio of spreads."""
+    """A rough inertia from the reconstruction (command over acceleration above the
+    friction's band): the coarse grid's centre where the IDIM's is not physical."""
     fs = 1.0 / ds.dt
     b, a = signal.butter(4, 0.1)
     q = signal.filtfilt(b, a, ds.position)
@@ -131,10 +120,6 @@ def _inertia_scale(ds: Dataset) -> float:
     hb, ha = signal.butter(2, min(0.4, 50.0 / (fs / 2)), btype="high")
     u = signal.filtfilt(hb, ha, ds.command_V)
     acc = signal.filtfilt(hb, ha, acc)
-    power = float(acc @ acc)
-    projected = ds.torque_per_volt * float(u @ acc) / power if power > 0 else math.nan
-    if projected > 0 and math.isfinite(projected):
-        return projected
     return float(ds.torque_per_volt * np.std(u) / max(float(np.std(acc)), 1e-30))
 
 
@@ -156,7 +141,7 @@ def _start_model(result: CalibrationResult, ds: Dataset, delta: float) -> tuple[
         j = _inertia_scale(ds)
         notes.append(
             "the IDIM on the reconstruction gave no physical inertia; the edge fit starts from "
-            f"{j:.4g} kg m^2 (from the command and the acceleration above 50 Hz: `_inertia_scale`)"
+            f"{j:.4g} kg m^2 (command over acceleration above 50 Hz)"
         )
     model = EdgeModel(
         {
