@@ -393,7 +393,15 @@ def cmd_montecarlo(args: argparse.Namespace) -> int:
             params[key] = json.loads(text)
         except json.JSONDecodeError:
             params[key] = text
-    settings = MonteCarloSettings(args.controller, tuple(sorted(params.items())), duration_s=args.duration_s)
+    step = None
+    if args.physics_step_s is not None:
+        from rosdrill.config import check_physics_step
+        from rosdrill.scale.montecarlo import CONTROL_RATE_HZ
+
+        step = check_physics_step(args.physics_step_s, CONTROL_RATE_HZ, "--physics-step-s")
+    settings = MonteCarloSettings(
+        args.controller, tuple(sorted(params.items())), duration_s=args.duration_s, physics_step_s=step
+    )
     _check_out_file(args.json, "--json")
 
     def progress(done: int, total: int) -> None:
@@ -404,7 +412,8 @@ def cmd_montecarlo(args: argparse.Namespace) -> int:
     delta_deg = 360.0 / settings.counts_per_rev
     print(
         f"rosdrill montecarlo: controller {args.controller}, {result['trials']} trials, seed {args.seed}, "
-        f"offset a ~ U(0, Δ), plant ±{100 * settings.spread:.0f} %, {settings.duration_s} s each"
+        f"offset a ~ U(0, Δ), plant ±{100 * settings.spread:.0f} %, {settings.duration_s} s each, "
+        f"physics step {result['physics_step_s']:g} s"
     )
     print(
         f"  stroke error |A12 - 2A_d|/(2A_d): p50 {100 * result['stroke_error_p50']:.2f} %, "
@@ -869,6 +878,13 @@ def build_parser() -> argparse.ArgumentParser:
     )
     mc.add_argument(
         "--param", action="append", metavar="NAME=VALUE", help="controller parameter (repeatable)"
+    )
+    mc.add_argument(
+        "--physics-step-s",
+        default=None,
+        metavar="H",
+        help="the physics step, in (0, 5e-5] s dividing the 5e-5 s control period (default: the model's, "
+        "2.5e-5 s; the friction's time constant becomes 2 H)",
     )
     mc.set_defaults(func=cmd_montecarlo)
 

@@ -15,12 +15,14 @@ from controllers.adaptive import AdaptiveSteps
 from controllers.dwell import DwellAmplitude
 from controllers.turnarounds import TurnaroundTracker
 from rosdrill.analysis.descriptors import describe
+from rosdrill.analysis.outcome import judge
+from rosdrill.io.errors import InputError
 from rosdrill.io.record import EdgeEvents
 from rosdrill.scale.montecarlo import MonteCarloSettings, run_trial
 from rosdrill.sim.control import LoopContext, make_controller
 from rosdrill.sim.encoder import Encoder
 from rosdrill.sim.loop import SinusoidReference, run_closed_loop
-from rosdrill.sim.plant import MujocoPlant
+from rosdrill.sim.plant import MujocoPlant, physics_variant
 
 DELTA = 2 * math.pi / 4000
 AMP = math.radians(0.2)
@@ -164,6 +166,55 @@ def test_montecarlo_trial_is_seeded_and_independent_of_order() -> None:
         assert a[key] == b[key]
     assert a["offset_angle_rad"] != c["offset_angle_rad"]
     assert 0.8 <= a["inertia_kg_m2_factor"] <= 1.2
+
+
+def test_a_montecarlo_trial_at_another_physics_step_is_the_physics_variant(tmp_path: Path) -> None:
+    """``physics_step_s``: the trial's drill, rebuilt from its reported offset and factors
+    on `physics_variant` at that step, gives the same stroke; a step that does not divide
+    the control period is refused by the settings and by the CLI, which writes nothing."""
+    s = MonteCarloSettings("pid", duration_s=0.04, judge_cycles=5, physics_step_s=5e-6)
+    trial = run_trial(s, 7, 3)
+    coarse = run_trial(MonteCarloSettings("pid", duration_s=0.04, judge_cycles=5), 7, 3)
+    assert trial["physics_step_s"] == 5e-6 and coarse["physics_step_s"] == 2.5e-5
+    assert trial["offset_angle_rad"] == coarse["offset_angle_rad"] and trial["a12_rad"] != coarse["a12_rad"]
+    nominal = MujocoPlant().parameters
+    keys = ("inertia_kg_m2", "viscous_Nm_s_per_rad", "coulomb_Nm", "torque_per_volt_Nm_per_V")
+    plant = MujocoPlant(
+        physics_variant(5e-6), overrides={k: getattr(nominal, k) * trial[f"{k}_factor"] for k in keys}
+    )
+    rec = run_closed_loop(
+        plant,
+        Encoder(4000, trial["offset_angle_rad"]),
+        make_controller("pid"),
+        SinusoidReference(AMP, 500.0),
+        duration_s=0.04,
+    )
+    assert judge(rec, 500.0, 5).a12_rad == pytest.approx(trial["a12_rad"], rel=1e-12)
+    with pytest.raises(InputError, match=r"^physics_step_s: must be .*divides the control period"):
+        MonteCarloSettings("pid", physics_step_s=7e-6)
+    out = tmp_path / "mc.json"
+    for bad in ("7e-6", "0", "1e-4", "x"):
+        res = subprocess.run(
+            [
+                sys.executable,
+                "-m",
+                "rosdrill",
+                "montecarlo",
+                "--trials",
+                "1",
+                "--physics-step-s",
+                bad,
+                "--json",
+                str(out),
+            ],
+            capture_output=True,
+            text=True,
+            timeout=120,
+        )
+        lines = res.stderr.strip().splitlines()
+        assert res.returncode == 2 and len(lines) == 1, res.stderr
+        assert lines[0].startswith("rosdrill: error: --physics-step-s: must be"), res.stderr
+        assert not out.exists()
 
 
 def test_montecarlo_cli_writes_the_documented_keys(tmp_path: Path) -> None:

@@ -18,7 +18,7 @@ from rosdrill.io.errors import InputError
 from rosdrill.scale.sweep import load_sweep, run_sweep
 from rosdrill.sim.encoder import Encoder
 from rosdrill.sim.loop import SinusoidReference, run_closed_loop
-from rosdrill.sim.plant import MujocoPlant
+from rosdrill.sim.plant import MujocoPlant, physics_variant
 
 SWEEP = """
 [sweep]
@@ -59,6 +59,34 @@ def test_sweep_rows_match_independent_scalar_runs(tmp_path: Path) -> None:
     cycles = describe(rec, 500.0).cycles[-5:]
     a12 = np.mean([c.values["a12_true_rad"] for c in cycles])
     assert row.a12_true_rad == pytest.approx(a12, rel=1e-9)
+
+
+def test_a_sweep_at_another_physics_step_runs_the_physics_variant(tmp_path: Path) -> None:
+    """``[sweep] physics_step_s``: every run on `physics_variant` at that step, each row
+    equal to a scalar run of the variant and saying its step (the default: 2.5e-5 s)."""
+    text = SWEEP.replace("batch_size = 2\n", "batch_size = 2\nphysics_step_s = 5e-6\n")
+    spec = load_sweep(write(tmp_path, text))
+    assert spec.physics_step_s == 5e-6 and spec.settings()["physics_step_s"] == 5e-6
+    table = pd.read_parquet(run_sweep(spec, tmp_path / "fine", workers=1, progress=False)["results"])
+    assert set(table["physics_step_s"]) == {5e-6}
+    row = table[(table.offset_over_resolution == 0.6) & (table.amplitude_deg == 0.22)].iloc[0]
+    delta = 2 * math.pi / 4000
+    rec = run_closed_loop(
+        MujocoPlant(physics_variant(5e-6)),
+        Encoder(4000, 0.6 * delta),
+        PID(),
+        SinusoidReference(math.radians(0.22), 500.0),
+        duration_s=0.03,
+    )
+    cycles = describe(rec, 500.0).cycles[-5:]
+    a12 = np.mean([c.values["a12_true_rad"] for c in cycles])
+    assert row.a12_true_rad == pytest.approx(a12, rel=1e-9)
+    (tmp_path / "plain").mkdir()
+    plain = load_sweep(write(tmp_path / "plain"))
+    assert plain.physics_step_s is None and "physics_step_s" not in plain.settings()
+    coarse = pd.read_parquet(run_sweep(plain, tmp_path / "coarse", workers=1, progress=False)["results"])
+    assert set(coarse["physics_step_s"]) == {2.5e-5}
+    assert not np.array_equal(coarse["a12_true_rad"].to_numpy(), table["a12_true_rad"].to_numpy())
 
 
 def test_killed_sweep_resumes_with_only_the_missing_runs(tmp_path: Path) -> None:
@@ -199,6 +227,9 @@ BAD_SWEEPS = {
         "vary.offset_over_resolution",
     ),
     "infinite duration": ("[sweep]\nduration_s = inf\n", "sweep.duration_s"),
+    "physics step off the control period": ("[sweep]\nphysics_step_s = 7e-6\n", "sweep.physics_step_s"),
+    "physics step coarse": ("[sweep]\nphysics_step_s = 1e-4\n", "sweep.physics_step_s"),
+    "physics step text": ('[sweep]\nphysics_step_s = "fine"\n', "sweep.physics_step_s"),
     "string gain": ('[fixed]\n"param.kp_V_per_rad" = "big"\n', "fixed.param.kp_V_per_rad"),
     "unknown controller": ('[fixed]\ncontroller = "nope"\n', "fixed.controller"),
 }

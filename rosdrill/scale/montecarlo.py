@@ -2,8 +2,9 @@
 
 Each trial: offset angle a ~ U(0, Delta); inertia, viscous damping, Coulomb friction
 and torque per volt each scaled by an independent U(1 - spread, 1 + spread); the
-closed loop from rest for ``duration_s``; outcome judged on the true angle over the
-last ``judge_cycles`` cycles. Trial i draws from ``default_rng([seed, i])``, so a
+closed loop from rest for ``duration_s`` at 20 kHz, on the asset at its own physics step
+or at ``physics_step_s`` (`rosdrill.sim.plant.physics_variant`); outcome judged on the
+true angle over the last ``judge_cycles`` cycles. Trial i draws from ``default_rng([seed, i])``, so a
 trial's outcome does not depend on how many trials run or in which process.
 """
 
@@ -23,10 +24,13 @@ from rosdrill.scale.workers import process_pool
 from rosdrill.sim.control import make_controller
 from rosdrill.sim.encoder import Encoder
 from rosdrill.sim.loop import run_closed_loop
-from rosdrill.sim.plant import MujocoPlant
+from rosdrill.sim.plant import MujocoPlant, physics_variant
 from rosdrill.sim.reference import SinusoidReference
 
 __all__ = ["MonteCarloSettings", "run_montecarlo", "run_trial", "summarise"]
+
+
+CONTROL_RATE_HZ = 20_000.0  # the loop's control rate (`run_closed_loop`'s default)
 
 
 @dataclass(frozen=True)
@@ -41,6 +45,14 @@ class MonteCarloSettings:
     judge_cycles: int = 20
     settle_band: float = 0.02
     n_steps: int = 2
+    physics_step_s: float | None = None  # None: the asset's own (2.5e-5 s)
+
+    def __post_init__(self) -> None:
+        if self.physics_step_s is not None:
+            from rosdrill.config import check_physics_step
+
+            step = check_physics_step(self.physics_step_s, CONTROL_RATE_HZ, "physics_step_s")
+            object.__setattr__(self, "physics_step_s", step)
 
 
 def run_trial(settings: MonteCarloSettings, seed: int, index: int) -> dict[str, Any]:
@@ -56,7 +68,8 @@ def run_trial(settings: MonteCarloSettings, seed: int, index: int) -> dict[str, 
         "coulomb_Nm": nominal.coulomb_Nm * factors[2],
         "torque_per_volt_Nm_per_V": nominal.torque_per_volt_Nm_per_V * factors[3],
     }
-    plant = MujocoPlant(overrides=overrides)
+    step = settings.physics_step_s
+    plant = MujocoPlant(None if step is None else physics_variant(step), overrides=overrides)
     controller = make_controller(settings.controller, **dict(settings.controller_params))
     amp = math.radians(settings.amplitude_deg)
     t0 = time.perf_counter()
@@ -65,9 +78,11 @@ def run_trial(settings: MonteCarloSettings, seed: int, index: int) -> dict[str, 
         encoder,
         controller,
         SinusoidReference(amp, settings.frequency_hz),
+        control_rate_hz=CONTROL_RATE_HZ,
         duration_s=settings.duration_s,
     )
     wall = time.perf_counter() - t0
+    timestep_s = float(plant.model.opt.timestep)
     outcome = judge(
         rec,
         settings.frequency_hz,
@@ -94,6 +109,7 @@ def run_trial(settings: MonteCarloSettings, seed: int, index: int) -> dict[str, 
         "model_file": rec.metadata["model_file"],
         "versions": rec.metadata["versions"],
         "mujoco_warnings": rec.metadata["mujoco_warnings"],
+        "physics_step_s": timestep_s,
         "wall_time_s": wall,
     }
 
@@ -165,6 +181,7 @@ def run_montecarlo(
             "duration_s": settings.duration_s,
             "judge_cycles": settings.judge_cycles,
             "spread": settings.spread,
+            "physics_step_s": runs[0]["physics_step_s"],
             "runs": runs,
         }
     )

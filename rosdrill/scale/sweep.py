@@ -9,6 +9,8 @@ The sweep file (TOML)::
     duration_s = 0.2
     judge_cycles = 20          # outcome over the last cycles
     batch_size = 500           # drills per task (one batched MuJoCo model)
+    physics_step_s = 5e-6      # optional: the physics step, in (0, 5e-5] s dividing the 5e-5 s
+                               # control period (default: the model's, 2.5e-5 s)
 
     [fixed]                    # parameters every run shares (defaults: the Ros-Drill case)
     amplitude_deg = 0.2
@@ -58,6 +60,7 @@ from rosdrill.scale.workers import process_pool
 
 __all__ = ["SweepSpec", "load_sweep", "run_sweep", "run_task"]
 
+CONTROL_RATE_HZ = 20_000.0  # the loop's control rate (`run_closed_loop`'s default)
 PLANT_KEYS = ("inertia_kg_m2", "viscous_Nm_s_per_rad", "coulomb_Nm", "torque_per_volt_Nm_per_V")
 RUN_KEYS = {"offset_over_resolution", "amplitude_deg", "frequency_hz", "counts_per_rev", "controller"}
 RUN_KEYS |= set(PLANT_KEYS) | {f"{k}_factor" for k in PLANT_KEYS}
@@ -81,8 +84,10 @@ class SweepSpec:
     fixed: dict[str, Any]
     vary: dict[str, Any]
     source_hash: str
+    physics_step_s: float | None = None  # None: the asset's own
 
     def settings(self) -> dict[str, Any]:
+        step = {} if self.physics_step_s is None else {"physics_step_s": self.physics_step_s}
         return {
             "design": self.design,
             "runs": self.runs,
@@ -93,6 +98,7 @@ class SweepSpec:
             "fixed": self.fixed,
             "vary": self.vary,
             "source_hash": self.source_hash,
+            **step,
         }
 
 
@@ -115,7 +121,7 @@ def load_sweep(path: str | Path) -> SweepSpec:
         if section not in ("sweep", "fixed", "vary"):
             raise InputError(section, "one of the sections [sweep], [fixed], [vary]")
     sw = raw.get("sweep", {})
-    allowed = {"design", "runs", "seed", "duration_s", "judge_cycles", "batch_size"}
+    allowed = {"design", "runs", "seed", "duration_s", "judge_cycles", "batch_size", "physics_step_s"}
     for key in sw:
         if key not in allowed:
             raise InputError(f"sweep.{key}", f"one of {', '.join(sorted(allowed))}")
@@ -144,6 +150,13 @@ def load_sweep(path: str | Path) -> SweepSpec:
     duration = sw.get("duration_s", 0.2)
     if not _is_number(duration) or not duration > 0:
         raise InputError("sweep.duration_s", "a finite number > 0", duration)
+    step = sw.get("physics_step_s")
+    if step is not None:
+        from rosdrill.config import check_physics_step
+
+        if not _is_number(step):
+            raise InputError("sweep.physics_step_s", "a number of seconds in (0, 5e-05]", step)
+        step = check_physics_step(step, CONTROL_RATE_HZ, "sweep.physics_step_s")
     fixed = dict(raw.get("fixed", {}))
     vary = dict(raw.get("vary", {}))
     for key in fixed:
@@ -176,6 +189,7 @@ def load_sweep(path: str | Path) -> SweepSpec:
         fixed,
         vary,
         hashlib.sha256(text).hexdigest(),
+        step,
     )
 
 
@@ -326,14 +340,20 @@ def _plant_overrides(rows: list[dict[str, Any]]) -> dict[str, np.ndarray]:
 
 
 def run_task(
-    rows: list[dict[str, Any]], duration_s: float, judge_cycles: int, threads: int = 1, seed: int = 0
+    rows: list[dict[str, Any]],
+    duration_s: float,
+    judge_cycles: int,
+    threads: int = 1,
+    seed: int = 0,
+    physics_step_s: float | None = None,
 ) -> list[dict[str, Any]]:
-    """Simulate one task (runs sharing reference and controller) and judge each run."""
+    """Simulate one task (runs sharing reference and controller) and judge each run, on
+    the asset at its own physics step or at ``physics_step_s`` (`physics_variant`)."""
     from rosdrill.analysis.outcome import judge
     from rosdrill.sim.control import make_batch_controller
     from rosdrill.sim.encoder import Encoder
     from rosdrill.sim.loop import run_closed_loop
-    from rosdrill.sim.plant import Plant
+    from rosdrill.sim.plant import Plant, physics_variant
     from rosdrill.sim.reference import SinusoidReference
 
     first = rows[0]
@@ -341,7 +361,9 @@ def run_task(
     cpr = int(first["counts_per_rev"])
     delta = 2 * math.pi / cpr
     overrides = _plant_overrides(rows)
-    plant = Plant(n, overrides=overrides, threads=threads)
+    model = None if physics_step_s is None else physics_variant(physics_step_s)
+    plant = Plant(n, model, overrides=overrides, threads=threads)
+    timestep_s = float(plant.model.opt.timestep)
     offsets = np.array([float(r["offset_over_resolution"]) * delta for r in rows])
     per_drill = [{k[6:]: v for k, v in r.items() if k.startswith("param.")} for r in rows]
     controller = make_batch_controller(str(first["controller"]), n, per_drill)
@@ -352,6 +374,7 @@ def run_task(
         Encoder(cpr, offsets if n > 1 else float(offsets[0])),
         controller,
         SinusoidReference(amp, freq),
+        control_rate_hz=CONTROL_RATE_HZ,
         duration_s=duration_s,
     )
     plant.close()
@@ -359,6 +382,7 @@ def run_task(
     provenance = {
         "sweep_seed": seed,
         "model_file": res.metadata["model_file"],
+        "physics_step_s": timestep_s,
         "mujoco_version": versions["mujoco"],
         "rosdrill_version": versions["rosdrill"],
         "numpy_version": versions["numpy"],
@@ -388,7 +412,9 @@ def run_task(
     return out
 
 
-def _task_entry(args: tuple[list[dict[str, Any]], float, int, int, int]) -> list[dict[str, Any]]:
+def _task_entry(
+    args: tuple[list[dict[str, Any]], float, int, int, int, float | None],
+) -> list[dict[str, Any]]:
     return run_task(*args)
 
 
@@ -483,7 +509,7 @@ def run_sweep(
         if on_task_done is not None:
             on_task_done(i)
 
-    args = [(tasks[i], spec.duration_s, spec.judge_cycles, 1, spec.seed) for i in todo]
+    args = [(tasks[i], spec.duration_s, spec.judge_cycles, 1, spec.seed, spec.physics_step_s) for i in todo]
     if client is not None:
         try:
             futures = {client.submit(_task_entry, a, pure=False): i for i, a in zip(todo, args, strict=True)}
