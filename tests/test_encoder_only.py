@@ -126,6 +126,7 @@ def run_with_truth() -> tuple[BenchCase, object]:
         ("encoder_heldout58", 20270188),
         ("encoder_heldout59", 20270190),
         ("encoder_heldout60", 20270192),
+        ("encoder_heldout61", 20270194),
     ],
 )
 def test_the_encoder_heldout_families_are_the_frozen_draws(name: str, seed: int) -> None:
