@@ -345,6 +345,7 @@ FLAG_VALUES = st.sampled_from(["1", "2", "0", "-1", "0.5", "x", "", "nan", "inf"
         st.tuples(st.sampled_from(["kp_V_per_rad", "gain", "kd_V_s_per_rad", "x"]), FLAG_VALUES), max_size=2
     ),
     json_out=st.sampled_from([None, "mc.json"]),
+    step=st.sampled_from([None, None, "5e-6", "2.5e-5", "7e-6", "0", "1e-4", "x", "nan"]),
 )
 def test_montecarlo_on_generated_flags(
     controller: str,
@@ -353,9 +354,12 @@ def test_montecarlo_on_generated_flags(
     duration: str,
     params: list[tuple[str, str]],
     json_out: str | None,
+    step: str | None,
 ) -> None:
     args = ["montecarlo", "--controller", controller, "--trials", trials, "--seed", seed]
     args += ["--workers", "1", "--duration-s", duration]
+    if step is not None:
+        args += ["--physics-step-s", step]
     for name, value in params:
         args += ["--param", f"{name}={value}"]
     if json_out:
