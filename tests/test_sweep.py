@@ -18,7 +18,7 @@ from rosdrill.io.errors import InputError
 from rosdrill.scale.sweep import load_sweep, run_sweep
 from rosdrill.sim.encoder import Encoder
 from rosdrill.sim.loop import SinusoidReference, run_closed_loop
-from rosdrill.sim.plant import MujocoPlant, physics_variant
+from rosdrill.sim.plant import MujocoPlant, Plant, physics_variant
 
 SWEEP = """
 [sweep]
@@ -41,24 +41,31 @@ def write(tmp: Path, text: str = SWEEP) -> Path:
     return p
 
 
+def _row_a12(table: pd.DataFrame) -> float:
+    """The swept true stroke of the run at a = 0.6 Δ, A_d = 0.22°."""
+    row = table[(table.offset_over_resolution == 0.6) & (table.amplitude_deg == 0.22)].iloc[0]
+    return float(row.a12_true_rad)
+
+
+def _scalar_a12(plant: Plant) -> float:
+    """That run on its own (one drill, the PID), judged over its last 5 cycles."""
+    rec = run_closed_loop(
+        plant,
+        Encoder(4000, 0.6 * 2 * math.pi / 4000),
+        PID(),
+        SinusoidReference(math.radians(0.22), 500.0),
+        duration_s=0.03,
+    )
+    return float(np.mean([c.values["a12_true_rad"] for c in describe(rec, 500.0).cycles[-5:]]))
+
+
 def test_sweep_rows_match_independent_scalar_runs(tmp_path: Path) -> None:
     spec = load_sweep(write(tmp_path))
     summary = run_sweep(spec, tmp_path / "out", workers=1, progress=False)
     table = pd.read_parquet(summary["results"])
     assert len(table) == 6 and list(table["run_id"]) == list(range(6))
     assert (tmp_path / "out" / "design.parquet").exists()
-    row = table[(table.offset_over_resolution == 0.6) & (table.amplitude_deg == 0.22)].iloc[0]
-    delta = 2 * math.pi / 4000
-    rec = run_closed_loop(
-        MujocoPlant(),
-        Encoder(4000, 0.6 * delta),
-        PID(),
-        SinusoidReference(math.radians(0.22), 500.0),
-        duration_s=0.03,
-    )
-    cycles = describe(rec, 500.0).cycles[-5:]
-    a12 = np.mean([c.values["a12_true_rad"] for c in cycles])
-    assert row.a12_true_rad == pytest.approx(a12, rel=1e-9)
+    assert _row_a12(table) == pytest.approx(_scalar_a12(MujocoPlant()), rel=1e-9)
 
 
 def test_a_sweep_at_another_physics_step_runs_the_physics_variant(tmp_path: Path) -> None:
@@ -69,18 +76,7 @@ def test_a_sweep_at_another_physics_step_runs_the_physics_variant(tmp_path: Path
     assert spec.physics_step_s == 5e-6 and spec.settings()["physics_step_s"] == 5e-6
     table = pd.read_parquet(run_sweep(spec, tmp_path / "fine", workers=1, progress=False)["results"])
     assert set(table["physics_step_s"]) == {5e-6}
-    row = table[(table.offset_over_resolution == 0.6) & (table.amplitude_deg == 0.22)].iloc[0]
-    delta = 2 * math.pi / 4000
-    rec = run_closed_loop(
-        MujocoPlant(physics_variant(5e-6)),
-        Encoder(4000, 0.6 * delta),
-        PID(),
-        SinusoidReference(math.radians(0.22), 500.0),
-        duration_s=0.03,
-    )
-    cycles = describe(rec, 500.0).cycles[-5:]
-    a12 = np.mean([c.values["a12_true_rad"] for c in cycles])
-    assert row.a12_true_rad == pytest.approx(a12, rel=1e-9)
+    assert _row_a12(table) == pytest.approx(_scalar_a12(MujocoPlant(physics_variant(5e-6))), rel=1e-9)
     (tmp_path / "plain").mkdir()
     plain = load_sweep(write(tmp_path / "plain"))
     assert plain.physics_step_s is None and "physics_step_s" not in plain.settings()
