@@ -68,21 +68,22 @@ def test_sweep_rows_match_independent_scalar_runs(tmp_path: Path) -> None:
     assert _row_a12(table) == pytest.approx(_scalar_a12(MujocoPlant()), rel=1e-9)
 
 
-def test_a_sweep_at_another_physics_step_runs_the_physics_variant(tmp_path: Path) -> None:
-    """``[sweep] physics_step_s``: every run on `physics_variant` at that step, each row
-    equal to a scalar run of the variant and saying its step (the default: 2.5e-5 s)."""
-    text = SWEEP.replace("batch_size = 2\n", "batch_size = 2\nphysics_step_s = 5e-6\n")
+def test_a_sweep_over_the_physics_step_runs_each_on_its_physics_variant(tmp_path: Path) -> None:
+    """``physics_step_s`` as a run parameter: each run on `physics_variant` at its step (in
+    tasks of one step each), its row equal to a scalar run of that variant and saying the
+    step; the asset's own step where none is given."""
+    text = SWEEP.replace("coulomb_Nm_factor = [1.0]\n", "physics_step_s = [2.5e-5, 5e-6]\n")
     spec = load_sweep(write(tmp_path, text))
-    assert spec.physics_step_s == 5e-6 and spec.settings()["physics_step_s"] == 5e-6
-    table = pd.read_parquet(run_sweep(spec, tmp_path / "fine", workers=1, progress=False)["results"])
-    assert set(table["physics_step_s"]) == {5e-6}
-    assert _row_a12(table) == pytest.approx(_scalar_a12(MujocoPlant(physics_variant(5e-6))), rel=1e-9)
-    (tmp_path / "plain").mkdir()
-    plain = load_sweep(write(tmp_path / "plain"))
-    assert plain.physics_step_s is None and "physics_step_s" not in plain.settings()
-    coarse = pd.read_parquet(run_sweep(plain, tmp_path / "coarse", workers=1, progress=False)["results"])
-    assert set(coarse["physics_step_s"]) == {2.5e-5}
-    assert not np.array_equal(coarse["a12_true_rad"].to_numpy(), table["a12_true_rad"].to_numpy())
+    table = pd.read_parquet(run_sweep(spec, tmp_path / "steps", workers=1, progress=False)["results"])
+    assert len(table) == 12 and sorted(set(table["physics_step_s"])) == [5e-6, 2.5e-5]
+    fine, coarse = (table[table.physics_step_s == h].reset_index(drop=True) for h in (5e-6, 2.5e-5))
+    assert _row_a12(fine) == pytest.approx(_scalar_a12(MujocoPlant(physics_variant(5e-6))), rel=1e-9)
+    assert _row_a12(coarse) == pytest.approx(_scalar_a12(MujocoPlant()), rel=1e-9)
+    assert _row_a12(fine) != _row_a12(coarse)
+    plain = pd.read_parquet(
+        run_sweep(load_sweep(write(tmp_path)), tmp_path / "plain", workers=1, progress=False)["results"]
+    )
+    assert set(plain["physics_step_s"]) == {2.5e-5}
 
 
 def test_killed_sweep_resumes_with_only_the_missing_runs(tmp_path: Path) -> None:
@@ -223,9 +224,9 @@ BAD_SWEEPS = {
         "vary.offset_over_resolution",
     ),
     "infinite duration": ("[sweep]\nduration_s = inf\n", "sweep.duration_s"),
-    "physics step off the control period": ("[sweep]\nphysics_step_s = 7e-6\n", "sweep.physics_step_s"),
-    "physics step coarse": ("[sweep]\nphysics_step_s = 1e-4\n", "sweep.physics_step_s"),
-    "physics step text": ('[sweep]\nphysics_step_s = "fine"\n', "sweep.physics_step_s"),
+    "physics step off the control period": ("[fixed]\nphysics_step_s = 7e-6\n", "fixed.physics_step_s"),
+    "physics step coarse": ("[vary]\nphysics_step_s = [2.5e-5, 1e-4]\n", "vary.physics_step_s"),
+    "physics step text": ('[fixed]\nphysics_step_s = "fine"\n', "fixed.physics_step_s"),
     "string gain": ('[fixed]\n"param.kp_V_per_rad" = "big"\n', "fixed.param.kp_V_per_rad"),
     "unknown controller": ('[fixed]\ncontroller = "nope"\n', "fixed.controller"),
 }

@@ -9,8 +9,6 @@ The sweep file (TOML)::
     duration_s = 0.2
     judge_cycles = 20          # outcome over the last cycles
     batch_size = 500           # drills per task (one batched MuJoCo model)
-    physics_step_s = 5e-6      # optional: the physics step, in (0, 5e-5] s dividing the 5e-5 s
-                               # control period (default: the model's, 2.5e-5 s)
 
     [fixed]                    # parameters every run shares (defaults: the Ros-Drill case)
     amplitude_deg = 0.2
@@ -24,8 +22,11 @@ The sweep file (TOML)::
 Parameters: ``offset_over_resolution`` (a / Delta, in (0, 1)), ``amplitude_deg``,
 ``frequency_hz``, ``counts_per_rev``, ``controller``, plant parameters
 (``inertia_kg_m2``, ``viscous_Nm_s_per_rad``, ``coulomb_Nm``,
-``torque_per_volt_Nm_per_V``, or ``*_factor`` times the nominal value) and controller
-parameters as ``param.NAME`` (e.g. ``param.kp_V_per_rad``).
+``torque_per_volt_Nm_per_V``, or ``*_factor`` times the nominal value), the physics step
+``physics_step_s`` (in (0, 5e-5] s dividing the 5e-5 s control period: the asset at that
+step, `rosdrill.sim.plant.physics_variant`; default the model's own, 2.5e-5 s; every row
+of the results says the step it ran at) and controller parameters as ``param.NAME``
+(e.g. ``param.kp_V_per_rad``).
 
 Output in DIR: ``design.parquet`` (every run's parameters, with its ``run_id``),
 ``parts/part-NNNNN.parquet`` (one per finished task, written to a temporary name and
@@ -60,11 +61,11 @@ from rosdrill.scale.workers import process_pool
 
 __all__ = ["SweepSpec", "load_sweep", "run_sweep", "run_task"]
 
-CONTROL_RATE_HZ = 20_000.0  # the loop's control rate (`run_closed_loop`'s default)
 PLANT_KEYS = ("inertia_kg_m2", "viscous_Nm_s_per_rad", "coulomb_Nm", "torque_per_volt_Nm_per_V")
 RUN_KEYS = {"offset_over_resolution", "amplitude_deg", "frequency_hz", "counts_per_rev", "controller"}
-RUN_KEYS |= set(PLANT_KEYS) | {f"{k}_factor" for k in PLANT_KEYS}
-GROUP_KEYS = ("amplitude_deg", "frequency_hz", "counts_per_rev", "controller")
+RUN_KEYS |= set(PLANT_KEYS) | {f"{k}_factor" for k in PLANT_KEYS} | {"physics_step_s"}
+GROUP_KEYS = ("amplitude_deg", "frequency_hz", "counts_per_rev", "controller", "physics_step_s")
+CONTROL_RATE_HZ = 20_000.0  # the loop's control rate (`run_closed_loop`'s default)
 DEFAULTS: dict[str, Any] = {
     "amplitude_deg": 0.2,
     "frequency_hz": 500.0,
@@ -84,10 +85,8 @@ class SweepSpec:
     fixed: dict[str, Any]
     vary: dict[str, Any]
     source_hash: str
-    physics_step_s: float | None = None  # None: the asset's own
 
     def settings(self) -> dict[str, Any]:
-        step = {} if self.physics_step_s is None else {"physics_step_s": self.physics_step_s}
         return {
             "design": self.design,
             "runs": self.runs,
@@ -98,7 +97,6 @@ class SweepSpec:
             "fixed": self.fixed,
             "vary": self.vary,
             "source_hash": self.source_hash,
-            **step,
         }
 
 
@@ -121,7 +119,7 @@ def load_sweep(path: str | Path) -> SweepSpec:
         if section not in ("sweep", "fixed", "vary"):
             raise InputError(section, "one of the sections [sweep], [fixed], [vary]")
     sw = raw.get("sweep", {})
-    allowed = {"design", "runs", "seed", "duration_s", "judge_cycles", "batch_size", "physics_step_s"}
+    allowed = {"design", "runs", "seed", "duration_s", "judge_cycles", "batch_size"}
     for key in sw:
         if key not in allowed:
             raise InputError(f"sweep.{key}", f"one of {', '.join(sorted(allowed))}")
@@ -150,13 +148,6 @@ def load_sweep(path: str | Path) -> SweepSpec:
     duration = sw.get("duration_s", 0.2)
     if not _is_number(duration) or not duration > 0:
         raise InputError("sweep.duration_s", "a finite number > 0", duration)
-    step = sw.get("physics_step_s")
-    if step is not None:
-        from rosdrill.config import check_physics_step
-
-        if not _is_number(step):
-            raise InputError("sweep.physics_step_s", "a number of seconds in (0, 5e-05]", step)
-        step = check_physics_step(step, CONTROL_RATE_HZ, "sweep.physics_step_s")
     fixed = dict(raw.get("fixed", {}))
     vary = dict(raw.get("vary", {}))
     for key in fixed:
@@ -189,7 +180,6 @@ def load_sweep(path: str | Path) -> SweepSpec:
         fixed,
         vary,
         hashlib.sha256(text).hexdigest(),
-        step,
     )
 
 
@@ -236,7 +226,22 @@ _RUN_CHECKS: dict[str, tuple[str, Any]] = {
     "offset_over_resolution": ("a number in (0, 1)", lambda v: _is_number(v) and 0 < v < 1),
     "controller": ("a controller name (a string)", lambda v: isinstance(v, str)),
     **{f"{k}_factor": ("a finite number > 0", lambda v: _is_number(v) and v > 0) for k in PLANT_KEYS},
+    "physics_step_s": (
+        f"a number of seconds in (0, 5e-05] that divides the control period {1 / CONTROL_RATE_HZ:g} s a "
+        "whole number of times",
+        lambda v: _is_number(v) and _is_physics_step(v),
+    ),
 }
+
+
+def _is_physics_step(step: float) -> bool:
+    from rosdrill.config import check_physics_step
+
+    try:
+        check_physics_step(step, CONTROL_RATE_HZ)
+    except InputError:
+        return False
+    return True
 
 
 def validate_rows(spec: SweepSpec, rows: list[dict[str, Any]]) -> None:
@@ -314,7 +319,7 @@ def make_tasks(rows: list[dict[str, Any]], batch_size: int) -> list[list[dict[st
     """Group runs that can share one batched loop, then cut groups into tasks."""
     groups: dict[tuple[Any, ...], list[dict[str, Any]]] = {}
     for row in rows:
-        groups.setdefault(tuple(row[k] for k in GROUP_KEYS), []).append(row)
+        groups.setdefault(tuple(row.get(k) for k in GROUP_KEYS), []).append(row)
     tasks = []
     for key in sorted(groups, key=lambda k: tuple(str(x) for x in k)):
         g = groups[key]
@@ -340,15 +345,10 @@ def _plant_overrides(rows: list[dict[str, Any]]) -> dict[str, np.ndarray]:
 
 
 def run_task(
-    rows: list[dict[str, Any]],
-    duration_s: float,
-    judge_cycles: int,
-    threads: int = 1,
-    seed: int = 0,
-    physics_step_s: float | None = None,
+    rows: list[dict[str, Any]], duration_s: float, judge_cycles: int, threads: int = 1, seed: int = 0
 ) -> list[dict[str, Any]]:
-    """Simulate one task (runs sharing reference and controller) and judge each run, on
-    the asset at its own physics step or at ``physics_step_s`` (`physics_variant`)."""
+    """Simulate one task (runs sharing reference, controller and physics step) and judge
+    each run."""
     from rosdrill.analysis.outcome import judge
     from rosdrill.sim.control import make_batch_controller
     from rosdrill.sim.encoder import Encoder
@@ -361,8 +361,10 @@ def run_task(
     cpr = int(first["counts_per_rev"])
     delta = 2 * math.pi / cpr
     overrides = _plant_overrides(rows)
-    model = None if physics_step_s is None else physics_variant(physics_step_s)
-    plant = Plant(n, model, overrides=overrides, threads=threads)
+    step = first.get("physics_step_s")
+    plant = Plant(
+        n, None if step is None else physics_variant(float(step)), overrides=overrides, threads=threads
+    )
     timestep_s = float(plant.model.opt.timestep)
     offsets = np.array([float(r["offset_over_resolution"]) * delta for r in rows])
     per_drill = [{k[6:]: v for k, v in r.items() if k.startswith("param.")} for r in rows]
@@ -412,9 +414,7 @@ def run_task(
     return out
 
 
-def _task_entry(
-    args: tuple[list[dict[str, Any]], float, int, int, int, float | None],
-) -> list[dict[str, Any]]:
+def _task_entry(args: tuple[list[dict[str, Any]], float, int, int, int]) -> list[dict[str, Any]]:
     return run_task(*args)
 
 
@@ -509,7 +509,7 @@ def run_sweep(
         if on_task_done is not None:
             on_task_done(i)
 
-    args = [(tasks[i], spec.duration_s, spec.judge_cycles, 1, spec.seed, spec.physics_step_s) for i in todo]
+    args = [(tasks[i], spec.duration_s, spec.judge_cycles, 1, spec.seed) for i in todo]
     if client is not None:
         try:
             futures = {client.submit(_task_entry, a, pure=False): i for i, a in zip(todo, args, strict=True)}
