@@ -83,6 +83,7 @@ HELDOUT48_SEED = 20270187  # frozen 2026-12-25 (thirteenth session), before held
 HELDOUT49_SEED = 20270189  # frozen 2026-12-25 (thirteenth session), after heldout48 was run
 HELDOUT50_SEED = 20270191  # frozen 2026-12-25 (thirteenth session), after heldout49 was run
 HELDOUT51_SEED = 20270193  # frozen 2026-12-25 (fourteenth session), after heldout50 was run
+HELDOUT52_SEED = 20270195  # frozen 2026-12-25 (fourteenth session), after heldout51 was run
 TUNING_SEED = 7
 
 
@@ -238,6 +239,7 @@ def test_heldout_family_is_frozen_and_has_the_composition_issue_12_asks() -> Non
         "heldout49": HELDOUT49_SEED,
         "heldout50": HELDOUT50_SEED,
         "heldout51": HELDOUT51_SEED,
+        "heldout52": HELDOUT52_SEED,
     }
     for name, seed in later.items():
         later_frozen = json.loads((FAMILY_DIR / f"{name}.json").read_text())
