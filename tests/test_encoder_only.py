@@ -587,6 +587,32 @@ def test_identifiability_names_collinear_columns() -> None:
     assert identifiability(fit, None)["undetermined"] == []  # type: ignore[arg-type]
 
 
+def test_identifiability_judges_a_parameter_as_a_share_of_its_fitted_value_where_smaller() -> None:
+    """A parameter the fit moved to 1/40 of its start (the Jacobian per unit of the start)
+    is judged as a share of its fitted value: 1.96 sigma / s goes from 0.2 % of the start
+    to 7.8 % of the value, over `MAX_RELATIVE_HALF_WIDTH`, and the direction is named.
+    One moved to 40 times its start is judged as a share of its start, as before; the
+    offset angle keeps its own scale (shares of a count) whatever its value."""
+    from rosdrill.identify.identifiability import MAX_RELATIVE_HALF_WIDTH
+
+    q, _ = np.linalg.qr(np.random.default_rng(1).normal(size=(400, 3)))
+    names = ["inertia_kg_m2", "viscous_Nm_s_per_rad", "offset_angle_rad"]
+    start = np.array([1e-7, 1e-4, DELTA])
+
+    def judged(values: list[float]) -> dict[str, object]:
+        fit = EdgeFit(EdgeModel({}, {}, 0.0), 1e-3, 1e-3, 1e-3, names, q, np.array(values), start, {}, 0, 0.0)
+        return identifiability(fit, None)  # type: ignore[arg-type]
+
+    at_start = judged([1e-7, 1e-4, DELTA])
+    assert at_start["undetermined"] == [] and 1.96e-3 < MAX_RELATIVE_HALF_WIDTH
+    below = judged([1e-7, 1e-4 / 40, 0.01 * DELTA])
+    assert [u["parameters"] for u in below["undetermined"]] == [["viscous_Nm_s_per_rad"]]  # type: ignore[index]
+    assert below["undetermined"][0]["relative_half_width"] == pytest.approx(1.96e-3 * 40)  # type: ignore[index]
+    # the per-parameter half-widths are shares of the fitted values either way
+    assert below["relative_half_width"]["viscous_Nm_s_per_rad"] == pytest.approx(1.96e-3 * 40)  # type: ignore[index]
+    assert judged([4e-6, 4e-3, DELTA])["undetermined"] == []
+
+
 # -- the CLI: bench-like runs, calibrate, excite, bad input -----------------------------------
 def test_simulate_writes_encoder_only_and_multisine_runs(tmp_path: Path) -> None:
     (tmp_path / "m.toml").write_text(

@@ -1,10 +1,17 @@
 """What a run determines: the singular values of the edge fit's Jacobian (issue 14).
 
-The edge fit's Jacobian J (residual in counts per unit of each parameter's scale, the
-parameter's own value where it is not 0) is decomposed, J = U S V^T. A direction v_i
-of the scaled parameters moves the residual by s_i per unit, so with the residual's
-rms sigma over m targets its 95 % half-width is 1.96 sigma / s_i (relative: the
-scaled parameters are shares of their values). A direction is *not determined* where
+The edge fit's Jacobian (residual in counts per unit of each parameter's scale: its
+value where the fit started, or a floor where that was not above 0) is taken per unit
+of the smaller of that scale and the parameter's fitted value, J, and decomposed,
+J = U S V^T. A direction v_i of those parameters moves the residual by s_i per unit, so
+with the residual's rms sigma over m targets its 95 % half-width is 1.96 sigma / s_i
+(relative: the parameters are shares of their values, and of their starts where those
+were larger). The encoder's offset angle and hysteresis keep their own scales (shares
+of a count). Judged against the start alone, a parameter the fit moved far below its
+start looked determined while its fitted value was not: on the fifty-ninth encoder
+family's ramped-sine `clean-2` (seen) the viscous damping started at the floor, 40
+times its fitted value, and came out at -67 % with a 95 % half-width of 93 % of its
+value, in no direction named. A direction is *not determined* where
 that half-width exceeds `MAX_RELATIVE_HALF_WIDTH`, or where s_i < `COLLINEAR` s_max
 (the columns are dependent whatever the noise: on a single 500 Hz sine, inertia and
 stiffness enter only as J w^2 - k). The report names the parameters each such
@@ -17,8 +24,11 @@ import math
 from typing import Any
 
 import numpy as np
+from numpy.typing import NDArray
 
 from rosdrill.identify.edge_fit import EdgeFit, EdgeProblem
+
+F64 = NDArray[np.float64]
 
 __all__ = ["COLLINEAR", "MAX_RELATIVE_HALF_WIDTH", "MIX_SHARE", "identifiability", "separating_excitation"]
 
@@ -75,6 +85,24 @@ def separating_excitation(names: list[str]) -> str:
     return _GENERIC
 
 
+#: parameters judged in their own scales (shares of a count), not as shares of their values
+_OWN_SCALE = ("offset_angle_rad", "hysteresis_rad")
+
+
+def _value_units(fit: EdgeFit) -> F64:
+    """Per column, what turns a unit of the parameter's scale into a unit of the smaller
+    of its scale and its fitted value (1 for the encoder's offset and hysteresis, and
+    where the fitted value is 0)."""
+    scale = np.abs(np.asarray(fit.scale, dtype=np.float64))
+    value = np.abs(np.asarray(fit.values, dtype=np.float64))
+    out = np.ones(len(fit.names))
+    for k, name in enumerate(fit.names):
+        if name in _OWN_SCALE or not (value[k] > 0 and scale[k] > 0):
+            continue
+        out[k] = min(value[k], scale[k]) / scale[k]
+    return out
+
+
 def identifiability(fit: EdgeFit, prob: EdgeProblem | None) -> dict[str, Any]:
     """Singular values, the determined and undetermined directions, and per-parameter
     relative 95 % half-widths of an edge fit (see the module)."""
@@ -93,7 +121,7 @@ def identifiability(fit: EdgeFit, prob: EdgeProblem | None) -> dict[str, Any]:
     # viscous damping came out "determined to 7 %" while 42 % off.
     if prob is not None:
         sigma *= math.sqrt(m / max(1 + len(prob.estimation), 1))
-    u, s, vt = np.linalg.svd(j, full_matrices=False)
+    u, s, vt = np.linalg.svd(j * _value_units(fit), full_matrices=False)
     smax = float(s[0]) if len(s) else 0.0
     half = 1.96 * sigma / np.maximum(s, 1e-300)
     undetermined = []
