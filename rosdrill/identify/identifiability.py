@@ -9,7 +9,7 @@ with the residual's rms sigma over m targets its 95 % half-width is 1.96 sigma /
 were larger). The encoder's offset angle and hysteresis keep their own scales (shares
 of a count). Judged against the start alone, a parameter the fit moved far below its
 start looked determined while its fitted value was not: on the fifty-ninth encoder
-family's ramped-sine `clean-2` (seen) the viscous damping started at the floor, 40
+family's ramped-sine `clean-2` (seen) the viscous damping started at the floor, 186
 times its fitted value, and came out at -67 % with a 95 % half-width of 93 % of its
 value, in no direction named. A direction is *not determined* where
 that half-width exceeds `MAX_RELATIVE_HALF_WIDTH`, or where s_i < `COLLINEAR` s_max
