@@ -395,8 +395,8 @@ def cmd_montecarlo(args: argparse.Namespace) -> int:
             params[key] = text
     step = None
     if args.physics_step_s is not None:
+        from rosdrill.case import CONTROL_RATE_HZ
         from rosdrill.config import check_physics_step
-        from rosdrill.scale.montecarlo import CONTROL_RATE_HZ
 
         step = check_physics_step(args.physics_step_s, CONTROL_RATE_HZ, "--physics-step-s")
     settings = MonteCarloSettings(

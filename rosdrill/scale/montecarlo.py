@@ -19,6 +19,7 @@ from typing import Any
 import numpy as np
 
 from rosdrill.analysis.outcome import judge
+from rosdrill.case import CONTROL_RATE_HZ
 from rosdrill.io.errors import InputError
 from rosdrill.scale.workers import process_pool
 from rosdrill.sim.control import make_controller
@@ -28,9 +29,6 @@ from rosdrill.sim.plant import MujocoPlant, physics_variant
 from rosdrill.sim.reference import SinusoidReference
 
 __all__ = ["MonteCarloSettings", "run_montecarlo", "run_trial", "summarise"]
-
-
-CONTROL_RATE_HZ = 20_000.0  # the loop's control rate (`run_closed_loop`'s default)
 
 
 @dataclass(frozen=True)

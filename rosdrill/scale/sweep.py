@@ -55,6 +55,7 @@ from typing import Any
 
 import numpy as np
 
+from rosdrill.case import CONTROL_RATE_HZ
 from rosdrill.io import termination
 from rosdrill.io.errors import InputError
 from rosdrill.scale.workers import process_pool
@@ -65,7 +66,6 @@ PLANT_KEYS = ("inertia_kg_m2", "viscous_Nm_s_per_rad", "coulomb_Nm", "torque_per
 RUN_KEYS = {"offset_over_resolution", "amplitude_deg", "frequency_hz", "counts_per_rev", "controller"}
 RUN_KEYS |= set(PLANT_KEYS) | {f"{k}_factor" for k in PLANT_KEYS} | {"physics_step_s"}
 GROUP_KEYS = ("amplitude_deg", "frequency_hz", "counts_per_rev", "controller", "physics_step_s")
-CONTROL_RATE_HZ = 20_000.0  # the loop's control rate (`run_closed_loop`'s default)
 DEFAULTS: dict[str, Any] = {
     "amplitude_deg": 0.2,
     "frequency_hz": 500.0,
