@@ -84,6 +84,7 @@ HELDOUT49_SEED = 20270189  # frozen 2026-12-25 (thirteenth session), after heldo
 HELDOUT50_SEED = 20270191  # frozen 2026-12-25 (thirteenth session), after heldout49 was run
 HELDOUT51_SEED = 20270193  # frozen 2026-12-25 (fourteenth session), after heldout50 was run
 HELDOUT52_SEED = 20270195  # frozen 2026-12-25 (fourteenth session), after heldout51 was run
+HELDOUT53_SEED = 20270197  # frozen 2026-12-25 (fifteenth session), before heldout52 was run
 TUNING_SEED = 7
 
 
@@ -240,6 +241,7 @@ def test_heldout_family_is_frozen_and_has_the_composition_issue_12_asks() -> Non
         "heldout50": HELDOUT50_SEED,
         "heldout51": HELDOUT51_SEED,
         "heldout52": HELDOUT52_SEED,
+        "heldout53": HELDOUT53_SEED,
     }
     for name, seed in later.items():
         later_frozen = json.loads((FAMILY_DIR / f"{name}.json").read_text())
