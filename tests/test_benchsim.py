@@ -85,6 +85,7 @@ HELDOUT50_SEED = 20270191  # frozen 2026-12-25 (thirteenth session), after heldo
 HELDOUT51_SEED = 20270193  # frozen 2026-12-25 (fourteenth session), after heldout50 was run
 HELDOUT52_SEED = 20270195  # frozen 2026-12-25 (fourteenth session), after heldout51 was run
 HELDOUT53_SEED = 20270197  # frozen 2026-12-25 (fifteenth session), before heldout52 was run
+HELDOUT54_SEED = 20270199  # frozen 2026-12-25 (fifteenth session), after heldout52 was run
 TUNING_SEED = 7
 
 
@@ -242,6 +243,7 @@ def test_heldout_family_is_frozen_and_has_the_composition_issue_12_asks() -> Non
         "heldout51": HELDOUT51_SEED,
         "heldout52": HELDOUT52_SEED,
         "heldout53": HELDOUT53_SEED,
+        "heldout54": HELDOUT54_SEED,
     }
     for name, seed in later.items():
         later_frozen = json.loads((FAMILY_DIR / f"{name}.json").read_text())
