@@ -86,6 +86,7 @@ HELDOUT51_SEED = 20270193  # frozen 2026-12-25 (fourteenth session), after heldo
 HELDOUT52_SEED = 20270195  # frozen 2026-12-25 (fourteenth session), after heldout51 was run
 HELDOUT53_SEED = 20270197  # frozen 2026-12-25 (fifteenth session), before heldout52 was run
 HELDOUT54_SEED = 20270199  # frozen 2026-12-25 (fifteenth session), after heldout52 was run
+HELDOUT55_SEED = 20270201  # frozen 2026-12-25 (fifteenth session), after heldout53 was run
 TUNING_SEED = 7
 
 
@@ -244,6 +245,7 @@ def test_heldout_family_is_frozen_and_has_the_composition_issue_12_asks() -> Non
         "heldout52": HELDOUT52_SEED,
         "heldout53": HELDOUT53_SEED,
         "heldout54": HELDOUT54_SEED,
+        "heldout55": HELDOUT55_SEED,
     }
     for name, seed in later.items():
         later_frozen = json.loads((FAMILY_DIR / f"{name}.json").read_text())
