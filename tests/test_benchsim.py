@@ -87,6 +87,7 @@ HELDOUT52_SEED = 20270195  # frozen 2026-12-25 (fourteenth session), after heldo
 HELDOUT53_SEED = 20270197  # frozen 2026-12-25 (fifteenth session), before heldout52 was run
 HELDOUT54_SEED = 20270199  # frozen 2026-12-25 (fifteenth session), after heldout52 was run
 HELDOUT55_SEED = 20270201  # frozen 2026-12-25 (fifteenth session), after heldout53 was run
+HELDOUT56_SEED = 20270203  # frozen 2026-12-25 (fifteenth session), after heldout54 was run
 TUNING_SEED = 7
 
 
@@ -246,6 +247,7 @@ def test_heldout_family_is_frozen_and_has_the_composition_issue_12_asks() -> Non
         "heldout53": HELDOUT53_SEED,
         "heldout54": HELDOUT54_SEED,
         "heldout55": HELDOUT55_SEED,
+        "heldout56": HELDOUT56_SEED,
     }
     for name, seed in later.items():
         later_frozen = json.loads((FAMILY_DIR / f"{name}.json").read_text())

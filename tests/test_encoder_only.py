@@ -128,6 +128,7 @@ def run_with_truth() -> tuple[BenchCase, object]:
         ("encoder_heldout60", 20270192),
         ("encoder_heldout61", 20270194),
         ("encoder_heldout62", 20270196),
+        ("encoder_heldout63", 20270198),
     ],
 )
 def test_the_encoder_heldout_families_are_the_frozen_draws(name: str, seed: int) -> None:
